@@ -1,0 +1,131 @@
+//! The embedded aerial world: the project's default data, generated procedurally and
+//! deterministically from a seed, since no satellite dataset can be downloaded here.
+//!
+//! A scene has large-scale layout (sea or river with coastlines, forest and fields, roads, a
+//! town, an airport, a harbour, industry, parking) and objects placed *by context*: ships on
+//! water near harbours, planes and helicopters on aprons, vehicles on roads and parking lots,
+//! storage tanks in industrial and harbour yards, pools beside houses. That structure is what
+//! makes active search meaningful: where to look depends on what has been seen.
+//!
+//! # Layout
+//! - `layout`: terrain and object placement, in world units.
+//! - `render`: pixels from a layout.
+//! - `terrain`: the semantic terrain map.
+//! - `objects`: object kinds and placed objects.
+//! - `noise`: hashing and value noise.
+
+mod layout;
+pub mod noise;
+pub mod objects;
+mod render;
+pub mod terrain;
+
+use std::ops::Range;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    grid::GridSpec,
+    scene::{GriddedScene, Scene},
+};
+
+/// Which part of the world a scene belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// First 50% of the scenes: fitting baselines and training models.
+    Train,
+    /// Next 17%: model selection.
+    Val,
+    /// Last 33%: reported results.
+    Test,
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "train" => Ok(Split::Train),
+            "val" => Ok(Split::Val),
+            "test" => Ok(Split::Test),
+            _ => Err(format!("split {s:?} is not one of train, val, test")),
+        }
+    }
+}
+
+/// How to generate the world.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldConfig {
+    /// World seed: the same seed gives the same scenes everywhere.
+    pub seed: u64,
+    /// Total number of scenes over all splits.
+    pub scenes: usize,
+    /// Search grid.
+    pub grid: GridSpec,
+    /// Pixels per cell side (16 → an 80×80 image for 5×5).
+    pub cell_px: u32,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            seed: 0,
+            scenes: 3000,
+            grid: GridSpec::new(5, 5),
+            cell_px: 16,
+        }
+    }
+}
+
+/// The generated world: scene `i` is a pure function of `(config, i)`.
+#[derive(Clone, Copy, Debug)]
+pub struct World {
+    /// Generation settings.
+    pub config: WorldConfig,
+}
+
+impl World {
+    /// A world with `config`.
+    pub fn new(config: WorldConfig) -> Self {
+        World { config }
+    }
+
+    /// Scene indices of `split`: 50% / 17% / 33% of the scenes, in that order.
+    pub fn split(&self, split: Split) -> Range<usize> {
+        let n = self.config.scenes;
+        let (train_end, val_end) = (n / 2, n / 2 + n * 17 / 100);
+        match split {
+            Split::Train => 0..train_end,
+            Split::Val => train_end..val_end,
+            Split::Test => val_end..n,
+        }
+    }
+
+    /// Scene `index` at full pixel resolution, with its terrain map.
+    pub fn scene(&self, index: usize) -> Scene {
+        let seed = noise::mix64(self.config.seed ^ noise::mix64(index as u64));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (w, h) = (
+            self.config.grid.cols as u32 * self.config.cell_px,
+            self.config.grid.rows as u32 * self.config.cell_px,
+        );
+        let layout = layout::lay_out(w, h, &mut rng);
+        Scene {
+            name: format!("world-{}-{index}", self.config.seed),
+            image: render::render(&layout),
+            objects: layout.objects.iter().map(|o| o.label()).collect(),
+            terrain: Some(layout.terrain),
+        }
+    }
+
+    /// Scene `index` cut into the configured grid.
+    pub fn gridded(&self, index: usize) -> GriddedScene {
+        GriddedScene::new(&self.scene(index), self.config.grid, self.config.cell_px)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,86 @@
+use super::*;
+use crate::category::{Category, WORLD_CATEGORIES};
+
+#[test]
+fn scenes_are_deterministic_and_distinct() {
+    let world = World::new(WorldConfig::default());
+    let (a, b) = (world.scene(3), world.scene(3));
+    assert_eq!(a.image, b.image);
+    assert_eq!(a.objects, b.objects);
+    assert_ne!(world.scene(4).image, a.image);
+    assert_eq!(a.image.dimensions(), (80, 80));
+}
+
+#[test]
+fn splits_partition_the_scenes() {
+    let world = World::new(WorldConfig {
+        scenes: 300,
+        ..WorldConfig::default()
+    });
+    let (tr, va, te) = (
+        world.split(Split::Train),
+        world.split(Split::Val),
+        world.split(Split::Test),
+    );
+    assert_eq!((tr.start, tr.end, va.end, te.end), (0, 150, 201, 300));
+    assert_eq!(te.len(), 99);
+}
+
+/// Every category occurs; many scenes have several target cells of a category, some have none.
+#[test]
+fn categories_vary_across_scenes() {
+    let world = World::new(WorldConfig::default());
+    let scenes: Vec<_> = (0..300).map(|i| world.gridded(i)).collect();
+    for name in WORLD_CATEGORIES {
+        let cat = Category::new(name);
+        let counts: Vec<usize> = scenes.iter().map(|s| s.target_count(&cat)).collect();
+        let none = counts.iter().filter(|&&c| c == 0).count();
+        let several = counts.iter().filter(|&&c| c >= 2).count();
+        println!("{name:>14}: absent in {none:3}/300, ≥2 target cells in {several:3}/300");
+        assert!(none > 0, "{name} is in every scene");
+        assert!(counts.iter().any(|&c| c > 0), "{name} never occurs");
+    }
+    for name in [
+        "ship",
+        "plane",
+        "large-vehicle",
+        "small-vehicle",
+        "storage-tank",
+    ] {
+        let cat = Category::new(name);
+        let several = scenes.iter().filter(|s| s.target_count(&cat) >= 2).count();
+        assert!(
+            several >= 15,
+            "{name}: only {several} scenes with ≥ 2 target cells"
+        );
+    }
+}
+
+/// Objects sit on the terrain their context requires.
+#[test]
+fn objects_are_placed_by_context() {
+    use terrain::Terrain;
+    let world = World::new(WorldConfig::default());
+    let mut checked = 0;
+    for i in 0..200 {
+        let scene = world.scene(i);
+        let map = scene.terrain.as_ref().unwrap();
+        for obj in &scene.objects {
+            let c = crate::geometry::centroid(&obj.polygon);
+            let t = map
+                .get(c.x.floor() as i32, c.y.floor() as i32)
+                .expect("object centre outside the scene");
+            let ok = match obj.category.as_str() {
+                "ship" => t == Terrain::Water,
+                "plane" | "helicopter" => t == Terrain::Apron,
+                "storage-tank" => t == Terrain::Industrial,
+                "swimming-pool" => t == Terrain::Urban,
+                "harbor" => t == Terrain::Dock,
+                _ => continue,
+            };
+            assert!(ok, "scene {i}: {} on {:?}", obj.category, t);
+            checked += 1;
+        }
+    }
+    assert!(checked > 300, "only {checked} objects checked");
+}
