@@ -13,9 +13,12 @@
 #![deny(missing_docs)]
 
 pub mod category;
+pub mod env;
 pub mod geometry;
 pub mod grid;
+pub mod policy;
 pub mod scene;
+pub mod viz;
 pub mod world;
 
 pub use category::Category;
