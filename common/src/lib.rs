@@ -13,6 +13,7 @@
 #![deny(missing_docs)]
 
 pub mod category;
+pub mod data;
 pub mod env;
 pub mod geometry;
 pub mod grid;

@@ -1,0 +1,285 @@
+//! Evaluation: ANT (average number of targets found) per budget, with 95% confidence intervals,
+//! and the success ratio (found / the best any searcher could do with B uniform-cost queries,
+//! which is min(B, #targets) for one target).
+//!
+//! As in the paper, an episode's scene holds at least one target cell of every target
+//! category; other scenes are skipped and counted. Episode `e` searches eligible scene
+//! `e mod #eligible`, so every budget and every policy sees the same scenes in the same order.
+
+use diffvas_common::{
+    category::Category,
+    env::{CostModel, EnvOptions, SearchEnv},
+    policy::SearchPolicy,
+    scene::GriddedScene,
+    world::noise::mix64,
+};
+use indicatif::ProgressBar;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::rollout::run_episode;
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalConfig {
+    /// Target set Z of every episode.
+    pub targets: Vec<Category>,
+    /// Budgets B, one table row each.
+    pub budgets: Vec<u32>,
+    /// Episodes per budget.
+    pub episodes: usize,
+    /// Query cost model.
+    pub cost: CostModel,
+    /// Environment options.
+    pub options: EnvOptions,
+    /// Seed for policy randomness and detector noise.
+    pub seed: u64,
+}
+
+/// Results of one policy at one budget.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct BudgetResult {
+    /// Budget B.
+    pub budget: u32,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean targets found.
+    pub ant: f64,
+    /// Half-width of the 95% confidence interval of `ant`.
+    pub ant_ci95: f64,
+    /// Mean of found / best possible.
+    pub success_ratio: f64,
+    /// Half-width of the 95% confidence interval of `success_ratio`.
+    pub success_ci95: f64,
+}
+
+/// Results of one policy over all budgets.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EvalReport {
+    /// Policy name.
+    pub policy: String,
+    /// Target categories.
+    pub targets: Vec<String>,
+    /// Cost model.
+    pub cost: String,
+    /// Scenes offered.
+    pub scenes: usize,
+    /// Scenes skipped for lacking a target category.
+    pub skipped: usize,
+    /// One row per budget.
+    pub rows: Vec<BudgetResult>,
+}
+
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// No scene holds every target category.
+    #[error("none of the {scenes} scenes holds a target cell of every category in {targets:?}")]
+    NoEligibleScene {
+        /// Scenes offered.
+        scenes: usize,
+        /// The target set.
+        targets: Vec<String>,
+    },
+}
+
+/// Runs `policy` for `cfg.episodes` episodes per budget over `scenes`, ticking `progress` once
+/// per episode.
+pub fn evaluate(
+    policy: &mut dyn SearchPolicy,
+    scenes: &[GriddedScene],
+    cfg: &EvalConfig,
+    progress: &ProgressBar,
+) -> Result<EvalReport, EvalError> {
+    let eligible: Vec<&GriddedScene> = scenes
+        .iter()
+        .filter(|s| cfg.targets.iter().all(|t| s.target_count(t) > 0))
+        .collect();
+    let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
+    if eligible.is_empty() {
+        return Err(EvalError::NoEligibleScene {
+            scenes: scenes.len(),
+            targets: names,
+        });
+    }
+    let rows = cfg
+        .budgets
+        .iter()
+        .map(|&budget| {
+            let mut found = Vec::with_capacity(cfg.episodes);
+            let mut success = Vec::with_capacity(cfg.episodes);
+            for e in 0..cfg.episodes {
+                let scene = eligible[e % eligible.len()];
+                let seed = mix64(cfg.seed ^ mix64(e as u64) ^ (u64::from(budget) << 40));
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let mut env =
+                    SearchEnv::new(scene, &cfg.targets, budget, cfg.cost, cfg.options, seed);
+                let result = run_episode(policy, &mut env, &mut rng);
+                found.push(f64::from(result.found));
+                success.push(f64::from(result.found) / best_possible(scene, &cfg.targets, budget));
+                progress.inc(1);
+            }
+            let (ant, ant_ci95) = mean_ci95(&found);
+            let (success_ratio, success_ci95) = mean_ci95(&success);
+            BudgetResult {
+                budget,
+                episodes: cfg.episodes,
+                ant,
+                ant_ci95,
+                success_ratio,
+                success_ci95,
+            }
+        })
+        .collect();
+    Ok(EvalReport {
+        policy: policy.name().to_string(),
+        targets: names,
+        cost: cfg.cost.to_string(),
+        scenes: scenes.len(),
+        skipped: scenes.len() - eligible.len(),
+        rows,
+    })
+}
+
+/// Most hits B uniform-cost queries can collect: the B cells with the most target categories.
+fn best_possible(scene: &GriddedScene, targets: &[Category], budget: u32) -> f64 {
+    let rows: Vec<Vec<bool>> = targets.iter().map(|t| scene.targets(t)).collect();
+    let mut hits: Vec<u32> = (0..scene.grid.cells())
+        .map(|c| rows.iter().filter(|r| r[c]).count() as u32)
+        .collect();
+    hits.sort_unstable_by(|a, b| b.cmp(a));
+    f64::from(hits.iter().take(budget as usize).sum::<u32>().max(1))
+}
+
+/// Mean and the half-width of its normal 95% confidence interval.
+pub fn mean_ci95(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.iter().sum::<f64>() / n;
+    if xs.len() < 2 {
+        return (mean, f64::NAN);
+    }
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, 1.96 * (var / n).sqrt())
+}
+
+/// A plain-text table: one row per policy and budget.
+pub fn format_table(reports: &[EvalReport]) -> String {
+    let mut out = String::new();
+    if let Some(first) = reports.first() {
+        out.push_str(&format!(
+            "targets: {}   cost: {}   scenes: {} ({} skipped: no target)\n",
+            first.targets.join(" + "),
+            first.cost,
+            first.scenes,
+            first.skipped
+        ));
+    }
+    out.push_str(&format!(
+        "{:<10} {:>3} {:>9} {:>16} {:>18}\n",
+        "policy", "B", "episodes", "ANT ± 95% CI", "success ± 95% CI"
+    ));
+    for r in reports {
+        for row in &r.rows {
+            out.push_str(&format!(
+                "{:<10} {:>3} {:>9} {:>9.3} ± {:<5.3} {:>10.3} ± {:<5.3}\n",
+                r.policy,
+                row.budget,
+                row.episodes,
+                row.ant,
+                row.ant_ci95,
+                row.success_ratio,
+                row.success_ci95
+            ));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use diffvas_common::{
+        policy::{OraclePolicy, RandomPolicy},
+        world::{Split, World, WorldConfig},
+    };
+
+    use super::*;
+
+    fn cfg(targets: &[&str], budgets: Vec<u32>) -> EvalConfig {
+        EvalConfig {
+            targets: targets.iter().map(|t| Category::new(t)).collect(),
+            budgets,
+            episodes: 200,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 3,
+        }
+    }
+
+    #[test]
+    fn confidence_interval_of_known_samples() {
+        let (m, ci) = mean_ci95(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m, 2.5);
+        // sd = 1.29099, se = 0.645497, × 1.96
+        assert!((ci - 1.265_174).abs() < 1e-5);
+    }
+
+    #[test]
+    fn oracle_has_success_one_and_random_less() {
+        let world = World::new(WorldConfig {
+            scenes: 600,
+            ..WorldConfig::default()
+        });
+        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let cfg = cfg(&["small-vehicle"], vec![3, 5]);
+        let bar = ProgressBar::hidden();
+        let oracle = evaluate(&mut OraclePolicy, &scenes, &cfg, &bar).unwrap();
+        let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap();
+        for (o, r) in oracle.rows.iter().zip(&random.rows) {
+            assert!(
+                (o.success_ratio - 1.0).abs() < 1e-12,
+                "oracle success {}",
+                o.success_ratio
+            );
+            assert!(r.ant < o.ant && r.success_ratio < 0.9);
+        }
+        assert!(
+            oracle.rows[1].ant > oracle.rows[0].ant,
+            "more budget finds more"
+        );
+        assert_eq!(bar.position(), 800);
+        assert!(format_table(&[oracle, random]).lines().count() == 6);
+    }
+
+    #[test]
+    fn scenes_without_the_target_are_skipped_and_counted() {
+        let world = World::new(WorldConfig {
+            scenes: 300,
+            ..WorldConfig::default()
+        });
+        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let absent = scenes
+            .iter()
+            .filter(|s| s.target_count(&Category::new("plane")) == 0)
+            .count();
+        let report = evaluate(
+            &mut RandomPolicy,
+            &scenes,
+            &cfg(&["plane"], vec![5]),
+            &ProgressBar::hidden(),
+        )
+        .unwrap();
+        assert_eq!(report.skipped, absent);
+        assert!(absent > 0);
+        let none = evaluate(
+            &mut RandomPolicy,
+            &scenes,
+            &cfg(&["airport"], vec![5]),
+            &ProgressBar::hidden(),
+        );
+        assert!(matches!(none, Err(EvalError::NoEligibleScene { .. })));
+    }
+}

@@ -1,0 +1,59 @@
+//! `diffvas`: one command, a subcommand per job (seed_rl style: every flag shared in one place).
+//!
+//! # Layout
+//! - `eval`: ANT tables of search policies on the embedded world or real DOTA data.
+//! - `render`: a scene drawn with its grid and target cells.
+//! - `bench`: throughput benchmarks.
+//! - `text`: the target text-embedding table.
+//! - `source`: where scenes come from (`--world-*` or `--dota`), shared by the commands above.
+
+mod bench;
+mod eval;
+mod render;
+mod source;
+mod text;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Target-conditioned visual active search (DiffVAS) on aerial scenes.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evaluate search policies: ANT with 95% CI per budget.
+    Eval(eval::EvalArgs),
+    /// Draw a scene with its grid and target cells as PNG.
+    Render(render::RenderArgs),
+    /// Run a benchmark.
+    Bench(bench::BenchArgs),
+    /// Build or query the target text-embedding table.
+    Text(text::TextArgs),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Eval(a) => eval::run(a),
+        Command::Render(a) => render::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Text(a) => text::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

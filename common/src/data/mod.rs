@@ -1,0 +1,99 @@
+//! Readers for real aerial datasets, for users who have them: DOTA labelTxt and xView GeoJSON.
+//!
+//! Both produce [`Scene`]s at the source resolution; [`crate::scene::GriddedScene::new`] then
+//! resizes them to the model resolution and turns boxes into cell labels, and [`tile`] cuts
+//! large images into several scenes first. Bad input — a malformed line, an unknown category,
+//! a missing or corrupt image — is a [`DataError`] naming the file (and line), never a panic.
+//!
+//! # Layout
+//! - `dota`: `images/` + `labelTxt/` (or `labels/`) directories.
+//! - `xview`: one GeoJSON of `bounds_imcoords` boxes + an image directory.
+//! - `tiling`: windows of a large scene.
+
+mod dota;
+mod tiling;
+mod xview;
+
+use std::path::{Path, PathBuf};
+
+pub use dota::{load_dota_dir, parse_dota_labels};
+pub use tiling::tile;
+pub use xview::{load_xview, parse_xview};
+
+/// Why a dataset could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DataError {
+    /// A file or directory could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A line or record is malformed.
+    #[error("{path}:{line}: {msg}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line (DOTA) or feature number (xView).
+        line: usize,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A label names a category the format does not define.
+    #[error("{path}:{line}: unknown category {name:?} (known: {known})")]
+    UnknownCategory {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line or feature number.
+        line: usize,
+        /// The name or id found.
+        name: String,
+        /// The categories the format defines.
+        known: String,
+    },
+    /// An image is missing, unreadable or corrupt.
+    #[error("{path}: cannot read image: {msg}")]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// The decoder's complaint.
+        msg: String,
+    },
+    /// A directory holds no labelled images.
+    #[error("{path}: no labelled images found ({hint})")]
+    Empty {
+        /// The directory.
+        path: PathBuf,
+        /// What was looked for.
+        hint: String,
+    },
+}
+
+fn read_text(path: &Path) -> Result<String, DataError> {
+    std::fs::read_to_string(path).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn read_image(path: &Path) -> Result<image::RgbImage, DataError> {
+    let img = image::ImageReader::open(path)
+        .map_err(|e| DataError::Image {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?
+        .with_guessed_format()
+        .map_err(|e| DataError::Image {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?
+        .decode()
+        .map_err(|e| DataError::Image {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+    Ok(img.to_rgb8())
+}
