@@ -15,6 +15,7 @@
 pub mod category;
 pub mod data;
 pub mod env;
+pub mod fsutil;
 pub mod geometry;
 pub mod grid;
 pub mod policy;

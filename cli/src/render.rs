@@ -1,0 +1,56 @@
+//! `diffvas render`: a scene with its grid and target cells, as PNG.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, ensure};
+use clap::Args;
+use diffvas_common::{Category, category::WORLD_CATEGORIES, viz};
+
+use crate::source::SourceArgs;
+
+/// Flags of `diffvas render`.
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Scene index in the embedded world (any split), or in the --dota directory.
+    #[arg(long, default_value_t = 0)]
+    seed: usize,
+    /// Categories whose target cells to outline (default: ship, plane, large-vehicle).
+    #[arg(long = "target")]
+    targets: Vec<String>,
+    /// Enlargement factor.
+    #[arg(long, default_value_t = 4)]
+    zoom: u32,
+    /// Output PNG.
+    #[arg(long, default_value = "scene.png")]
+    out: PathBuf,
+    #[command(flatten)]
+    source: SourceArgs,
+}
+
+pub fn run(args: RenderArgs) -> Result<()> {
+    let scene = if args.source.dota.is_some() {
+        let mut scenes = args.source.scenes()?;
+        ensure!(args.seed < scenes.len(), "--seed {} but the DOTA directory has {} scenes", args.seed, scenes.len());
+        scenes.swap_remove(args.seed)
+    } else {
+        ensure!(args.seed < args.source.world_scenes, "--seed {} is beyond --world-scenes {}", args.seed, args.source.world_scenes);
+        args.source.world().gridded(args.seed)
+    };
+    let names = if args.targets.is_empty() { vec!["ship".into(), "plane".into(), "large-vehicle".into()] } else { args.targets };
+    let targets: Vec<Category> = names.iter().map(|t| Category::new(t)).collect();
+    viz::draw_scene(&scene, &targets, args.zoom.max(1)).save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("{}: {}", args.out.display(), scene.name);
+    for t in &targets {
+        println!("  {t}: {} target cells", scene.target_count(t));
+    }
+    let others: Vec<String> = WORLD_CATEGORIES
+        .iter()
+        .map(|n| Category::new(n))
+        .filter(|c| !targets.contains(c) && scene.target_count(c) > 0)
+        .map(|c| format!("{c} {}", scene.target_count(&c)))
+        .collect();
+    if !others.is_empty() {
+        println!("  also: {}", others.join(", "));
+    }
+    Ok(())
+}

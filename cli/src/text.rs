@@ -1,0 +1,3 @@
+pub fn run(_a: TextArgs) -> anyhow::Result<()> { Ok(()) }
+#[derive(clap::Args, Debug)]
+pub struct TextArgs {}
