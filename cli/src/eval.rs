@@ -55,22 +55,46 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let baselines: Vec<Baseline> = if args.policy == "all" {
         Baseline::ALL.to_vec()
     } else {
-        args.policy.split(',').map(|p| p.trim().parse::<Baseline>()).collect::<Result<_, _>>().map_err(anyhow::Error::msg)?
+        args.policy
+            .split(',')
+            .map(|p| p.trim().parse::<Baseline>())
+            .collect::<Result<_, _>>()
+            .map_err(anyhow::Error::msg)?
     };
     let targets: Vec<Category> = args.targets.iter().map(|t| Category::new(t)).collect();
     let noisy = args.false_negative > 0.0 || args.false_positive > 0.0;
     let options = EnvOptions {
-        detector_noise: noisy.then_some(DetectorNoise { false_negative: args.false_negative, false_positive: args.false_positive }),
+        detector_noise: noisy.then_some(DetectorNoise {
+            false_negative: args.false_negative,
+            false_positive: args.false_positive,
+        }),
         reveal_path: args.reveal_path,
     };
     for rate in [args.false_negative, args.false_positive] {
-        anyhow::ensure!((0.0..=1.0).contains(&rate), "detector rates must lie in 0..=1, got {rate}");
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&rate),
+            "detector rates must lie in 0..=1, got {rate}"
+        );
     }
-    let cfg = EvalConfig { targets: targets.clone(), budgets: args.budgets.clone(), episodes: args.episodes, cost: args.cost, options, seed: args.seed };
+    let cfg = EvalConfig {
+        targets: targets.clone(),
+        budgets: args.budgets.clone(),
+        episodes: args.episodes,
+        cost: args.cost,
+        options,
+        seed: args.seed,
+    };
     let scenes = args.source.scenes()?;
-    let fit = if baselines.iter().any(|b| b.needs_fit()) { args.source.fit_scenes()? } else { Vec::new() };
+    let fit = if baselines.iter().any(|b| b.needs_fit()) {
+        args.source.fit_scenes()?
+    } else {
+        Vec::new()
+    };
     let bar = ProgressBar::new((baselines.len() * args.budgets.len() * args.episodes) as u64);
-    bar.set_style(ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"));
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})")
+            .expect("valid template"),
+    );
     let mut reports: Vec<EvalReport> = Vec::new();
     for b in baselines {
         let mut policy: Box<dyn SearchPolicy> = match b {
@@ -86,7 +110,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     print!("{}", format_table(&reports));
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&reports)?;
-        diffvas_common::fsutil::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+        diffvas_common::fsutil::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
         tracing::info!(path = %path.display(), "wrote JSON results");
     }
     Ok(())

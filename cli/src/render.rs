@@ -30,15 +30,31 @@ pub struct RenderArgs {
 pub fn run(args: RenderArgs) -> Result<()> {
     let scene = if args.source.dota.is_some() {
         let mut scenes = args.source.scenes()?;
-        ensure!(args.seed < scenes.len(), "--seed {} but the DOTA directory has {} scenes", args.seed, scenes.len());
+        ensure!(
+            args.seed < scenes.len(),
+            "--seed {} but the DOTA directory has {} scenes",
+            args.seed,
+            scenes.len()
+        );
         scenes.swap_remove(args.seed)
     } else {
-        ensure!(args.seed < args.source.world_scenes, "--seed {} is beyond --world-scenes {}", args.seed, args.source.world_scenes);
+        ensure!(
+            args.seed < args.source.world_scenes,
+            "--seed {} is beyond --world-scenes {}",
+            args.seed,
+            args.source.world_scenes
+        );
         args.source.world().gridded(args.seed)
     };
-    let names = if args.targets.is_empty() { vec!["ship".into(), "plane".into(), "large-vehicle".into()] } else { args.targets };
+    let names = if args.targets.is_empty() {
+        vec!["ship".into(), "plane".into(), "large-vehicle".into()]
+    } else {
+        args.targets
+    };
     let targets: Vec<Category> = names.iter().map(|t| Category::new(t)).collect();
-    viz::draw_scene(&scene, &targets, args.zoom.max(1)).save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    viz::draw_scene(&scene, &targets, args.zoom.max(1))
+        .save(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}: {}", args.out.display(), scene.name);
     for t in &targets {
         println!("  {t}: {} target cells", scene.target_count(t));

@@ -40,16 +40,25 @@ pub struct SourceArgs {
 impl SourceArgs {
     /// The embedded world these flags describe.
     pub fn world(&self) -> World {
-        World::new(WorldConfig { seed: self.world_seed, scenes: self.world_scenes, grid: self.grid, cell_px: self.cell_px })
+        World::new(WorldConfig {
+            seed: self.world_seed,
+            scenes: self.world_scenes,
+            grid: self.grid,
+            cell_px: self.cell_px,
+        })
     }
 
     /// The evaluation scenes, gridded.
     pub fn scenes(&self) -> Result<Vec<GriddedScene>> {
         match &self.dota {
             Some(dir) => {
-                let raw = load_dota_dir(dir).with_context(|| format!("reading DOTA data in {}", dir.display()))?;
-                let scenes: Vec<GriddedScene> =
-                    raw.iter().flat_map(|s| tile(s, self.tile)).map(|s| GriddedScene::new(&s, self.grid, self.cell_px)).collect();
+                let raw = load_dota_dir(dir)
+                    .with_context(|| format!("reading DOTA data in {}", dir.display()))?;
+                let scenes: Vec<GriddedScene> = raw
+                    .iter()
+                    .flat_map(|s| tile(s, self.tile))
+                    .map(|s| GriddedScene::new(&s, self.grid, self.cell_px))
+                    .collect();
                 tracing::info!(images = raw.len(), scenes = scenes.len(), "loaded DOTA");
                 Ok(scenes)
             }
@@ -61,7 +70,9 @@ impl SourceArgs {
     /// split here, so fitting on it is refused rather than silently evaluating in-sample.
     pub fn fit_scenes(&self) -> Result<Vec<GriddedScene>> {
         if self.dota.is_some() {
-            bail!("the prior and terrain baselines are fitted on the embedded world's train split; with --dota use random or oracle");
+            bail!(
+                "the prior and terrain baselines are fitted on the embedded world's train split; with --dota use random or oracle"
+            );
         }
         Ok(self.world_split(Split::Train))
     }

@@ -20,6 +20,7 @@ pub mod geometry;
 pub mod grid;
 pub mod policy;
 pub mod scene;
+pub mod text;
 pub mod viz;
 pub mod world;
 
