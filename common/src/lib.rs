@@ -18,6 +18,8 @@ pub mod env;
 pub mod fsutil;
 pub mod geometry;
 pub mod grid;
+pub mod keys;
+pub mod msg;
 pub mod policy;
 pub mod scene;
 pub mod text;

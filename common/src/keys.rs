@@ -1,0 +1,174 @@
+//! Every Zenoh key expression diffvas uses, in one place, under a run prefix
+//! `diffvas/<run>/…` so that several runs can share one network.
+//!
+//! | key | what |
+//! |---|---|
+//! | `diffvas/<run>/recon/<worker>` | a diffusion worker's reconstruction queryable |
+//! | `diffvas/<run>/traj/<actor>` | an actor's trajectories (pub/sub) |
+//! | `diffvas/<run>/weights` | the learner's policy weights (pub/sub) |
+//! | `diffvas/<run>/stats/<role>/<id>` | a process's JSON stats queryable |
+//! | `diffvas/<run>/alive/<role>/<id>` | a process's liveliness token |
+
+use std::fmt;
+
+/// The three roles of the system.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Role {
+    /// Rolls out episodes.
+    Actor,
+    /// Serves reconstructions.
+    DiffusionWorker,
+    /// Updates the policy.
+    Learner,
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Role::Actor => "actor",
+            Role::DiffusionWorker => "diffusion-worker",
+            Role::Learner => "learner",
+        })
+    }
+}
+
+/// A run name or instance id that cannot be one key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what} {value:?} must be non-empty and use only letters, digits, '-', '_' and '.'")]
+pub struct KeyError {
+    what: &'static str,
+    value: String,
+}
+
+fn chunk(what: &'static str, value: &str) -> Result<String, KeyError> {
+    // Zenoh reserves `*`, `$`, `?`, `#` and `/` splits chunks: ids must be plain words.
+    let ok = !value.is_empty()
+        && value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+    if ok {
+        Ok(value.to_string())
+    } else {
+        Err(KeyError {
+            what,
+            value: value.to_string(),
+        })
+    }
+}
+
+/// Key builder for one run.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Keys {
+    prefix: String,
+}
+
+impl Keys {
+    /// Keys of run `run`.
+    pub fn new(run: &str) -> Result<Self, KeyError> {
+        Ok(Keys {
+            prefix: format!("diffvas/{}", chunk("run name", run)?),
+        })
+    }
+
+    /// The reconstruction queryable of worker `id`.
+    pub fn recon(&self, id: &str) -> Result<String, KeyError> {
+        Ok(format!("{}/recon/{}", self.prefix, chunk("worker id", id)?))
+    }
+
+    /// Every worker's reconstruction queryable.
+    pub fn recon_any(&self) -> String {
+        format!("{}/recon/*", self.prefix)
+    }
+
+    /// Trajectories published by actor `id`.
+    pub fn trajectories(&self, id: &str) -> Result<String, KeyError> {
+        Ok(format!("{}/traj/{}", self.prefix, chunk("actor id", id)?))
+    }
+
+    /// Every actor's trajectories.
+    pub fn trajectories_any(&self) -> String {
+        format!("{}/traj/*", self.prefix)
+    }
+
+    /// Policy weights.
+    pub fn weights(&self) -> String {
+        format!("{}/weights", self.prefix)
+    }
+
+    /// The stats queryable of one process.
+    pub fn stats(&self, role: Role, id: &str) -> Result<String, KeyError> {
+        Ok(format!(
+            "{}/stats/{role}/{}",
+            self.prefix,
+            chunk("instance id", id)?
+        ))
+    }
+
+    /// Every process's stats.
+    pub fn stats_any(&self) -> String {
+        format!("{}/stats/**", self.prefix)
+    }
+
+    /// The liveliness token of one process.
+    pub fn alive(&self, role: Role, id: &str) -> Result<String, KeyError> {
+        Ok(format!(
+            "{}/alive/{role}/{}",
+            self.prefix,
+            chunk("instance id", id)?
+        ))
+    }
+
+    /// Liveliness tokens of every process of `role`.
+    pub fn alive_role(&self, role: Role) -> String {
+        format!("{}/alive/{role}/*", self.prefix)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_live_under_the_run_prefix() {
+        let k = Keys::new("exp-1").unwrap();
+        assert_eq!(
+            k.recon("diffusion-worker-0").unwrap(),
+            "diffvas/exp-1/recon/diffusion-worker-0"
+        );
+        assert_eq!(k.recon_any(), "diffvas/exp-1/recon/*");
+        assert_eq!(
+            k.trajectories("actor-3").unwrap(),
+            "diffvas/exp-1/traj/actor-3"
+        );
+        assert_eq!(k.trajectories_any(), "diffvas/exp-1/traj/*");
+        assert_eq!(k.weights(), "diffvas/exp-1/weights");
+        assert_eq!(
+            k.stats(Role::Learner, "learner-0").unwrap(),
+            "diffvas/exp-1/stats/learner/learner-0"
+        );
+        assert_eq!(k.stats_any(), "diffvas/exp-1/stats/**");
+        assert_eq!(
+            k.alive(Role::Actor, "actor-0").unwrap(),
+            "diffvas/exp-1/alive/actor/actor-0"
+        );
+        assert_eq!(
+            k.alive_role(Role::DiffusionWorker),
+            "diffvas/exp-1/alive/diffusion-worker/*"
+        );
+        assert_ne!(
+            Keys::new("a").unwrap().weights(),
+            Keys::new("b").unwrap().weights()
+        );
+    }
+
+    #[test]
+    fn wildcards_and_separators_are_refused() {
+        for bad in ["", "a/b", "run*", "$x", "a b", "q?"] {
+            assert!(Keys::new(bad).is_err(), "{bad:?}");
+            assert!(
+                Keys::new("ok").unwrap().trajectories(bad).is_err(),
+                "{bad:?}"
+            );
+        }
+    }
+}
