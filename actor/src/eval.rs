@@ -92,16 +92,11 @@ pub fn evaluate(
     cfg: &EvalConfig,
     progress: &ProgressBar,
 ) -> Result<EvalReport, EvalError> {
-    let eligible: Vec<&GriddedScene> = scenes
-        .iter()
-        .filter(|s| cfg.targets.iter().all(|t| s.target_count(t) > 0))
-        .collect();
+    let eligible: Vec<&GriddedScene> =
+        scenes.iter().filter(|s| cfg.targets.iter().all(|t| s.target_count(t) > 0)).collect();
     let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
     if eligible.is_empty() {
-        return Err(EvalError::NoEligibleScene {
-            scenes: scenes.len(),
-            targets: names,
-        });
+        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names });
     }
     let rows = cfg
         .budgets
@@ -113,8 +108,7 @@ pub fn evaluate(
                 let scene = eligible[e % eligible.len()];
                 let seed = mix64(cfg.seed ^ mix64(e as u64) ^ (u64::from(budget) << 40));
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                let mut env =
-                    SearchEnv::new(scene, &cfg.targets, budget, cfg.cost, cfg.options, seed);
+                let mut env = SearchEnv::new(scene, &cfg.targets, budget, cfg.cost, cfg.options, seed);
                 let result = run_episode(policy, &mut env, &mut rng);
                 found.push(f64::from(result.found));
                 success.push(f64::from(result.found) / best_possible(scene, &cfg.targets, budget));
@@ -122,14 +116,7 @@ pub fn evaluate(
             }
             let (ant, ant_ci95) = mean_ci95(&found);
             let (success_ratio, success_ci95) = mean_ci95(&success);
-            BudgetResult {
-                budget,
-                episodes: cfg.episodes,
-                ant,
-                ant_ci95,
-                success_ratio,
-                success_ci95,
-            }
+            BudgetResult { budget, episodes: cfg.episodes, ant, ant_ci95, success_ratio, success_ci95 }
         })
         .collect();
     Ok(EvalReport {
@@ -145,9 +132,7 @@ pub fn evaluate(
 /// Most hits B uniform-cost queries can collect: the B cells with the most target categories.
 fn best_possible(scene: &GriddedScene, targets: &[Category], budget: u32) -> f64 {
     let rows: Vec<Vec<bool>> = targets.iter().map(|t| scene.targets(t)).collect();
-    let mut hits: Vec<u32> = (0..scene.grid.cells())
-        .map(|c| rows.iter().filter(|r| r[c]).count() as u32)
-        .collect();
+    let mut hits: Vec<u32> = (0..scene.grid.cells()).map(|c| rows.iter().filter(|r| r[c]).count() as u32).collect();
     hits.sort_unstable_by(|a, b| b.cmp(a));
     f64::from(hits.iter().take(budget as usize).sum::<u32>().max(1))
 }
@@ -186,13 +171,7 @@ pub fn format_table(reports: &[EvalReport]) -> String {
         for row in &r.rows {
             out.push_str(&format!(
                 "{:<10} {:>3} {:>9} {:>9.3} ± {:<5.3} {:>10.3} ± {:<5.3}\n",
-                r.policy,
-                row.budget,
-                row.episodes,
-                row.ant,
-                row.ant_ci95,
-                row.success_ratio,
-                row.success_ci95
+                r.policy, row.budget, row.episodes, row.ant, row.ant_ci95, row.success_ratio, row.success_ci95
             ));
         }
     }
@@ -229,57 +208,30 @@ mod tests {
 
     #[test]
     fn oracle_has_success_one_and_random_less() {
-        let world = World::new(WorldConfig {
-            scenes: 600,
-            ..WorldConfig::default()
-        });
+        let world = World::new(WorldConfig { scenes: 600, ..WorldConfig::default() });
         let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
         let cfg = cfg(&["small-vehicle"], vec![3, 5]);
         let bar = ProgressBar::hidden();
         let oracle = evaluate(&mut OraclePolicy, &scenes, &cfg, &bar).unwrap();
         let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap();
         for (o, r) in oracle.rows.iter().zip(&random.rows) {
-            assert!(
-                (o.success_ratio - 1.0).abs() < 1e-12,
-                "oracle success {}",
-                o.success_ratio
-            );
+            assert!((o.success_ratio - 1.0).abs() < 1e-12, "oracle success {}", o.success_ratio);
             assert!(r.ant < o.ant && r.success_ratio < 0.9);
         }
-        assert!(
-            oracle.rows[1].ant > oracle.rows[0].ant,
-            "more budget finds more"
-        );
+        assert!(oracle.rows[1].ant > oracle.rows[0].ant, "more budget finds more");
         assert_eq!(bar.position(), 800);
         assert!(format_table(&[oracle, random]).lines().count() == 6);
     }
 
     #[test]
     fn scenes_without_the_target_are_skipped_and_counted() {
-        let world = World::new(WorldConfig {
-            scenes: 300,
-            ..WorldConfig::default()
-        });
+        let world = World::new(WorldConfig { scenes: 300, ..WorldConfig::default() });
         let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
-        let absent = scenes
-            .iter()
-            .filter(|s| s.target_count(&Category::new("plane")) == 0)
-            .count();
-        let report = evaluate(
-            &mut RandomPolicy,
-            &scenes,
-            &cfg(&["plane"], vec![5]),
-            &ProgressBar::hidden(),
-        )
-        .unwrap();
+        let absent = scenes.iter().filter(|s| s.target_count(&Category::new("plane")) == 0).count();
+        let report = evaluate(&mut RandomPolicy, &scenes, &cfg(&["plane"], vec![5]), &ProgressBar::hidden()).unwrap();
         assert_eq!(report.skipped, absent);
         assert!(absent > 0);
-        let none = evaluate(
-            &mut RandomPolicy,
-            &scenes,
-            &cfg(&["airport"], vec![5]),
-            &ProgressBar::hidden(),
-        );
+        let none = evaluate(&mut RandomPolicy, &scenes, &cfg(&["airport"], vec![5]), &ProgressBar::hidden());
         assert!(matches!(none, Err(EvalError::NoEligibleScene { .. })));
     }
 }

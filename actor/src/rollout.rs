@@ -16,21 +16,12 @@ pub struct EpisodeResult {
 ///
 /// # Panics
 /// If the policy returns an illegal cell: that is a bug in the policy, not bad input.
-pub fn run_episode(
-    policy: &mut dyn SearchPolicy,
-    env: &mut SearchEnv<'_>,
-    rng: &mut dyn RngCore,
-) -> EpisodeResult {
+pub fn run_episode(policy: &mut dyn SearchPolicy, env: &mut SearchEnv<'_>, rng: &mut dyn RngCore) -> EpisodeResult {
     let mut queries = Vec::new();
     while !env.done() {
         let cell = policy.choose(env, rng);
-        let step = env
-            .step(cell)
-            .unwrap_or_else(|e| panic!("policy {} chose an illegal cell: {e}", policy.name()));
+        let step = env.step(cell).unwrap_or_else(|e| panic!("policy {} chose an illegal cell: {e}", policy.name()));
         queries.push((cell, step.reward > 0));
     }
-    EpisodeResult {
-        found: env.found(),
-        queries,
-    }
+    EpisodeResult { found: env.found(), queries }
 }

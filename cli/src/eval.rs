@@ -64,17 +64,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let targets: Vec<Category> = args.targets.iter().map(|t| Category::new(t)).collect();
     let noisy = args.false_negative > 0.0 || args.false_positive > 0.0;
     let options = EnvOptions {
-        detector_noise: noisy.then_some(DetectorNoise {
-            false_negative: args.false_negative,
-            false_positive: args.false_positive,
-        }),
+        detector_noise: noisy
+            .then_some(DetectorNoise { false_negative: args.false_negative, false_positive: args.false_positive }),
         reveal_path: args.reveal_path,
     };
     for rate in [args.false_negative, args.false_positive] {
-        anyhow::ensure!(
-            (0.0..=1.0).contains(&rate),
-            "detector rates must lie in 0..=1, got {rate}"
-        );
+        anyhow::ensure!((0.0..=1.0).contains(&rate), "detector rates must lie in 0..=1, got {rate}");
     }
     let cfg = EvalConfig {
         targets: targets.clone(),
@@ -85,15 +80,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         seed: args.seed,
     };
     let scenes = args.source.scenes()?;
-    let fit = if baselines.iter().any(|b| b.needs_fit()) {
-        args.source.fit_scenes()?
-    } else {
-        Vec::new()
-    };
+    let fit = if baselines.iter().any(|b| b.needs_fit()) { args.source.fit_scenes()? } else { Vec::new() };
     let bar = ProgressBar::new((baselines.len() * args.budgets.len() * args.episodes) as u64);
     bar.set_style(
-        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})")
-            .expect("valid template"),
+        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
     );
     let mut reports: Vec<EvalReport> = Vec::new();
     for b in baselines {

@@ -30,12 +30,7 @@ pub struct RenderArgs {
 pub fn run(args: RenderArgs) -> Result<()> {
     let scene = if args.source.dota.is_some() {
         let mut scenes = args.source.scenes()?;
-        ensure!(
-            args.seed < scenes.len(),
-            "--seed {} but the DOTA directory has {} scenes",
-            args.seed,
-            scenes.len()
-        );
+        ensure!(args.seed < scenes.len(), "--seed {} but the DOTA directory has {} scenes", args.seed, scenes.len());
         scenes.swap_remove(args.seed)
     } else {
         ensure!(

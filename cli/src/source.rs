@@ -52,8 +52,7 @@ impl SourceArgs {
     pub fn scenes(&self) -> Result<Vec<GriddedScene>> {
         match &self.dota {
             Some(dir) => {
-                let raw = load_dota_dir(dir)
-                    .with_context(|| format!("reading DOTA data in {}", dir.display()))?;
+                let raw = load_dota_dir(dir).with_context(|| format!("reading DOTA data in {}", dir.display()))?;
                 let scenes: Vec<GriddedScene> = raw
                     .iter()
                     .flat_map(|s| tile(s, self.tile))

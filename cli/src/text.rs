@@ -55,26 +55,13 @@ pub fn run(args: TextArgs) -> Result<()> {
     }
 }
 
-fn build(
-    model_dir: &std::path::Path,
-    names_path: &std::path::Path,
-    out: &std::path::Path,
-) -> Result<()> {
+fn build(model_dir: &std::path::Path, names_path: &std::path::Path, out: &std::path::Path) -> Result<()> {
     let model = MiniLm::load(model_dir)?;
-    let extra = std::fs::read_to_string(names_path)
-        .with_context(|| format!("reading {}", names_path.display()))?;
-    let mut names: Vec<String> = WORLD_CATEGORIES
-        .iter()
-        .chain(DOTA_CATEGORIES)
-        .map(|n| text_key(n))
-        .collect();
+    let extra = std::fs::read_to_string(names_path).with_context(|| format!("reading {}", names_path.display()))?;
+    let mut names: Vec<String> = WORLD_CATEGORIES.iter().chain(DOTA_CATEGORIES).map(|n| text_key(n)).collect();
     names.extend(XVIEW_CLASSES.iter().map(|(_, n)| text_key(n)));
     names.extend(
-        extra
-            .lines()
-            .map(|l| l.split('#').next().unwrap_or("").trim())
-            .filter(|l| !l.is_empty())
-            .map(text_key),
+        extra.lines().map(|l| l.split('#').next().unwrap_or("").trim()).filter(|l| !l.is_empty()).map(text_key),
     );
     names.sort();
     names.dedup();
@@ -82,11 +69,7 @@ fn build(
     let mut entries = BTreeMap::new();
     for name in names {
         // Five decimals keep cosine similarities exact to ~1e-5 and the table small.
-        let v: Vec<f32> = model
-            .embed(&name)
-            .iter()
-            .map(|x| (x * 1e5).round() / 1e5)
-            .collect();
+        let v: Vec<f32> = model.embed(&name).iter().map(|x| (x * 1e5).round() / 1e5).collect();
         entries.insert(name, v);
         bar.inc(1);
     }

@@ -143,10 +143,7 @@ pub const XVIEW_CLASSES: &[(u32, &str)] = &[
 
 /// Looks up an xView `type_id`.
 pub fn xview_category(type_id: u32) -> Option<Category> {
-    XVIEW_CLASSES
-        .iter()
-        .find(|(id, _)| *id == type_id)
-        .map(|(_, name)| Category::new(name))
+    XVIEW_CLASSES.iter().find(|(id, _)| *id == type_id).map(|(_, name)| Category::new(name))
 }
 
 /// Whether `category` is a DOTA class (any version).
@@ -174,10 +171,7 @@ mod tests {
         assert_eq!(xview_category(86), Some(Category::new("storage tank")));
         assert_eq!(xview_category(14), None);
         for name in WORLD_CATEGORIES {
-            assert!(
-                is_dota_category(&Category::new(name)),
-                "{name} is not a DOTA class"
-            );
+            assert!(is_dota_category(&Category::new(name)), "{name} is not a DOTA class");
         }
     }
 }

@@ -73,12 +73,7 @@ impl GridSpec {
     pub fn cell_rect(&self, i: usize, width: f32, height: f32) -> Rect {
         let (r, c) = self.row_col(i);
         let (cw, ch) = (width / self.cols as f32, height / self.rows as f32);
-        Rect {
-            x0: c as f32 * cw,
-            y0: r as f32 * ch,
-            x1: (c + 1) as f32 * cw,
-            y1: (r + 1) as f32 * ch,
-        }
+        Rect { x0: c as f32 * cw, y0: r as f32 * ch, x1: (c + 1) as f32 * cw, y1: (r + 1) as f32 * ch }
     }
 
     /// The cells an object outline marks as target cells (see the module doc), in an image of
@@ -89,8 +84,7 @@ impl GridSpec {
         (0..self.cells())
             .filter(|&i| {
                 let rect = self.cell_rect(i, width, height);
-                rect.contains(centre)
-                    || (area > 0.0 && clipped_area(poly, rect) >= MIN_OVERLAP * area)
+                rect.contains(centre) || (area > 0.0 && clipped_area(poly, rect) >= MIN_OVERLAP * area)
             })
             .collect()
     }
@@ -109,10 +103,7 @@ impl FromStr for GridSpec {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let bad = || format!("grid {s:?} is not ROWSxCOLS (e.g. 5x5) with 1..=64 rows and columns");
         let (r, c) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-        let (rows, cols): (usize, usize) = (
-            r.trim().parse().map_err(|_| bad())?,
-            c.trim().parse().map_err(|_| bad())?,
-        );
+        let (rows, cols): (usize, usize) = (r.trim().parse().map_err(|_| bad())?, c.trim().parse().map_err(|_| bad())?);
         if !(1..=64).contains(&rows) || !(1..=64).contains(&cols) {
             return Err(bad());
         }

@@ -42,18 +42,8 @@ pub struct KeyError {
 
 fn chunk(what: &'static str, value: &str) -> Result<String, KeyError> {
     // Zenoh reserves `*`, `$`, `?`, `#` and `/` splits chunks: ids must be plain words.
-    let ok = !value.is_empty()
-        && value
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
-    if ok {
-        Ok(value.to_string())
-    } else {
-        Err(KeyError {
-            what,
-            value: value.to_string(),
-        })
-    }
+    let ok = !value.is_empty() && value.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+    if ok { Ok(value.to_string()) } else { Err(KeyError { what, value: value.to_string() }) }
 }
 
 /// Key builder for one run.
@@ -65,9 +55,7 @@ pub struct Keys {
 impl Keys {
     /// Keys of run `run`.
     pub fn new(run: &str) -> Result<Self, KeyError> {
-        Ok(Keys {
-            prefix: format!("diffvas/{}", chunk("run name", run)?),
-        })
+        Ok(Keys { prefix: format!("diffvas/{}", chunk("run name", run)?) })
     }
 
     /// The reconstruction queryable of worker `id`.
@@ -97,11 +85,7 @@ impl Keys {
 
     /// The stats queryable of one process.
     pub fn stats(&self, role: Role, id: &str) -> Result<String, KeyError> {
-        Ok(format!(
-            "{}/stats/{role}/{}",
-            self.prefix,
-            chunk("instance id", id)?
-        ))
+        Ok(format!("{}/stats/{role}/{}", self.prefix, chunk("instance id", id)?))
     }
 
     /// Every process's stats.
@@ -111,11 +95,7 @@ impl Keys {
 
     /// The liveliness token of one process.
     pub fn alive(&self, role: Role, id: &str) -> Result<String, KeyError> {
-        Ok(format!(
-            "{}/alive/{role}/{}",
-            self.prefix,
-            chunk("instance id", id)?
-        ))
+        Ok(format!("{}/alive/{role}/{}", self.prefix, chunk("instance id", id)?))
     }
 
     /// Liveliness tokens of every process of `role`.
@@ -131,44 +111,23 @@ mod tests {
     #[test]
     fn keys_live_under_the_run_prefix() {
         let k = Keys::new("exp-1").unwrap();
-        assert_eq!(
-            k.recon("diffusion-worker-0").unwrap(),
-            "diffvas/exp-1/recon/diffusion-worker-0"
-        );
+        assert_eq!(k.recon("diffusion-worker-0").unwrap(), "diffvas/exp-1/recon/diffusion-worker-0");
         assert_eq!(k.recon_any(), "diffvas/exp-1/recon/*");
-        assert_eq!(
-            k.trajectories("actor-3").unwrap(),
-            "diffvas/exp-1/traj/actor-3"
-        );
+        assert_eq!(k.trajectories("actor-3").unwrap(), "diffvas/exp-1/traj/actor-3");
         assert_eq!(k.trajectories_any(), "diffvas/exp-1/traj/*");
         assert_eq!(k.weights(), "diffvas/exp-1/weights");
-        assert_eq!(
-            k.stats(Role::Learner, "learner-0").unwrap(),
-            "diffvas/exp-1/stats/learner/learner-0"
-        );
+        assert_eq!(k.stats(Role::Learner, "learner-0").unwrap(), "diffvas/exp-1/stats/learner/learner-0");
         assert_eq!(k.stats_any(), "diffvas/exp-1/stats/**");
-        assert_eq!(
-            k.alive(Role::Actor, "actor-0").unwrap(),
-            "diffvas/exp-1/alive/actor/actor-0"
-        );
-        assert_eq!(
-            k.alive_role(Role::DiffusionWorker),
-            "diffvas/exp-1/alive/diffusion-worker/*"
-        );
-        assert_ne!(
-            Keys::new("a").unwrap().weights(),
-            Keys::new("b").unwrap().weights()
-        );
+        assert_eq!(k.alive(Role::Actor, "actor-0").unwrap(), "diffvas/exp-1/alive/actor/actor-0");
+        assert_eq!(k.alive_role(Role::DiffusionWorker), "diffvas/exp-1/alive/diffusion-worker/*");
+        assert_ne!(Keys::new("a").unwrap().weights(), Keys::new("b").unwrap().weights());
     }
 
     #[test]
     fn wildcards_and_separators_are_refused() {
         for bad in ["", "a/b", "run*", "$x", "a b", "q?"] {
             assert!(Keys::new(bad).is_err(), "{bad:?}");
-            assert!(
-                Keys::new("ok").unwrap().trajectories(bad).is_err(),
-                "{bad:?}"
-            );
+            assert!(Keys::new("ok").unwrap().trajectories(bad).is_err(), "{bad:?}");
         }
     }
 }

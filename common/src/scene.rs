@@ -76,36 +76,22 @@ impl GriddedScene {
             if cells.is_empty() {
                 continue;
             }
-            let row = labels
-                .entry(obj.category.clone())
-                .or_insert_with(|| vec![false; grid.cells()]);
+            let row = labels.entry(obj.category.clone()).or_insert_with(|| vec![false; grid.cells()]);
             for c in cells {
                 row[c] = true;
             }
         }
         let terrain = scene.terrain.as_ref().map(|t| t.cell_fractions(grid));
-        GriddedScene {
-            name: scene.name.clone(),
-            grid,
-            cell_px,
-            image,
-            labels,
-            terrain,
-        }
+        GriddedScene { name: scene.name.clone(), grid, cell_px, image, labels, terrain }
     }
 
     /// Target-cell vector of `category` (all false when absent).
     pub fn targets(&self, category: &Category) -> Vec<bool> {
-        self.labels
-            .get(category)
-            .cloned()
-            .unwrap_or_else(|| vec![false; self.grid.cells()])
+        self.labels.get(category).cloned().unwrap_or_else(|| vec![false; self.grid.cells()])
     }
 
     /// Number of target cells of `category`.
     pub fn target_count(&self, category: &Category) -> usize {
-        self.labels
-            .get(category)
-            .map_or(0, |row| row.iter().filter(|&&t| t).count())
+        self.labels.get(category).map_or(0, |row| row.iter().filter(|&&t| t).count())
     }
 }

@@ -6,14 +6,8 @@ use image::{Rgb, RgbImage, imageops};
 use crate::{category::Category, scene::GriddedScene};
 
 /// Outline colours for target categories, in the order they are given.
-const PALETTE: [[u8; 3]; 6] = [
-    [255, 40, 40],
-    [255, 220, 0],
-    [0, 230, 255],
-    [255, 0, 255],
-    [120, 255, 80],
-    [255, 140, 0],
-];
+const PALETTE: [[u8; 3]; 6] =
+    [[255, 40, 40], [255, 220, 0], [0, 230, 255], [255, 0, 255], [120, 255, 80], [255, 140, 0]];
 
 /// The scene enlarged `zoom` times, with grid lines and each target cell of `targets` outlined
 /// in that target's colour (nested outlines when a cell holds several).
@@ -22,14 +16,7 @@ pub fn draw_scene(scene: &GriddedScene, targets: &[Category], zoom: u32) -> RgbI
     draw_grid(&mut img, scene, zoom);
     for (k, cat) in targets.iter().enumerate() {
         for (cell, _) in scene.targets(cat).iter().enumerate().filter(|(_, t)| **t) {
-            outline_cell(
-                &mut img,
-                scene,
-                zoom,
-                cell,
-                k as u32 * 2 + 1,
-                PALETTE[k % PALETTE.len()],
-            );
+            outline_cell(&mut img, scene, zoom, cell, k as u32 * 2 + 1, PALETTE[k % PALETTE.len()]);
         }
     }
     img
@@ -59,14 +46,7 @@ pub fn draw_episode(
     }
     draw_grid(&mut seen, scene, zoom);
     for &(c, hit) in queries {
-        outline_cell(
-            &mut seen,
-            scene,
-            zoom,
-            c,
-            1,
-            if hit { [40, 255, 40] } else { [255, 40, 40] },
-        );
+        outline_cell(&mut seen, scene, zoom, c, 1, if hit { [40, 255, 40] } else { [255, 40, 40] });
     }
     let truth = draw_scene(scene, targets, zoom);
     let gap = 4 * zoom;
@@ -77,12 +57,7 @@ pub fn draw_episode(
 }
 
 fn enlarge(img: &RgbImage, zoom: u32) -> RgbImage {
-    imageops::resize(
-        img,
-        img.width() * zoom,
-        img.height() * zoom,
-        imageops::FilterType::Nearest,
-    )
+    imageops::resize(img, img.width() * zoom, img.height() * zoom, imageops::FilterType::Nearest)
 }
 
 fn draw_grid(img: &mut RgbImage, scene: &GriddedScene, zoom: u32) {
@@ -98,21 +73,11 @@ fn draw_grid(img: &mut RgbImage, scene: &GriddedScene, zoom: u32) {
 }
 
 /// Draws a 2-pixel outline `inset` pixels inside cell `c`.
-fn outline_cell(
-    img: &mut RgbImage,
-    scene: &GriddedScene,
-    zoom: u32,
-    c: usize,
-    inset: u32,
-    rgb: [u8; 3],
-) {
+fn outline_cell(img: &mut RgbImage, scene: &GriddedScene, zoom: u32, c: usize, inset: u32, rgb: [u8; 3]) {
     let cell = scene.cell_px * zoom;
     let (row, col) = scene.grid.row_col(c);
     let (x0, y0) = (col as u32 * cell + inset, row as u32 * cell + inset);
-    let (x1, y1) = (
-        (col as u32 + 1) * cell - 1 - inset,
-        (row as u32 + 1) * cell - 1 - inset,
-    );
+    let (x1, y1) = ((col as u32 + 1) * cell - 1 - inset, (row as u32 + 1) * cell - 1 - inset);
     for y in y0..=y1 {
         for x in x0..=x1 {
             if x < x0 + 2 || x + 2 > x1 || y < y0 + 2 || y + 2 > y1 {

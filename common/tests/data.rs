@@ -13,26 +13,15 @@ use diffvas_common::{
 fn dota_sample() -> PathBuf {
     std::env::var_os("DIFFVAS_DOTA_SAMPLE")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample")
-        })
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"))
 }
 
 #[test]
 fn dota_sample_loads_with_its_documented_counts() {
     let scenes = load_dota_dir(&dota_sample()).expect("the DOTA sample loads");
     let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(
-        names,
-        ["P0075", "P0168", "P0706", "P0770", "P1088", "P1888"]
-    );
-    let count = |i: usize, cat: &str| {
-        scenes[i]
-            .objects
-            .iter()
-            .filter(|o| o.category == Category::new(cat))
-            .count()
-    };
+    assert_eq!(names, ["P0075", "P0168", "P0706", "P0770", "P1088", "P1888"]);
+    let count = |i: usize, cat: &str| scenes[i].objects.iter().filter(|o| o.category == Category::new(cat)).count();
     assert_eq!((count(0, "swimming-pool"), count(0, "roundabout")), (1, 1));
     assert_eq!((count(1, "plane"), count(1, "helicopter")), (27, 9));
     assert_eq!((count(2, "ship"), count(2, "harbor")), (531, 5));
@@ -45,24 +34,10 @@ fn dota_sample_loads_with_its_documented_counts() {
         ),
         (10, 9, 2, 1)
     );
-    assert_eq!(
-        (
-            count(4, "plane"),
-            count(4, "small-vehicle"),
-            count(4, "large-vehicle")
-        ),
-        (22, 9, 3)
-    );
-    assert_eq!(
-        (count(5, "large-vehicle"), count(5, "small-vehicle")),
-        (50, 14)
-    );
+    assert_eq!((count(4, "plane"), count(4, "small-vehicle"), count(4, "large-vehicle")), (22, 9, 3));
+    assert_eq!((count(5, "large-vehicle"), count(5, "small-vehicle")), (50, 14));
     let total: usize = scenes.iter().map(|s| s.objects.len()).sum();
-    let difficult: usize = scenes
-        .iter()
-        .flat_map(|s| &s.objects)
-        .filter(|o| o.difficult)
-        .count();
+    let difficult: usize = scenes.iter().flat_map(|s| &s.objects).filter(|o| o.difficult).count();
     assert_eq!((total, difficult), (694, 6));
     assert_eq!(scenes[1].image.dimensions(), (2304, 1792));
 
@@ -74,11 +49,7 @@ fn dota_sample_loads_with_its_documented_counts() {
     println!("P0706: {n_ship} of 25 cells hold a ship");
     assert!((5..=25).contains(&n_ship));
     let pool = GriddedScene::new(&scenes[0], grid, 16);
-    assert_eq!(
-        pool.target_count(&Category::new("swimming-pool")),
-        1,
-        "one small pool marks one cell"
-    );
+    assert_eq!(pool.target_count(&Category::new("swimming-pool")), 1, "one small pool marks one cell");
 }
 
 #[test]
@@ -108,23 +79,12 @@ fn malformed_dota_lines_are_errors_naming_file_and_line() {
     assert!(matches!(e, DataError::Parse { line: 1, .. }), "{e}");
     let nan = "gsd:1\n1 1 5 x 5 3 1 3 ship 0\n";
     let e = parse_dota_labels(nan, &path).unwrap_err();
-    assert!(
-        e.to_string().starts_with("P9999.txt:2: coordinate 4"),
-        "{e}"
-    );
+    assert!(e.to_string().starts_with("P9999.txt:2: coordinate 4"), "{e}");
     let unknown = "1 1 5 1 5 3 1 3 spaceship 0\n";
     let e = parse_dota_labels(unknown, &path).unwrap_err();
-    assert!(
-        matches!(&e, DataError::UnknownCategory { line: 1, name, .. } if name == "spaceship"),
-        "{e}"
-    );
+    assert!(matches!(&e, DataError::UnknownCategory { line: 1, name, .. } if name == "spaceship"), "{e}");
     let flag = "1 1 5 1 5 3 1 3 ship 2\n";
-    assert!(
-        parse_dota_labels(flag, &path)
-            .unwrap_err()
-            .to_string()
-            .contains("difficult flag")
-    );
+    assert!(parse_dota_labels(flag, &path).unwrap_err().to_string().contains("difficult flag"));
 }
 
 #[test]
@@ -132,26 +92,12 @@ fn missing_and_corrupt_images_are_errors_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
     std::fs::create_dir_all(dir.path().join("images")).unwrap();
-    std::fs::write(
-        dir.path().join("labelTxt/A.txt"),
-        "1 1 5 1 5 3 1 3 ship 0\n",
-    )
-    .unwrap();
+    std::fs::write(dir.path().join("labelTxt/A.txt"), "1 1 5 1 5 3 1 3 ship 0\n").unwrap();
     let e = load_dota_dir(dir.path()).unwrap_err();
-    assert!(
-        matches!(e, DataError::Image { .. }) && e.to_string().contains("A.txt"),
-        "{e}"
-    );
-    std::fs::write(
-        dir.path().join("images/A.png"),
-        b"\x89PNG\r\n\x1a\nnot really a png",
-    )
-    .unwrap();
+    assert!(matches!(e, DataError::Image { .. }) && e.to_string().contains("A.txt"), "{e}");
+    std::fs::write(dir.path().join("images/A.png"), b"\x89PNG\r\n\x1a\nnot really a png").unwrap();
     let e = load_dota_dir(dir.path()).unwrap_err();
-    assert!(
-        matches!(e, DataError::Image { .. }) && e.to_string().contains("A.png"),
-        "{e}"
-    );
+    assert!(matches!(e, DataError::Image { .. }) && e.to_string().contains("A.png"), "{e}");
     let e = load_dota_dir(&dir.path().join("nowhere")).unwrap_err();
     assert!(matches!(e, DataError::Empty { .. }), "{e}");
 }
@@ -161,11 +107,7 @@ fn xview_fixture(features: &str) -> (tempfile::TempDir, PathBuf) {
     let img = image::RgbImage::from_pixel(200, 100, image::Rgb([10, 20, 30]));
     img.save(dir.path().join("100.png")).unwrap();
     let geo = dir.path().join("labels.geojson");
-    std::fs::write(
-        &geo,
-        format!(r#"{{"type":"FeatureCollection","features":[{features}]}}"#),
-    )
-    .unwrap();
+    std::fs::write(&geo, format!(r#"{{"type":"FeatureCollection","features":[{features}]}}"#)).unwrap();
     (dir, geo)
 }
 
@@ -186,50 +128,24 @@ fn xview_geojson_becomes_scenes_with_class_names() {
     let (dir, geo) = xview_fixture(&fs.join(","));
     let scenes = load_xview(&geo, dir.path()).unwrap();
     assert_eq!(scenes.len(), 1, "200.png is not in the directory");
-    let cats: BTreeMap<String, usize> =
-        scenes[0].objects.iter().fold(BTreeMap::new(), |mut m, o| {
-            *m.entry(o.category.to_string()).or_default() += 1;
-            m
-        });
-    assert_eq!(
-        cats,
-        BTreeMap::from([
-            ("small-car".to_string(), 1),
-            ("storage-tank".to_string(), 1)
-        ])
-    );
+    let cats: BTreeMap<String, usize> = scenes[0].objects.iter().fold(BTreeMap::new(), |mut m, o| {
+        *m.entry(o.category.to_string()).or_default() += 1;
+        m
+    });
+    assert_eq!(cats, BTreeMap::from([("small-car".to_string(), 1), ("storage-tank".to_string(), 1)]));
     let g = GriddedScene::new(&scenes[0], GridSpec::new(2, 4), 16);
-    assert_eq!(
-        g.targets(&Category::new("small car")),
-        vec![true, false, false, false, false, false, false, false]
-    );
-    assert_eq!(g.targets(&Category::new("storage tank"))[7], true);
+    assert_eq!(g.targets(&Category::new("small car")), vec![true, false, false, false, false, false, false, false]);
+    assert!(g.targets(&Category::new("storage tank"))[7]);
 }
 
 #[test]
 fn bad_xview_features_are_errors_naming_the_feature() {
-    let (dir, geo) = xview_fixture(
-        &[
-            feature("100.png", 18, "1,1,5,5"),
-            feature("100.png", 14, "1,1,5,5"),
-        ]
-        .join(","),
-    );
+    let (dir, geo) = xview_fixture(&[feature("100.png", 18, "1,1,5,5"), feature("100.png", 14, "1,1,5,5")].join(","));
     let e = load_xview(&geo, dir.path()).unwrap_err();
-    assert!(
-        matches!(&e, DataError::UnknownCategory { line: 2, name, .. } if name == "14"),
-        "{e}"
-    );
+    assert!(matches!(&e, DataError::UnknownCategory { line: 2, name, .. } if name == "14"), "{e}");
     let (dir, geo) = xview_fixture(&feature("100.png", 18, "1,1,five,5"));
     let e = load_xview(&geo, dir.path()).unwrap_err();
-    assert!(
-        e.to_string()
-            .contains("labels.geojson:1: feature 1: bounds_imcoords"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("labels.geojson:1: feature 1: bounds_imcoords"), "{e}");
     std::fs::write(&geo, "{\"features\": [").unwrap();
-    assert!(matches!(
-        load_xview(&geo, dir.path()).unwrap_err(),
-        DataError::Parse { .. }
-    ));
+    assert!(matches!(load_xview(&geo, dir.path()).unwrap_err(), DataError::Parse { .. }));
 }

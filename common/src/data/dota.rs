@@ -23,11 +23,7 @@ pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, 
         if line.is_empty() || lower.starts_with("imagesource:") || lower.starts_with("gsd:") {
             continue;
         }
-        let parse_err = |msg: String| DataError::Parse {
-            path: path.to_path_buf(),
-            line: i + 1,
-            msg,
-        };
+        let parse_err = |msg: String| DataError::Parse { path: path.to_path_buf(), line: i + 1, msg };
         let fields: Vec<&str> = line.split_whitespace().collect();
         if fields.len() < 9 {
             return Err(parse_err(format!(
@@ -46,9 +42,7 @@ pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, 
         // A trailing integer is the difficult flag; the words between are the category, so a
         // hand-written `small vehicle` reads as `small-vehicle`.
         let (name_fields, flag) = match fields[8..].split_last() {
-            Some((last, rest)) if !rest.is_empty() && last.parse::<i64>().is_ok() => {
-                (rest, Some(*last))
-            }
+            Some((last, rest)) if !rest.is_empty() && last.parse::<i64>().is_ok() => (rest, Some(*last)),
             _ => (&fields[8..], None),
         };
         let name = name_fields.join(" ");
@@ -65,20 +59,11 @@ pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, 
             None | Some("0") => false,
             Some("1") => true,
             Some(other) => {
-                return Err(parse_err(format!(
-                    "difficult flag is {other:?}, not 0 or 1"
-                )));
+                return Err(parse_err(format!("difficult flag is {other:?}, not 0 or 1")));
             }
         };
-        let polygon = coords
-            .chunks(2)
-            .map(|xy| Point::new(xy[0], xy[1]))
-            .collect();
-        objects.push(LabeledObject {
-            category,
-            polygon,
-            difficult,
-        });
+        let polygon = coords.chunks(2).map(|xy| Point::new(xy[0], xy[1])).collect();
+        objects.push(LabeledObject { category, polygon, difficult });
     }
     Ok(objects)
 }
@@ -86,18 +71,13 @@ pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, 
 /// Loads every labelled image of a DOTA directory (`images/` with `labelTxt/` or `labels/`),
 /// sorted by name. A label file without its image is an error.
 pub fn load_dota_dir(dir: &Path) -> Result<Vec<Scene>, DataError> {
-    let labels_dir = ["labelTxt", "labels"]
-        .iter()
-        .map(|d| dir.join(d))
-        .find(|d| d.is_dir())
-        .ok_or_else(|| DataError::Empty {
+    let labels_dir =
+        ["labelTxt", "labels"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).ok_or_else(|| DataError::Empty {
             path: dir.to_path_buf(),
             hint: "expected a labelTxt/ or labels/ directory beside images/".into(),
         })?;
-    let entries = std::fs::read_dir(&labels_dir).map_err(|source| DataError::Io {
-        path: labels_dir.clone(),
-        source,
-    })?;
+    let entries =
+        std::fs::read_dir(&labels_dir).map_err(|source| DataError::Io { path: labels_dir.clone(), source })?;
     let mut label_files: Vec<PathBuf> = entries
         .filter_map(Result::ok)
         .map(|e| e.path())
@@ -105,19 +85,12 @@ pub fn load_dota_dir(dir: &Path) -> Result<Vec<Scene>, DataError> {
         .collect();
     label_files.sort();
     if label_files.is_empty() {
-        return Err(DataError::Empty {
-            path: labels_dir,
-            hint: "no .txt label files".into(),
-        });
+        return Err(DataError::Empty { path: labels_dir, hint: "no .txt label files".into() });
     }
     label_files
         .iter()
         .map(|label_path| {
-            let stem = label_path
-                .file_stem()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned();
+            let stem = label_path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
             let objects = parse_dota_labels(&read_text(label_path)?, label_path)?;
             let image_path = IMAGE_EXTENSIONS
                 .iter()
@@ -125,18 +98,9 @@ pub fn load_dota_dir(dir: &Path) -> Result<Vec<Scene>, DataError> {
                 .find(|p| p.is_file())
                 .ok_or_else(|| DataError::Image {
                     path: dir.join("images").join(format!("{stem}.png")),
-                    msg: format!(
-                        "no image for {} (tried .{})",
-                        label_path.display(),
-                        IMAGE_EXTENSIONS.join(", .")
-                    ),
+                    msg: format!("no image for {} (tried .{})", label_path.display(), IMAGE_EXTENSIONS.join(", .")),
                 })?;
-            Ok(Scene {
-                name: stem,
-                image: read_image(&image_path)?,
-                objects,
-                terrain: None,
-            })
+            Ok(Scene { name: stem, image: read_image(&image_path)?, objects, terrain: None })
         })
         .collect()
 }

@@ -73,27 +73,15 @@ pub enum DataError {
 }
 
 fn read_text(path: &Path) -> Result<String, DataError> {
-    std::fs::read_to_string(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    std::fs::read_to_string(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })
 }
 
 fn read_image(path: &Path) -> Result<image::RgbImage, DataError> {
     let img = image::ImageReader::open(path)
-        .map_err(|e| DataError::Image {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?
+        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?
         .with_guessed_format()
-        .map_err(|e| DataError::Image {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?
+        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?
         .decode()
-        .map_err(|e| DataError::Image {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
+        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?;
     Ok(img.to_rgb8())
 }

@@ -19,23 +19,14 @@ pub fn tile(scene: &Scene, size: u32) -> Vec<Scene> {
     for y0 in (0..=h.saturating_sub(size)).step_by(size as usize) {
         for x0 in (0..=w.saturating_sub(size)).step_by(size as usize) {
             let (tw, th) = (size.min(w), size.min(h));
-            let window = Rect {
-                x0: x0 as f32,
-                y0: y0 as f32,
-                x1: (x0 + tw) as f32,
-                y1: (y0 + th) as f32,
-            };
+            let window = Rect { x0: x0 as f32, y0: y0 as f32, x1: (x0 + tw) as f32, y1: (y0 + th) as f32 };
             let objects = scene
                 .objects
                 .iter()
                 .filter(|o| clipped_area(&o.polygon, window) > 0.0)
                 .map(|o| {
                     let mut o = o.clone();
-                    o.polygon = o
-                        .polygon
-                        .iter()
-                        .map(|p| Point::new(p.x - x0 as f32, p.y - y0 as f32))
-                        .collect();
+                    o.polygon = o.polygon.iter().map(|p| Point::new(p.x - x0 as f32, p.y - y0 as f32)).collect();
                     o
                 })
                 .collect();

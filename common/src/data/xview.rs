@@ -24,28 +24,16 @@ use crate::{
 const UNDOCUMENTED_IDS: [u64; 2] = [75, 82];
 
 /// Parses xView GeoJSON text into objects per image id; `path` only names the file in errors.
-pub fn parse_xview(
-    text: &str,
-    path: &Path,
-) -> Result<BTreeMap<String, Vec<LabeledObject>>, DataError> {
-    let err = |line: usize, msg: String| DataError::Parse {
-        path: path.to_path_buf(),
-        line,
-        msg,
-    };
-    let root: Value =
-        serde_json::from_str(text).map_err(|e| err(e.line(), format!("not JSON: {e}")))?;
-    let features = root
-        .get("features")
-        .and_then(Value::as_array)
-        .ok_or_else(|| err(0, "no `features` array".into()))?;
+pub fn parse_xview(text: &str, path: &Path) -> Result<BTreeMap<String, Vec<LabeledObject>>, DataError> {
+    let err = |line: usize, msg: String| DataError::Parse { path: path.to_path_buf(), line, msg };
+    let root: Value = serde_json::from_str(text).map_err(|e| err(e.line(), format!("not JSON: {e}")))?;
+    let features =
+        root.get("features").and_then(Value::as_array).ok_or_else(|| err(0, "no `features` array".into()))?;
     let mut out: BTreeMap<String, Vec<LabeledObject>> = BTreeMap::new();
     let mut skipped = 0usize;
     for (i, f) in features.iter().enumerate() {
         let n = i + 1;
-        let props = f
-            .get("properties")
-            .ok_or_else(|| err(n, format!("feature {n} has no properties")))?;
+        let props = f.get("properties").ok_or_else(|| err(n, format!("feature {n} has no properties")))?;
         let image_id = props
             .get("image_id")
             .and_then(Value::as_str)
@@ -63,11 +51,7 @@ pub fn parse_xview(
                 skipped += 1;
                 continue;
             }
-            let known = XVIEW_CLASSES
-                .iter()
-                .map(|(id, name)| format!("{id}={name}"))
-                .collect::<Vec<_>>()
-                .join(", ");
+            let known = XVIEW_CLASSES.iter().map(|(id, name)| format!("{id}={name}")).collect::<Vec<_>>().join(", ");
             return Err(DataError::UnknownCategory {
                 path: path.to_path_buf(),
                 line: n,
@@ -79,37 +63,15 @@ pub fn parse_xview(
             .split(',')
             .map(|s| s.trim().parse::<f32>())
             .collect::<Result<_, _>>()
-            .map_err(|_| {
-                err(
-                    n,
-                    format!("feature {n}: bounds_imcoords {bounds:?} is not four numbers"),
-                )
-            })?;
+            .map_err(|_| err(n, format!("feature {n}: bounds_imcoords {bounds:?} is not four numbers")))?;
         let [x0, y0, x1, y1] = v[..] else {
-            return Err(err(
-                n,
-                format!("feature {n}: bounds_imcoords {bounds:?} is not four numbers"),
-            ));
+            return Err(err(n, format!("feature {n}: bounds_imcoords {bounds:?} is not four numbers")));
         };
         if !(x1 >= x0 && y1 >= y0) {
-            return Err(err(
-                n,
-                format!("feature {n}: bounds_imcoords {bounds:?} has x2 < x1 or y2 < y1"),
-            ));
+            return Err(err(n, format!("feature {n}: bounds_imcoords {bounds:?} has x2 < x1 or y2 < y1")));
         }
-        let polygon = vec![
-            Point::new(x0, y0),
-            Point::new(x1, y0),
-            Point::new(x1, y1),
-            Point::new(x0, y1),
-        ];
-        out.entry(image_id.to_string())
-            .or_default()
-            .push(LabeledObject {
-                category,
-                polygon,
-                difficult: false,
-            });
+        let polygon = vec![Point::new(x0, y0), Point::new(x1, y0), Point::new(x1, y1), Point::new(x0, y1)];
+        out.entry(image_id.to_string()).or_default().push(LabeledObject { category, polygon, difficult: false });
     }
     if skipped > 0 {
         tracing::warn!(file = %path.display(), skipped, "skipped features with undocumented xView type ids 75/82");
@@ -129,12 +91,7 @@ pub fn load_xview(geojson: &Path, images: &Path) -> Result<Vec<Scene>, DataError
             missing += 1;
             continue;
         }
-        scenes.push(Scene {
-            name: image_id,
-            image: read_image(&image_path)?,
-            objects,
-            terrain: None,
-        });
+        scenes.push(Scene { name: image_id, image: read_image(&image_path)?, objects, terrain: None });
     }
     if missing > 0 {
         tracing::warn!(dir = %images.display(), missing, "labelled xView images not in the image directory");

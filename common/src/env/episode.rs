@@ -162,9 +162,7 @@ impl<'a> SearchEnv<'a> {
 
     /// Which cells may be queried now.
     pub fn legal(&self) -> Vec<bool> {
-        (0..self.scene.grid.cells())
-            .map(|c| !self.queried[c] && self.query_cost(c) <= self.remaining)
-            .collect()
+        (0..self.scene.grid.cells()).map(|c| !self.queried[c] && self.query_cost(c) <= self.remaining).collect()
     }
 
     /// Whether no legal query is left.
@@ -198,11 +196,7 @@ impl<'a> SearchEnv<'a> {
         }
         let cost = self.query_cost(cell);
         if cost > self.remaining {
-            return Err(QueryError::Unaffordable {
-                cell,
-                cost,
-                remaining: self.remaining,
-            });
+            return Err(QueryError::Unaffordable { cell, cost, remaining: self.remaining });
         }
         if self.options.reveal_path
             && let Some(prev) = self.last
@@ -231,11 +225,6 @@ impl<'a> SearchEnv<'a> {
             outcome.push(o);
         }
         self.found += reward;
-        Ok(Step {
-            reward,
-            cost,
-            outcome,
-            done: self.done(),
-        })
+        Ok(Step { reward, cost, outcome, done: self.done() })
     }
 }

@@ -67,8 +67,7 @@ pub fn encode<M: Message>(msg: &M) -> Vec<u8> {
     out.push(M::KIND);
     out.extend_from_slice(&M::VERSION.to_le_bytes());
     // Encoding plain serde structs into a Vec cannot fail except on allocation failure.
-    bincode::serde::encode_into_std_write(msg, &mut out, config())
-        .expect("encoding into a Vec cannot fail");
+    bincode::serde::encode_into_std_write(msg, &mut out, config()).expect("encoding into a Vec cannot fail");
     out
 }
 
@@ -76,42 +75,22 @@ pub fn encode<M: Message>(msg: &M) -> Vec<u8> {
 pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, MsgError> {
     let name = M::NAME;
     if bytes.len() > M::MAX_BYTES {
-        return Err(MsgError::TooLarge {
-            name,
-            len: bytes.len(),
-            max: M::MAX_BYTES,
-        });
+        return Err(MsgError::TooLarge { name, len: bytes.len(), max: M::MAX_BYTES });
     }
     if bytes.len() < HEADER || bytes[..2] != MAGIC {
-        return Err(MsgError::Frame {
-            name,
-            why: "missing DV header".into(),
-        });
+        return Err(MsgError::Frame { name, why: "missing DV header".into() });
     }
     if bytes[2] != M::KIND {
-        return Err(MsgError::Frame {
-            name,
-            why: format!("kind {} where {} was expected", bytes[2], M::KIND),
-        });
+        return Err(MsgError::Frame { name, why: format!("kind {} where {} was expected", bytes[2], M::KIND) });
     }
     let version = u16::from_le_bytes([bytes[3], bytes[4]]);
     if version != M::VERSION {
-        return Err(MsgError::Version {
-            name,
-            found: version,
-            expected: M::VERSION,
-        });
+        return Err(MsgError::Version { name, found: version, expected: M::VERSION });
     }
     let (msg, used): (M, usize) = bincode::serde::decode_from_slice(&bytes[HEADER..], config())
-        .map_err(|e| MsgError::Decode {
-            name,
-            why: e.to_string(),
-        })?;
+        .map_err(|e| MsgError::Decode { name, why: e.to_string() })?;
     if used != bytes.len() - HEADER {
-        return Err(MsgError::Decode {
-            name,
-            why: format!("{} trailing bytes", bytes.len() - HEADER - used),
-        });
+        return Err(MsgError::Decode { name, why: format!("{} trailing bytes", bytes.len() - HEADER - used) });
     }
     Ok(msg)
 }

@@ -5,16 +5,7 @@ fn request() -> ReconRequest {
         request_id: 42,
         grid: GridSpec::new(5, 5),
         cell_px: 16,
-        observed: vec![
-            ObservedPatch {
-                cell: 3,
-                rgb: vec![7; 768],
-            },
-            ObservedPatch {
-                cell: 24,
-                rgb: vec![9; 768],
-            },
-        ],
+        observed: vec![ObservedPatch { cell: 3, rgb: vec![7; 768] }, ObservedPatch { cell: 24, rgb: vec![9; 768] }],
         samples: 4,
         decode: false,
     }
@@ -26,20 +17,11 @@ fn every_message_round_trips() {
     assert_eq!(decode::<ReconRequest>(&encode(&req)).unwrap(), req);
     let reply = ReconReply {
         request_id: 42,
-        result: Ok(Reconstruction {
-            latent_dim: 8,
-            latents: vec![0.5; 200],
-            uncertainty: vec![0.1; 25],
-            rgb: None,
-        }),
+        result: Ok(Reconstruction { latent_dim: 8, latents: vec![0.5; 200], uncertainty: vec![0.1; 25], rgb: None }),
         checkpoint: "cgm-000100".into(),
     };
     assert_eq!(decode::<ReconReply>(&encode(&reply)).unwrap(), reply);
-    let failed = ReconReply {
-        request_id: 1,
-        result: Err("grid 9x9 unsupported".into()),
-        checkpoint: String::new(),
-    };
+    let failed = ReconReply { request_id: 1, result: Err("grid 9x9 unsupported".into()), checkpoint: String::new() };
     assert_eq!(decode::<ReconReply>(&encode(&failed)).unwrap(), failed);
     let traj = Trajectory {
         actor: "actor-0".into(),
@@ -56,10 +38,7 @@ fn every_message_round_trips() {
         }],
     };
     assert_eq!(decode::<Trajectory>(&encode(&traj)).unwrap(), traj);
-    let w = PolicyWeights {
-        version: 3,
-        record: vec![1, 2, 3],
-    };
+    let w = PolicyWeights { version: 3, record: vec![1, 2, 3] };
     assert_eq!(decode::<PolicyWeights>(&encode(&w)).unwrap(), w);
     let s = RoleStats {
         role: "actor".into(),
@@ -73,62 +52,31 @@ fn every_message_round_trips() {
 #[test]
 fn malformed_frames_are_errors_not_panics() {
     let bytes = encode(&request());
-    assert!(matches!(
-        decode::<ReconRequest>(&[]),
-        Err(MsgError::Frame { .. })
-    ));
-    assert!(matches!(
-        decode::<ReconRequest>(b"XX\x01\x01\x00"),
-        Err(MsgError::Frame { .. })
-    ));
-    assert!(
-        matches!(decode::<ReconReply>(&bytes), Err(MsgError::Frame { .. })),
-        "wrong kind"
-    );
+    assert!(matches!(decode::<ReconRequest>(&[]), Err(MsgError::Frame { .. })));
+    assert!(matches!(decode::<ReconRequest>(b"XX\x01\x01\x00"), Err(MsgError::Frame { .. })));
+    assert!(matches!(decode::<ReconReply>(&bytes), Err(MsgError::Frame { .. })), "wrong kind");
     let mut stale = bytes.clone();
     stale[3] = 0;
-    assert_eq!(
-        decode::<ReconRequest>(&stale),
-        Err(MsgError::Version {
-            name: "ReconRequest",
-            found: 0,
-            expected: 1
-        })
-    );
+    assert_eq!(decode::<ReconRequest>(&stale), Err(MsgError::Version { name: "ReconRequest", found: 0, expected: 1 }));
     // Every truncation fails cleanly.
     for cut in 0..bytes.len() {
-        assert!(
-            decode::<ReconRequest>(&bytes[..cut]).is_err(),
-            "truncated at {cut}"
-        );
+        assert!(decode::<ReconRequest>(&bytes[..cut]).is_err(), "truncated at {cut}");
     }
     let mut trailing = bytes.clone();
     trailing.push(0);
-    assert!(matches!(
-        decode::<ReconRequest>(&trailing),
-        Err(MsgError::Decode { .. })
-    ));
+    assert!(matches!(decode::<ReconRequest>(&trailing), Err(MsgError::Decode { .. })));
 }
 
 #[test]
 fn oversized_and_hostile_lengths_are_refused() {
     let big = vec![0u8; ReconRequest::MAX_BYTES + 1];
-    assert!(matches!(
-        decode::<ReconRequest>(&big),
-        Err(MsgError::TooLarge { .. })
-    ));
+    assert!(matches!(decode::<ReconRequest>(&big), Err(MsgError::TooLarge { .. })));
     // A frame whose vector claims 2^62 elements must fail without trying to allocate them.
-    let mut hostile = encode(&PolicyWeights {
-        version: 1,
-        record: vec![],
-    });
+    let mut hostile = encode(&PolicyWeights { version: 1, record: vec![] });
     hostile.truncate(6); // header + version varint (1)
     hostile.push(253); // bincode varint marker: a u64 length follows
     hostile.extend_from_slice(&(1u64 << 62).to_le_bytes());
-    assert!(matches!(
-        decode::<PolicyWeights>(&hostile),
-        Err(MsgError::Decode { .. })
-    ));
+    assert!(matches!(decode::<PolicyWeights>(&hostile), Err(MsgError::Decode { .. })));
     // Random garbage after a valid header never panics.
     let mut x = 0x1234_5678_9abc_def0u64;
     for _ in 0..2000 {

@@ -50,12 +50,7 @@ pub enum Baseline {
 
 impl Baseline {
     /// All baselines, weakest first.
-    pub const ALL: [Baseline; 4] = [
-        Baseline::Random,
-        Baseline::Prior,
-        Baseline::Terrain,
-        Baseline::Oracle,
-    ];
+    pub const ALL: [Baseline; 4] = [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle];
 
     /// Whether the baseline is fitted on the train split.
     pub fn needs_fit(self) -> bool {
@@ -88,15 +83,8 @@ impl FromStr for Baseline {
 /// The legal cell with the highest score, ties broken uniformly at random.
 /// `legal` must hold at least one `true`.
 pub(crate) fn best_legal(scores: &[f32], legal: &[bool], rng: &mut dyn RngCore) -> usize {
-    let best = scores
-        .iter()
-        .zip(legal)
-        .filter(|(_, l)| **l)
-        .map(|(s, _)| *s)
-        .fold(f32::NEG_INFINITY, f32::max);
-    let ties: Vec<usize> = (0..scores.len())
-        .filter(|&c| legal[c] && scores[c] >= best - 1e-6)
-        .collect();
+    let best = scores.iter().zip(legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
+    let ties: Vec<usize> = (0..scores.len()).filter(|&c| legal[c] && scores[c] >= best - 1e-6).collect();
     *ties.choose(rng).expect("best_legal needs a legal cell")
 }
 

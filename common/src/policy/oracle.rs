@@ -18,9 +18,7 @@ impl SearchPolicy for OraclePolicy {
         let n = env.scene().grid.cells();
         let scores: Vec<f32> = (0..n)
             .map(|c| {
-                let hits = (0..env.targets().len())
-                    .filter(|&k| env.is_target(k, c))
-                    .count();
+                let hits = (0..env.targets().len()).filter(|&k| env.is_target(k, c)).count();
                 // Hits dominate; among equal hits a cheaper cell keeps more budget for later.
                 hits as f32 * 1000.0 - env.query_cost(c) as f32
             })

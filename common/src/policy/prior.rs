@@ -16,18 +16,13 @@ pub struct PriorPolicy {
 
 impl PriorPolicy {
     /// Counts, for each of `categories`, how often each cell is a target cell over `scenes`.
-    pub fn fit<'s>(
-        scenes: impl IntoIterator<Item = &'s GriddedScene>,
-        categories: &[Category],
-    ) -> Self {
+    pub fn fit<'s>(scenes: impl IntoIterator<Item = &'s GriddedScene>, categories: &[Category]) -> Self {
         let mut counts: BTreeMap<Category, Vec<f32>> = BTreeMap::new();
         let mut total = 0usize;
         for scene in scenes {
             total += 1;
             for cat in categories {
-                let row = counts
-                    .entry(cat.clone())
-                    .or_insert_with(|| vec![0.0; scene.grid.cells()]);
+                let row = counts.entry(cat.clone()).or_insert_with(|| vec![0.0; scene.grid.cells()]);
                 for (c, t) in scene.targets(cat).iter().enumerate() {
                     row[c] += f32::from(u8::from(*t));
                 }
@@ -35,12 +30,7 @@ impl PriorPolicy {
         }
         let freq = counts
             .into_iter()
-            .map(|(k, row)| {
-                (
-                    k,
-                    row.into_iter().map(|v| v / total.max(1) as f32).collect(),
-                )
-            })
+            .map(|(k, row)| (k, row.into_iter().map(|v| v / total.max(1) as f32).collect()))
             .collect();
         PriorPolicy { freq }
     }

@@ -5,9 +5,7 @@ use std::collections::BTreeMap;
 use rand::RngCore;
 
 use super::{SearchPolicy, best_legal};
-use crate::{
-    category::Category, env::SearchEnv, scene::GriddedScene, world::terrain::TERRAIN_CLASSES,
-};
+use crate::{category::Category, env::SearchEnv, scene::GriddedScene, world::terrain::TERRAIN_CLASSES};
 
 /// Scores a cell by `Σ_t fraction_t(cell) · rate_t`, where `rate_t` is the train-split rate at
 /// which terrain `t` lies in target cells of the category (a linear model over terrain mix).
@@ -18,10 +16,7 @@ pub struct TerrainPolicy {
 
 impl TerrainPolicy {
     /// Fits the per-terrain target rates over `scenes` (which must carry terrain maps).
-    pub fn fit<'s>(
-        scenes: impl IntoIterator<Item = &'s GriddedScene>,
-        categories: &[Category],
-    ) -> Self {
+    pub fn fit<'s>(scenes: impl IntoIterator<Item = &'s GriddedScene>, categories: &[Category]) -> Self {
         let mut hit = vec![[0.0f64; TERRAIN_CLASSES]; categories.len()];
         let mut all = [0.0f64; TERRAIN_CLASSES];
         for scene in scenes {
@@ -45,16 +40,7 @@ impl TerrainPolicy {
             .iter()
             .zip(hit)
             .map(|(cat, h)| {
-                (
-                    cat.clone(),
-                    std::array::from_fn(|t| {
-                        if all[t] > 0.0 {
-                            (h[t] / all[t]) as f32
-                        } else {
-                            0.0
-                        }
-                    }),
-                )
+                (cat.clone(), std::array::from_fn(|t| if all[t] > 0.0 { (h[t] / all[t]) as f32 } else { 0.0 }))
             })
             .collect();
         TerrainPolicy { rates }

@@ -25,14 +25,7 @@ fn oracle_finds_min_of_budget_and_targets() {
         let scene = world.gridded(i);
         let n = scene.target_count(&ship[0]) as u32;
         for budget in [1, 3, 7] {
-            let mut env = SearchEnv::new(
-                &scene,
-                &ship,
-                budget,
-                CostModel::Uniform,
-                EnvOptions::default(),
-                0,
-            );
+            let mut env = SearchEnv::new(&scene, &ship, budget, CostModel::Uniform, EnvOptions::default(), 0);
             run(&mut OraclePolicy, &mut env, &mut rng);
             assert_eq!(env.found(), n.min(budget), "scene {i}, budget {budget}");
             checked += 1;
@@ -43,14 +36,8 @@ fn oracle_finds_min_of_budget_and_targets() {
 
 #[test]
 fn every_baseline_stays_legal_under_manhattan_costs() {
-    let world = World::new(WorldConfig {
-        scenes: 60,
-        ..WorldConfig::default()
-    });
-    let train: Vec<_> = world
-        .split(Split::Train)
-        .map(|i| world.gridded(i))
-        .collect();
+    let world = World::new(WorldConfig { scenes: 60, ..WorldConfig::default() });
+    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
     let cats = vec![Category::new("plane"), Category::new("ship")];
     let mut policies: Vec<Box<dyn SearchPolicy>> = vec![
         Box::new(RandomPolicy),
@@ -61,33 +48,16 @@ fn every_baseline_stays_legal_under_manhattan_costs() {
     let scene = world.gridded(50);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for p in &mut policies {
-        let mut env = SearchEnv::new(
-            &scene,
-            &cats,
-            12,
-            CostModel::Manhattan,
-            EnvOptions::default(),
-            0,
-        );
+        let mut env = SearchEnv::new(&scene, &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
         run(p.as_mut(), &mut env, &mut rng);
-        assert!(
-            env.observation().remaining < 12,
-            "{} spent nothing",
-            p.name()
-        );
+        assert!(env.observation().remaining < 12, "{} spent nothing", p.name());
     }
 }
 
 #[test]
 fn fitted_rates_follow_the_world_context() {
-    let world = World::new(WorldConfig {
-        scenes: 400,
-        ..WorldConfig::default()
-    });
-    let train: Vec<_> = world
-        .split(Split::Train)
-        .map(|i| world.gridded(i))
-        .collect();
+    let world = World::new(WorldConfig { scenes: 400, ..WorldConfig::default() });
+    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
     let (ship, plane) = (Category::new("ship"), Category::new("plane"));
     let fitted = TerrainPolicy::fit(&train, &[ship.clone(), plane.clone()]);
     let ship_rates = fitted.rates(&ship).unwrap();

@@ -85,40 +85,23 @@ impl MiniLm {
     pub fn load(dir: &Path) -> Result<Self, TextError> {
         let model_path = dir.join("model.safetensors");
         let vocab_path = dir.join("vocab.txt");
-        let bad = |path: &PathBuf, msg: String| TextError::Model {
-            path: path.clone(),
-            msg,
-        };
-        let vocab =
-            std::fs::read_to_string(&vocab_path).map_err(|e| bad(&vocab_path, e.to_string()))?;
+        let bad = |path: &PathBuf, msg: String| TextError::Model { path: path.clone(), msg };
+        let vocab = std::fs::read_to_string(&vocab_path).map_err(|e| bad(&vocab_path, e.to_string()))?;
         let tokenizer = WordPiece::from_vocab(&vocab).map_err(|m| bad(&vocab_path, m))?;
         let bytes = std::fs::read(&model_path).map_err(|e| bad(&model_path, e.to_string()))?;
         let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(&model_path, e.to_string()))?;
         let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>, TextError> {
-            let t = st
-                .tensor(name)
-                .map_err(|e| bad(&model_path, format!("{name}: {e}")))?;
+            let t = st.tensor(name).map_err(|e| bad(&model_path, format!("{name}: {e}")))?;
             if t.dtype() != Dtype::F32 || t.shape() != shape {
                 return Err(bad(
                     &model_path,
-                    format!(
-                        "{name}: expected f32 {shape:?}, found {:?} {:?}",
-                        t.dtype(),
-                        t.shape()
-                    ),
+                    format!("{name}: expected f32 {shape:?}, found {:?} {:?}", t.dtype(), t.shape()),
                 ));
             }
-            Ok(t.data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
+            Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
         };
         let dense = |name: &str, out: usize, inp: usize| -> Result<Dense, TextError> {
-            Ok(Dense {
-                w: get(&format!("{name}.weight"), &[out, inp])?,
-                b: get(&format!("{name}.bias"), &[out])?,
-                inp,
-            })
+            Ok(Dense { w: get(&format!("{name}.weight"), &[out, inp])?, b: get(&format!("{name}.bias"), &[out])?, inp })
         };
         let norm = |name: &str| -> Result<Norm, TextError> {
             Ok(Norm {
@@ -133,10 +116,8 @@ impl MiniLm {
             .first()
             .copied()
             .unwrap_or(0);
-        let max_positions = st
-            .tensor("embeddings.position_embeddings.weight")
-            .map_err(|e| bad(&model_path, e.to_string()))?
-            .shape()[0];
+        let max_positions =
+            st.tensor("embeddings.position_embeddings.weight").map_err(|e| bad(&model_path, e.to_string()))?.shape()[0];
         let layers = (0..LAYERS)
             .map(|l| {
                 let p = format!("encoder.layer.{l}");
@@ -155,10 +136,7 @@ impl MiniLm {
         Ok(MiniLm {
             tokenizer,
             word: get("embeddings.word_embeddings.weight", &[vocab_size, HIDDEN])?,
-            position: get(
-                "embeddings.position_embeddings.weight",
-                &[max_positions, HIDDEN],
-            )?,
+            position: get("embeddings.position_embeddings.weight", &[max_positions, HIDDEN])?,
             token_type: get("embeddings.token_type_embeddings.weight", &[2, HIDDEN])?,
             embed_norm: norm("embeddings.LayerNorm")?,
             layers,
@@ -175,10 +153,7 @@ impl MiniLm {
         let mut x = vec![0f32; n * HIDDEN];
         for (t, &id) in ids.iter().enumerate() {
             let row = &mut x[t * HIDDEN..(t + 1) * HIDDEN];
-            let (w, p) = (
-                &self.word[id as usize * HIDDEN..][..HIDDEN],
-                &self.position[t * HIDDEN..][..HIDDEN],
-            );
+            let (w, p) = (&self.word[id as usize * HIDDEN..][..HIDDEN], &self.position[t * HIDDEN..][..HIDDEN]);
             for k in 0..HIDDEN {
                 row[k] = w[k] + p[k] + self.token_type[k];
             }
@@ -189,10 +164,7 @@ impl MiniLm {
         }
         let mut pooled = vec![0f32; HIDDEN];
         for row in x.chunks(HIDDEN) {
-            pooled
-                .iter_mut()
-                .zip(row)
-                .for_each(|(p, v)| *p += v / n as f32);
+            pooled.iter_mut().zip(row).for_each(|(p, v)| *p += v / n as f32);
         }
         let norm = dot(&pooled, &pooled).sqrt().max(1e-12);
         pooled.iter_mut().for_each(|v| *v /= norm);
@@ -243,12 +215,7 @@ impl Layer {
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
     for (x, y) in ca.zip(cb) {
         for k in 0..8 {
             acc[k] += x[k] * y[k];
@@ -265,9 +232,7 @@ fn gelu(x: f32) -> f32 {
 /// Error function (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7).
 fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
-    let poly = t
-        * (0.254_829_6
-            + t * (-0.284_496_7 + t * (1.421_413_8 + t * (-1.453_152 + t * 1.061_405_4))));
+    let poly = t * (0.254_829_6 + t * (-0.284_496_7 + t * (1.421_413_8 + t * (-1.453_152 + t * 1.061_405_4))));
     let y = 1.0 - poly * (-x * x).exp();
     if x >= 0.0 { y } else { -y }
 }

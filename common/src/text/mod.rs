@@ -70,14 +70,9 @@ pub struct EmbeddingTable {
 impl EmbeddingTable {
     /// Parses a table from JSON, checking every vector's width.
     pub fn from_json(text: &str) -> Result<Self, TextError> {
-        let t: EmbeddingTable =
-            serde_json::from_str(text).map_err(|e| TextError::Table(e.to_string()))?;
+        let t: EmbeddingTable = serde_json::from_str(text).map_err(|e| TextError::Table(e.to_string()))?;
         if let Some((k, v)) = t.entries.iter().find(|(_, v)| v.len() != t.dim) {
-            return Err(TextError::Table(format!(
-                "{k:?} has {} values, expected {}",
-                v.len(),
-                t.dim
-            )));
+            return Err(TextError::Table(format!("{k:?} has {} values, expected {}", v.len(), t.dim)));
         }
         Ok(t)
     }
@@ -102,29 +97,18 @@ pub struct TargetEncoder {
 impl TargetEncoder {
     /// The embedded table, plus the model in `$DIFFVAS_MINILM_DIR` if that is set.
     pub fn new() -> Result<Self, TextError> {
-        let model = std::env::var_os(MODEL_DIR_ENV)
-            .map(|d| MiniLm::load(Path::new(&d)))
-            .transpose()?;
-        Ok(TargetEncoder {
-            table: EmbeddingTable::embedded(),
-            model,
-        })
+        let model = std::env::var_os(MODEL_DIR_ENV).map(|d| MiniLm::load(Path::new(&d))).transpose()?;
+        Ok(TargetEncoder { table: EmbeddingTable::embedded(), model })
     }
 
     /// The embedded table only: names outside it are errors.
     pub fn table_only() -> Self {
-        TargetEncoder {
-            table: EmbeddingTable::embedded(),
-            model: None,
-        }
+        TargetEncoder { table: EmbeddingTable::embedded(), model: None }
     }
 
     /// The embedded table plus the model in `dir`.
     pub fn with_model(dir: &Path) -> Result<Self, TextError> {
-        Ok(TargetEncoder {
-            table: EmbeddingTable::embedded(),
-            model: Some(MiniLm::load(dir)?),
-        })
+        Ok(TargetEncoder { table: EmbeddingTable::embedded(), model: Some(MiniLm::load(dir)?) })
     }
 
     /// Embedding width.

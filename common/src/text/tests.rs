@@ -5,20 +5,13 @@ use crate::category::{DOTA_CATEGORIES, WORLD_CATEGORIES, XVIEW_CLASSES};
 fn embedded_table_covers_every_class_with_unit_vectors() {
     let enc = TargetEncoder::table_only();
     assert_eq!(enc.dim(), MINILM_DIM);
-    for name in WORLD_CATEGORIES
-        .iter()
-        .chain(DOTA_CATEGORIES)
-        .chain(XVIEW_CLASSES.iter().map(|(_, n)| n))
-    {
+    for name in WORLD_CATEGORIES.iter().chain(DOTA_CATEGORIES).chain(XVIEW_CLASSES.iter().map(|(_, n)| n)) {
         let v = enc.embed(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         let norm: f32 = v.iter().map(|x| x * x).sum::<f32>().sqrt();
         assert!((norm - 1.0).abs() < 1e-3, "{name}: norm {norm}");
     }
     // Spellings of one category share one embedding.
-    assert_eq!(
-        enc.embed("Large-Vehicle").unwrap(),
-        enc.embed("large vehicle").unwrap()
-    );
+    assert_eq!(enc.embed("Large-Vehicle").unwrap(), enc.embed("large vehicle").unwrap());
 }
 
 /// Zero-shot search relies on related names landing near each other. Prints each synonym's
@@ -27,10 +20,8 @@ fn embedded_table_covers_every_class_with_unit_vectors() {
 #[test]
 fn related_names_land_near_each_other() {
     let enc = TargetEncoder::table_only();
-    let world: Vec<(String, Vec<f32>)> = WORLD_CATEGORIES
-        .iter()
-        .map(|c| (c.to_string(), enc.embed(c).unwrap()))
-        .collect();
+    let world: Vec<(String, Vec<f32>)> =
+        WORLD_CATEGORIES.iter().map(|c| (c.to_string(), enc.embed(c).unwrap())).collect();
     for (query, expected) in [
         ("helicopter", "plane"),
         ("boat", "ship"),
@@ -42,28 +33,15 @@ fn related_names_land_near_each_other() {
         ("traffic circle", "roundabout"),
     ] {
         let q = enc.embed(query).unwrap();
-        let mut ranked: Vec<(f32, &str)> = world
-            .iter()
-            .filter(|(n, _)| n != query)
-            .map(|(n, v)| (cosine(&q, v), n.as_str()))
-            .collect();
+        let mut ranked: Vec<(f32, &str)> =
+            world.iter().filter(|(n, _)| n != query).map(|(n, v)| (cosine(&q, v), n.as_str())).collect();
         ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let shown: Vec<String> = ranked
-            .iter()
-            .take(3)
-            .map(|(s, n)| format!("{n} {s:.3}"))
-            .collect();
+        let shown: Vec<String> = ranked.iter().take(3).map(|(s, n)| format!("{n} {s:.3}")).collect();
         println!("{query:>14} → {}", shown.join(", "));
-        assert!(
-            ranked[..2].iter().any(|(_, n)| *n == expected),
-            "{query}: {expected} not in the top two"
-        );
+        assert!(ranked[..2].iter().any(|(_, n)| *n == expected), "{query}: {expected} not in the top two");
     }
     let heli = enc.embed("helicopter").unwrap();
-    assert!(
-        cosine(&heli, &enc.embed("plane").unwrap())
-            > cosine(&heli, &enc.embed("swimming pool").unwrap()) + 0.2
-    );
+    assert!(cosine(&heli, &enc.embed("plane").unwrap()) > cosine(&heli, &enc.embed("swimming pool").unwrap()) + 0.2);
 }
 
 #[test]
@@ -72,9 +50,7 @@ fn unknown_text_without_a_model_says_how_to_add_it() {
     let e = enc.embed("hot air balloon").unwrap_err();
     let msg = e.to_string();
     assert!(
-        msg.contains("hot air balloon")
-            && msg.contains(MODEL_DIR_ENV)
-            && msg.contains("tools/text_names.txt"),
+        msg.contains("hot air balloon") && msg.contains(MODEL_DIR_ENV) && msg.contains("tools/text_names.txt"),
         "{msg}"
     );
 }
@@ -83,18 +59,11 @@ fn unknown_text_without_a_model_says_how_to_add_it() {
 fn malformed_tables_and_model_dirs_are_errors() {
     assert!(EmbeddingTable::from_json("{").is_err());
     let short = r#"{"model":"m","dim":3,"entries":{"ship":[1.0,0.0]}}"#;
-    assert!(
-        EmbeddingTable::from_json(short)
-            .unwrap_err()
-            .to_string()
-            .contains("\"ship\" has 2 values")
-    );
+    assert!(EmbeddingTable::from_json(short).unwrap_err().to_string().contains("\"ship\" has 2 values"));
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("vocab.txt"), "[CLS]\n[SEP]\n[UNK]\n").unwrap();
     std::fs::write(dir.path().join("model.safetensors"), b"truncated").unwrap();
-    let e = TargetEncoder::with_model(dir.path())
-        .err()
-        .expect("a truncated model is an error");
+    let e = TargetEncoder::with_model(dir.path()).err().expect("a truncated model is an error");
     assert!(e.to_string().contains("model.safetensors"), "{e}");
 }
 
@@ -117,8 +86,5 @@ fn rust_minilm_reproduces_the_table() {
     assert_eq!(balloon.len(), MINILM_DIM);
     let near = enc.neighbours("cargo ship", 3).unwrap();
     println!("cargo ship → {near:?}");
-    assert!(
-        near.iter()
-            .any(|(n, _)| n.contains("ship") || n.contains("vessel"))
-    );
+    assert!(near.iter().any(|(n, _)| n.contains("ship") || n.contains("vessel")));
 }

@@ -21,22 +21,9 @@ pub struct WordPiece {
 impl WordPiece {
     /// Builds the tokenizer from `vocab.txt` text. Errors if a special token is missing.
     pub fn from_vocab(text: &str) -> Result<Self, String> {
-        let ids: HashMap<String, u32> = text
-            .lines()
-            .enumerate()
-            .map(|(i, t)| (t.to_string(), i as u32))
-            .collect();
-        let get = |t: &str| {
-            ids.get(t)
-                .copied()
-                .ok_or_else(|| format!("vocabulary has no {t} token"))
-        };
-        Ok(WordPiece {
-            cls: get("[CLS]")?,
-            sep: get("[SEP]")?,
-            unk: get("[UNK]")?,
-            ids,
-        })
+        let ids: HashMap<String, u32> = text.lines().enumerate().map(|(i, t)| (t.to_string(), i as u32)).collect();
+        let get = |t: &str| ids.get(t).copied().ok_or_else(|| format!("vocabulary has no {t} token"));
+        Ok(WordPiece { cls: get("[CLS]")?, sep: get("[SEP]")?, unk: get("[UNK]")?, ids })
     }
 
     /// Token ids of `text`, wrapped in `[CLS] … [SEP]`.
@@ -60,11 +47,7 @@ impl WordPiece {
         while start < chars.len() {
             let found = (start + 1..=chars.len()).rev().find_map(|end| {
                 let piece: String = chars[start..end].iter().collect();
-                let key = if start > 0 {
-                    format!("##{piece}")
-                } else {
-                    piece
-                };
+                let key = if start > 0 { format!("##{piece}") } else { piece };
                 self.ids.get(&key).map(|&id| (id, end))
             });
             match found {
@@ -134,11 +117,7 @@ mod tests {
         assert_eq!(wp.encode("helicopter"), vec![2, 8, 9, 10, 3]);
         assert_eq!(wp.encode("large-vehicle"), vec![2, 4, 11, 5, 3]);
         assert_eq!(wp.encode("w/box"), vec![2, 12, 13, 14, 3]);
-        assert_eq!(
-            wp.encode("oil  zeppelin"),
-            vec![2, 6, 1, 3],
-            "unknown word becomes [UNK]"
-        );
+        assert_eq!(wp.encode("oil  zeppelin"), vec![2, 6, 1, 3], "unknown word becomes [UNK]");
         assert_eq!(wp.encode(""), vec![2, 3]);
     }
 

@@ -19,6 +19,9 @@ use crate::geometry::Point;
 /// Scene side length in world units.
 pub const SCENE_UNITS: f32 = 80.0;
 
+/// Longest water crossing labelled a bridge, in world units.
+const MAX_BRIDGE_UNITS: f32 = 14.0;
+
 /// A laid-out scene before rendering.
 pub struct Layout {
     /// Terrain class per pixel.
@@ -56,15 +59,8 @@ pub fn lay_out(width: u32, height: u32, rng: &mut dyn RngCore) -> Layout {
     b.vehicles(&roads);
     // A pier or bridge can start outside the image; only objects centred in the scene count.
     let objects = std::mem::take(&mut b.objects);
-    b.objects = objects
-        .into_iter()
-        .filter(|o| b.at(o.centre).is_some())
-        .collect();
-    Layout {
-        terrain: b.map,
-        objects: b.objects,
-        texture_seed,
-    }
+    b.objects = objects.into_iter().filter(|o| b.at(o.centre).is_some()).collect();
+    Layout { terrain: b.map, objects: b.objects, texture_seed }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -112,10 +108,7 @@ impl Builder<'_> {
         let (seed, s) = (self.rng.next_u64(), self.scale);
         let forest_level = self.rng.random_range(0.55..0.75);
         let field_share = self.rng.random_range(0.0..0.6);
-        let (pw, ph) = (
-            self.rng.random_range(8.0..14.0) * s,
-            self.rng.random_range(6.0..10.0) * s,
-        );
+        let (pw, ph) = (self.rng.random_range(8.0..14.0) * s, self.rng.random_range(6.0..10.0) * s);
         for y in 0..self.map.height as i32 {
             for x in 0..self.map.width as i32 {
                 let (fx, fy) = (x as f32, y as f32);
@@ -168,13 +161,9 @@ impl Builder<'_> {
             let half = self.rng.random_range(2.0..4.0) * s;
             for y in 0..self.map.height as i32 {
                 for x in 0..self.map.width as i32 {
-                    let (along, across, span, extent) = if vertical {
-                        (y as f32, x as f32, h, w)
-                    } else {
-                        (x as f32, y as f32, w, h)
-                    };
-                    let mid =
-                        centre * extent + amp * (2.0 * PI * freq * along / span + phase).sin();
+                    let (along, across, span, extent) =
+                        if vertical { (y as f32, x as f32, h, w) } else { (x as f32, y as f32, w, h) };
+                    let mid = centre * extent + amp * (2.0 * PI * freq * along / span + phase).sin();
                     if (across - mid).abs() < half {
                         self.map.set(x, y, Terrain::Water);
                     }
@@ -198,11 +187,8 @@ impl Builder<'_> {
             } else {
                 self.rng.random_range(0.0..PI)
             };
-            let c = Point::new(
-                self.rng.random_range(0.15..0.85) * w,
-                self.rng.random_range(0.15..0.85) * h,
-            );
-            let reach = (w + h) as f32;
+            let c = Point::new(self.rng.random_range(0.15..0.85) * w, self.rng.random_range(0.15..0.85) * h);
+            let reach = w + h;
             let (dx, dy) = (angle.cos() * reach, angle.sin() * reach);
             let road = Road {
                 from: Point::new(c.x - dx, c.y - dy),
@@ -225,8 +211,7 @@ impl Builder<'_> {
                     && self.rng.random_bool(0.6)
                 {
                     let d = self.units(5.0, 7.0);
-                    self.objects
-                        .push(WorldObject::new(ObjectKind::Roundabout, p, d, d, 0.0));
+                    self.objects.push(WorldObject::new(ObjectKind::Roundabout, p, d, d, 0.0));
                 }
             }
         }
@@ -244,17 +229,13 @@ impl Builder<'_> {
             let wet = self.at(p) == Some(Terrain::Water);
             match (wet, run_start) {
                 (true, None) => run_start = Some(t),
+                // A road running along the river rather than across it gets no bridge label.
+                (false, Some(t0)) if (t - t0) * len > MAX_BRIDGE_UNITS * self.scale => run_start = None,
                 (false, Some(t0)) => {
                     let mid = lerp(road.from, road.to, (t0 + t) * 0.5);
                     let span = (t - t0) * len + 2.0 * self.scale;
                     let angle = (road.to.y - road.from.y).atan2(road.to.x - road.from.x);
-                    self.objects.push(WorldObject::new(
-                        ObjectKind::Bridge,
-                        mid,
-                        span,
-                        road.width + self.scale,
-                        angle,
-                    ));
+                    self.objects.push(WorldObject::new(ObjectKind::Bridge, mid, span, road.width + self.scale, angle));
                     run_start = None;
                 }
                 _ => {}
@@ -277,62 +258,35 @@ impl Builder<'_> {
                 let d = dist(c, Point::new(fx, fy));
                 let edge = radius * (0.7 + 0.6 * fbm(seed, fx, fy, 16.0 * self.scale));
                 match self.map.get(x, y) {
-                    Some(Terrain::Water | Terrain::Road | Terrain::Runway | Terrain::Apron)
-                    | None => continue,
+                    Some(Terrain::Water | Terrain::Road | Terrain::Runway | Terrain::Apron) | None => continue,
                     _ if d > edge => continue,
                     _ => {}
                 }
-                let on_street = (fx - c.x).rem_euclid(spacing) < street
-                    || (fy - c.y).rem_euclid(spacing) < street;
-                self.map.set(
-                    x,
-                    y,
-                    if on_street {
-                        Terrain::Road
-                    } else {
-                        Terrain::Urban
-                    },
-                );
+                let on_street = (fx - c.x).rem_euclid(spacing) < street || (fy - c.y).rem_euclid(spacing) < street;
+                self.map.set(x, y, if on_street { Terrain::Road } else { Terrain::Urban });
             }
         }
         for _ in 0..self.rng.random_range(0..=3) {
             let (l, wd) = (self.units(6.0, 10.0), self.units(4.0, 6.0));
             if let Some(p) = self.find(&[Terrain::Urban], 30) {
-                self.paint_box(
-                    p,
-                    l,
-                    wd,
-                    0.0,
-                    Terrain::Parking,
-                    &[Terrain::Water, Terrain::Runway, Terrain::Apron],
-                );
+                self.paint_box(p, l, wd, 0.0, Terrain::Parking, &[Terrain::Water, Terrain::Runway, Terrain::Apron]);
                 self.park_vehicles(p, l, wd);
             }
         }
-        let pools = if self.rng.random_bool(0.7) {
-            self.rng.random_range(1..=7)
-        } else {
-            0
-        };
+        let pools = if self.rng.random_bool(0.7) { self.rng.random_range(1..=7) } else { 0 };
         for _ in 0..pools {
             if let Some(p) = self.find(&[Terrain::Urban], 30) {
                 let (l, wd) = (self.units(2.0, 3.5), self.units(1.3, 2.0));
                 let a = self.rng.random_range(0.0..PI);
-                self.objects
-                    .push(WorldObject::new(ObjectKind::SwimmingPool, p, l, wd, a));
+                self.objects.push(WorldObject::new(ObjectKind::SwimmingPool, p, l, wd, a));
             }
         }
-        let courts = if self.rng.random_bool(0.5) {
-            self.rng.random_range(1..=3)
-        } else {
-            0
-        };
+        let courts = if self.rng.random_bool(0.5) { self.rng.random_range(1..=3) } else { 0 };
         for _ in 0..courts {
             if let Some(p) = self.find(&[Terrain::Urban, Terrain::Grass], 30) {
                 let (l, wd) = (self.units(4.0, 5.0), self.units(2.2, 2.6));
                 let a = *[0.0, FRAC_PI_2].choose(self.rng).unwrap();
-                self.objects
-                    .push(WorldObject::new(ObjectKind::TennisCourt, p, l, wd, a));
+                self.objects.push(WorldObject::new(ObjectKind::TennisCourt, p, l, wd, a));
             }
         }
     }
@@ -341,14 +295,11 @@ impl Builder<'_> {
     fn park_vehicles(&mut self, c: Point, l: f32, wd: f32) {
         let n = self.rng.random_range(0..=6);
         for _ in 0..n {
-            let p = Point::new(
-                c.x + self.rng.random_range(-0.4..0.4) * l,
-                c.y + self.rng.random_range(-0.35..0.35) * wd,
-            );
+            let p =
+                Point::new(c.x + self.rng.random_range(-0.4..0.4) * l, c.y + self.rng.random_range(-0.35..0.35) * wd);
             let (vl, vw) = (self.units(1.6, 2.2), self.units(1.0, 1.2));
             self.objects.push(
-                WorldObject::new(ObjectKind::SmallVehicle, p, vl, vw, FRAC_PI_2)
-                    .with_variant(self.rng.next_u32()),
+                WorldObject::new(ObjectKind::SmallVehicle, p, vl, vw, FRAC_PI_2).with_variant(self.rng.next_u32()),
             );
         }
     }
@@ -359,8 +310,7 @@ impl Builder<'_> {
             let Some(c) = self.find_land(0.25) else {
                 return;
             };
-            let angle =
-                *[0.0, FRAC_PI_2].choose(self.rng).unwrap() + self.rng.random_range(-0.2..0.2);
+            let angle = *[0.0, FRAC_PI_2].choose(self.rng).unwrap() + self.rng.random_range(-0.2..0.2);
             let (len, width) = (self.units(45.0, 65.0), self.units(2.5, 3.5));
             let (apron_len, apron_w) = (self.units(22.0, 32.0), self.units(10.0, 14.0));
             let normal = Point::new(-angle.sin(), angle.cos());
@@ -370,14 +320,7 @@ impl Builder<'_> {
                 continue;
             }
             self.paint_box(c, len, width, angle, Terrain::Runway, &[Terrain::Water]);
-            self.paint_box(
-                apron,
-                apron_len,
-                apron_w,
-                angle,
-                Terrain::Apron,
-                &[Terrain::Water],
-            );
+            self.paint_box(apron, apron_len, apron_w, angle, Terrain::Apron, &[Terrain::Water]);
             let planes = self.rng.random_range(1..=7);
             let (dir, across) = (Point::new(angle.cos(), angle.sin()), normal);
             for k in 0..planes {
@@ -388,15 +331,11 @@ impl Builder<'_> {
                     apron.y + dir.y * u * apron_len * 0.85 + across.y * v * apron_w,
                 );
                 let size = self.units(4.0, 6.5);
-                self.place_on(
-                    Terrain::Apron,
-                    WorldObject::new(ObjectKind::Plane, p, size, size, angle + FRAC_PI_2),
-                );
+                self.place_on(Terrain::Apron, WorldObject::new(ObjectKind::Plane, p, size, size, angle + FRAC_PI_2));
             }
             if self.rng.random_bool(0.5) {
                 for _ in 0..self.rng.random_range(1..=3) {
-                    let u = self.rng.random_range(0.3..0.45)
-                        * if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                    let u = self.rng.random_range(0.3..0.45) * if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
                     let v = self.rng.random_range(-0.35..0.35);
                     let p = Point::new(
                         apron.x + dir.x * u * apron_len + across.x * v * apron_w,
@@ -404,10 +343,7 @@ impl Builder<'_> {
                     );
                     let size = self.units(3.0, 4.0);
                     let a = self.rng.random_range(0.0..PI);
-                    self.place_on(
-                        Terrain::Apron,
-                        WorldObject::new(ObjectKind::Helicopter, p, size, size, a),
-                    );
+                    self.place_on(Terrain::Apron, WorldObject::new(ObjectKind::Helicopter, p, size, size, a));
                 }
             }
             return;
@@ -428,15 +364,11 @@ impl Builder<'_> {
             let offset = (k as f32 - (piers - 1) as f32 * 0.5) * spacing;
             let len = self.units(6.0, 12.0);
             let base = Point::new(p.x + along.x * offset, p.y + along.y * offset);
-            let c = Point::new(
-                base.x + into.x * (len * 0.5 - self.scale),
-                base.y + into.y * (len * 0.5 - self.scale),
-            );
+            let c = Point::new(base.x + into.x * (len * 0.5 - self.scale), base.y + into.y * (len * 0.5 - self.scale));
             let angle = into.y.atan2(into.x);
             let wd = self.units(1.8, 2.6);
             self.paint_box(c, len, wd, angle, Terrain::Dock, &[]);
-            self.objects
-                .push(WorldObject::new(ObjectKind::Harbor, c, len, wd, angle));
+            self.objects.push(WorldObject::new(ObjectKind::Harbor, c, len, wd, angle));
             // Ships moor alongside the pier.
             for side in [-1.0f32, 1.0] {
                 if self.rng.random_bool(0.5) {
@@ -445,8 +377,7 @@ impl Builder<'_> {
                     let at = Point::new(c.x + along.x * side * gap, c.y + along.y * side * gap);
                     if self.at(at) == Some(Terrain::Water) {
                         let sw = self.units(1.5, 2.3);
-                        self.objects
-                            .push(WorldObject::new(ObjectKind::Ship, at, sl, sw, angle));
+                        self.objects.push(WorldObject::new(ObjectKind::Ship, at, sl, sw, angle));
                     }
                 }
             }
@@ -466,20 +397,13 @@ impl Builder<'_> {
         let step = (self.scale * 2.0).max(1.0) as usize;
         for y in (2..self.map.height as i32 - 2).step_by(step) {
             for x in (2..self.map.width as i32 - 2).step_by(step) {
-                if matches!(
-                    self.map.get(x, y),
-                    Some(Terrain::Water | Terrain::Road) | None
-                ) {
+                if matches!(self.map.get(x, y), Some(Terrain::Water | Terrain::Road) | None) {
                     continue;
                 }
                 for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-                    let wet = (1..=3)
-                        .all(|k| self.map.get(x + dx * k, y + dy * k) == Some(Terrain::Water));
+                    let wet = (1..=3).all(|k| self.map.get(x + dx * k, y + dy * k) == Some(Terrain::Water));
                     if wet {
-                        out.push((
-                            Point::new(x as f32 + 0.5, y as f32 + 0.5),
-                            Point::new(dx as f32, dy as f32),
-                        ));
+                        out.push((Point::new(x as f32 + 0.5, y as f32 + 0.5), Point::new(dx as f32, dy as f32)));
                         break;
                     }
                 }
@@ -490,17 +414,12 @@ impl Builder<'_> {
 
     /// Ships at sea and on rivers: more, and closer inshore, around a harbour.
     fn ships(&mut self, harbour: bool) {
-        let n = if harbour {
-            self.rng.random_range(0..=6)
-        } else {
-            self.rng.random_range(0..=2)
-        };
+        let n = if harbour { self.rng.random_range(0..=6) } else { self.rng.random_range(0..=2) };
         for _ in 0..n {
             if let Some(p) = self.find(&[Terrain::Water], 40) {
                 let (l, wd) = (self.units(4.0, 8.0), self.units(1.5, 2.5));
                 let a = self.rng.random_range(0.0..PI);
-                self.objects
-                    .push(WorldObject::new(ObjectKind::Ship, p, l, wd, a));
+                self.objects.push(WorldObject::new(ObjectKind::Ship, p, l, wd, a));
             }
         }
     }
@@ -520,25 +439,15 @@ impl Builder<'_> {
             wd,
             0.0,
             Terrain::Industrial,
-            &[
-                Terrain::Water,
-                Terrain::Runway,
-                Terrain::Apron,
-                Terrain::Urban,
-                Terrain::Dock,
-            ],
+            &[Terrain::Water, Terrain::Runway, Terrain::Apron, Terrain::Urban, Terrain::Dock],
         );
         let d = self.units(2.5, 4.5);
         let (nx, ny) = (self.rng.random_range(1..=4), self.rng.random_range(1..=2));
         for i in 0..nx {
             for j in 0..ny {
-                let p = Point::new(
-                    c.x - l * 0.3 + i as f32 * d * 1.3,
-                    c.y - wd * 0.25 + j as f32 * d * 1.3,
-                );
+                let p = Point::new(c.x - l * 0.3 + i as f32 * d * 1.3, c.y - wd * 0.25 + j as f32 * d * 1.3);
                 if self.at(p) == Some(Terrain::Industrial) {
-                    self.objects
-                        .push(WorldObject::new(ObjectKind::StorageTank, p, d, d, 0.0));
+                    self.objects.push(WorldObject::new(ObjectKind::StorageTank, p, d, d, 0.0));
                 }
             }
         }
@@ -546,10 +455,8 @@ impl Builder<'_> {
             let p = Point::new(c.x + self.rng.random_range(-0.45..0.45) * l, c.y + wd * 0.4);
             if self.at(p) == Some(Terrain::Industrial) {
                 let (vl, vw) = (self.units(3.0, 4.5), self.units(1.2, 1.6));
-                self.objects.push(
-                    WorldObject::new(ObjectKind::LargeVehicle, p, vl, vw, 0.0)
-                        .with_variant(self.rng.next_u32()),
-                );
+                self.objects
+                    .push(WorldObject::new(ObjectKind::LargeVehicle, p, vl, vw, 0.0).with_variant(self.rng.next_u32()));
             }
         }
     }
@@ -560,10 +467,8 @@ impl Builder<'_> {
             if let Some(p) = self.find(&[Terrain::Road], 40) {
                 let a = self.road_direction(p);
                 let (l, wd) = (self.units(1.6, 2.2), self.units(1.0, 1.2));
-                self.objects.push(
-                    WorldObject::new(ObjectKind::SmallVehicle, p, l, wd, a)
-                        .with_variant(self.rng.next_u32()),
-                );
+                self.objects
+                    .push(WorldObject::new(ObjectKind::SmallVehicle, p, l, wd, a).with_variant(self.rng.next_u32()));
             }
         }
         for _ in 0..self.rng.random_range(0..=4) {
@@ -574,10 +479,8 @@ impl Builder<'_> {
             if self.at(p) == Some(Terrain::Road) {
                 let a = (road.to.y - road.from.y).atan2(road.to.x - road.from.x);
                 let (l, wd) = (self.units(3.0, 4.5), self.units(1.2, 1.6));
-                self.objects.push(
-                    WorldObject::new(ObjectKind::LargeVehicle, p, l, wd, a)
-                        .with_variant(self.rng.next_u32()),
-                );
+                self.objects
+                    .push(WorldObject::new(ObjectKind::LargeVehicle, p, l, wd, a).with_variant(self.rng.next_u32()));
             }
         }
     }
@@ -585,17 +488,9 @@ impl Builder<'_> {
     /// Along a road pixel's longer extent: horizontal or vertical.
     fn road_direction(&self, p: Point) -> f32 {
         let run = |dx: i32, dy: i32| {
-            (1..6)
-                .take_while(|k| {
-                    self.map.get(p.x as i32 + dx * k, p.y as i32 + dy * k) == Some(Terrain::Road)
-                })
-                .count()
+            (1..6).take_while(|k| self.map.get(p.x as i32 + dx * k, p.y as i32 + dy * k) == Some(Terrain::Road)).count()
         };
-        if run(1, 0) + run(-1, 0) >= run(0, 1) + run(0, -1) {
-            0.0
-        } else {
-            FRAC_PI_2
-        }
+        if run(1, 0) + run(-1, 0) >= run(0, 1) + run(0, -1) { 0.0 } else { FRAC_PI_2 }
     }
 
     /// Keeps `obj` only if its centre lies on `t` (a later zone may have covered the spot).
@@ -608,10 +503,7 @@ impl Builder<'_> {
     /// A random pixel centre of one of `classes`, trying `tries` times.
     fn find(&mut self, classes: &[Terrain], tries: usize) -> Option<Point> {
         (0..tries).find_map(|_| {
-            let p = Point::new(
-                self.rng.random_range(0.0..self.w()),
-                self.rng.random_range(0.0..self.h()),
-            );
+            let p = Point::new(self.rng.random_range(0.0..self.w()), self.rng.random_range(0.0..self.h()));
             let t = self.at(p)?;
             classes.contains(&t).then_some(p)
         })
@@ -675,9 +567,7 @@ impl Builder<'_> {
             for x in 0..self.map.width as i32 {
                 let (dx, dy) = (x as f32 + 0.5 - mid.x, y as f32 + 0.5 - mid.y);
                 let (u, v) = (dx * co + dy * s, -dx * s + dy * co);
-                if u.abs() <= half_l
-                    && v.abs() <= half_w
-                    && self.map.get(x, y).is_some_and(|old| !keep.contains(&old))
+                if u.abs() <= half_l && v.abs() <= half_w && self.map.get(x, y).is_some_and(|old| !keep.contains(&old))
                 {
                     self.map.set(x, y, t);
                 }
@@ -696,10 +586,7 @@ fn lerp(a: Point, b: Point, t: f32) -> Point {
 
 /// Crossing point of two road centre lines, if they are not parallel.
 fn intersection(a: &Road, b: &Road) -> Option<Point> {
-    let (d1, d2) = (
-        Point::new(a.to.x - a.from.x, a.to.y - a.from.y),
-        Point::new(b.to.x - b.from.x, b.to.y - b.from.y),
-    );
+    let (d1, d2) = (Point::new(a.to.x - a.from.x, a.to.y - a.from.y), Point::new(b.to.x - b.from.x, b.to.y - b.from.y));
     let den = d1.x * d2.y - d1.y * d2.x;
     if den.abs() < 1e-3 * dist(a.from, a.to) * dist(b.from, b.to) {
         return None;

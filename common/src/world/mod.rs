@@ -71,12 +71,7 @@ pub struct WorldConfig {
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        WorldConfig {
-            seed: 0,
-            scenes: 3000,
-            grid: GridSpec::new(5, 5),
-            cell_px: 16,
-        }
+        WorldConfig { seed: 0, scenes: 3000, grid: GridSpec::new(5, 5), cell_px: 16 }
     }
 }
 
@@ -108,10 +103,8 @@ impl World {
     pub fn scene(&self, index: usize) -> Scene {
         let seed = noise::mix64(self.config.seed ^ noise::mix64(index as u64));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (w, h) = (
-            self.config.grid.cols as u32 * self.config.cell_px,
-            self.config.grid.rows as u32 * self.config.cell_px,
-        );
+        let (w, h) =
+            (self.config.grid.cols as u32 * self.config.cell_px, self.config.grid.rows as u32 * self.config.cell_px);
         let layout = layout::lay_out(w, h, &mut rng);
         Scene {
             name: format!("world-{}-{index}", self.config.seed),

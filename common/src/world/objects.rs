@@ -72,14 +72,7 @@ pub struct WorldObject {
 impl WorldObject {
     /// An object with variant 0.
     pub fn new(kind: ObjectKind, centre: Point, length: f32, width: f32, angle: f32) -> Self {
-        WorldObject {
-            kind,
-            centre,
-            length,
-            width,
-            angle,
-            variant: 0,
-        }
+        WorldObject { kind, centre, length, width, angle, variant: 0 }
     }
 
     /// Sets the colour variant.

@@ -37,11 +37,7 @@ fn terrain_colour(t: Terrain, seed: u64, x: i64, y: i64) -> Rgb<u8> {
         Terrain::Field => {
             // Each parcel has its own crop colour.
             let crop = hash01(seed ^ 3, x / 6, y / 5);
-            [
-                130.0 + 60.0 * crop,
-                125.0 + 30.0 * crop,
-                60.0 + 20.0 * (1.0 - crop),
-            ]
+            [130.0 + 60.0 * crop, 125.0 + 30.0 * crop, 60.0 + 20.0 * (1.0 - crop)]
         }
         Terrain::Urban => {
             // Roof tiles, 3 px blocks: red tile, grey concrete, or a yard.
@@ -57,11 +53,7 @@ fn terrain_colour(t: Terrain, seed: u64, x: i64, y: i64) -> Rgb<u8> {
         Terrain::Dock => [128.0, 120.0, 106.0],
         Terrain::Industrial => {
             let shed = hash01(seed ^ 5, x / 5, y / 4);
-            [
-                120.0 + 30.0 * shed,
-                122.0 + 30.0 * shed,
-                134.0 + 20.0 * shed,
-            ]
+            [120.0 + 30.0 * shed, 122.0 + 30.0 * shed, 134.0 + 20.0 * shed]
         }
         Terrain::Parking => {
             if x % 3 == 0 {
@@ -79,27 +71,20 @@ fn terrain_colour(t: Terrain, seed: u64, x: i64, y: i64) -> Rgb<u8> {
 /// width; `None` where the pixel shows the ground beneath.
 fn sprite_colour(obj: &WorldObject, u: f32, v: f32) -> Option<[u8; 3]> {
     let (au, av) = (u.abs(), v.abs());
-    let pick =
-        |palette: &[[u8; 3]]| palette[(mix64(obj.variant as u64) % palette.len() as u64) as usize];
+    let pick = |palette: &[[u8; 3]]| palette[(mix64(obj.variant as u64) % palette.len() as u64) as usize];
     match obj.kind {
         ObjectKind::Ship => {
             // Hull that narrows to a bow at +u, with a darker superstructure aft.
             let half = if u > 0.2 { 0.5 * (0.5 - u) / 0.3 } else { 0.5 };
-            (av <= half).then(|| {
-                if (-0.35..-0.05).contains(&u) && av < 0.25 {
-                    [120, 120, 128]
-                } else {
-                    [226, 226, 230]
-                }
-            })
+            (av <= half).then(
+                || {
+                    if (-0.35..-0.05).contains(&u) && av < 0.25 { [120, 120, 128] } else { [226, 226, 230] }
+                },
+            )
         }
-        ObjectKind::Harbor => (au <= 0.5 && av <= 0.5).then(|| {
-            if av > 0.3 {
-                [168, 160, 146]
-            } else {
-                [136, 128, 112]
-            }
-        }),
+        ObjectKind::Harbor => {
+            (au <= 0.5 && av <= 0.5).then_some(if av > 0.3 { [168, 160, 146] } else { [136, 128, 112] })
+        }
         ObjectKind::Plane => {
             // Fuselage along u; wings across v near the centre; a small tailplane.
             let body = av < 0.09 && au < 0.5;
@@ -118,18 +103,12 @@ fn sprite_colour(obj: &WorldObject, u: f32, v: f32) -> Option<[u8; 3]> {
                 None
             }
         }
-        ObjectKind::LargeVehicle => Some(if u > 0.3 {
-            [60, 60, 70]
-        } else {
-            pick(&[[222, 222, 222], [200, 96, 44], [180, 180, 170]])
-        }),
-        ObjectKind::SmallVehicle => Some(pick(&[
-            [200, 34, 34],
-            [34, 48, 180],
-            [236, 236, 236],
-            [20, 20, 22],
-            [210, 190, 40],
-        ])),
+        ObjectKind::LargeVehicle => {
+            Some(if u > 0.3 { [60, 60, 70] } else { pick(&[[222, 222, 222], [200, 96, 44], [180, 180, 170]]) })
+        }
+        ObjectKind::SmallVehicle => {
+            Some(pick(&[[200, 34, 34], [34, 48, 180], [236, 236, 236], [20, 20, 22], [210, 190, 40]]))
+        }
         ObjectKind::StorageTank => {
             let r = u.hypot(v);
             if r < 0.38 {
@@ -140,18 +119,12 @@ fn sprite_colour(obj: &WorldObject, u: f32, v: f32) -> Option<[u8; 3]> {
                 None
             }
         }
-        ObjectKind::SwimmingPool => (au < 0.5 && av < 0.5).then(|| {
-            if au > 0.4 || av > 0.35 {
-                [230, 230, 226]
-            } else {
-                [62, 196, 226]
-            }
-        }),
-        ObjectKind::TennisCourt => Some(if au > 0.44 || av > 0.4 || au < 0.03 {
-            [240, 240, 240]
-        } else {
-            [58, 124, 96]
-        }),
+        ObjectKind::SwimmingPool => {
+            (au < 0.5 && av < 0.5).then_some(if au > 0.4 || av > 0.35 { [230, 230, 226] } else { [62, 196, 226] })
+        }
+        ObjectKind::TennisCourt => {
+            Some(if au > 0.44 || av > 0.4 || au < 0.03 { [240, 240, 240] } else { [58, 124, 96] })
+        }
         ObjectKind::Roundabout => {
             let r = u.hypot(v);
             if r < 0.25 {
@@ -162,11 +135,7 @@ fn sprite_colour(obj: &WorldObject, u: f32, v: f32) -> Option<[u8; 3]> {
                 None
             }
         }
-        ObjectKind::Bridge => Some(if av > 0.36 {
-            [160, 160, 160]
-        } else {
-            [80, 80, 82]
-        }),
+        ObjectKind::Bridge => Some(if av > 0.36 { [160, 160, 160] } else { [80, 80, 82] }),
     }
 }
 
@@ -177,10 +146,7 @@ fn draw_sprite(img: &mut RgbImage, obj: &WorldObject) {
     for y in (cy as i32 - r).max(0)..=(cy as i32 + r).min(img.height() as i32 - 1) {
         for x in (cx as i32 - r).max(0)..=(cx as i32 + r).min(img.width() as i32 - 1) {
             let (dx, dy) = (x as f32 + 0.5 - cx, y as f32 + 0.5 - cy);
-            let (u, v) = (
-                (dx * c + dy * s) / obj.length,
-                (-dx * s + dy * c) / obj.width,
-            );
+            let (u, v) = ((dx * c + dy * s) / obj.length, (-dx * s + dy * c) / obj.width);
             if u.abs() > 0.5 || v.abs() > 0.5 {
                 continue;
             }

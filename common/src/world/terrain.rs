@@ -86,11 +86,7 @@ pub struct TerrainMap {
 impl TerrainMap {
     /// A map of `width × height` pixels, all `fill`.
     pub fn new(width: u32, height: u32, fill: Terrain) -> Self {
-        TerrainMap {
-            width,
-            height,
-            classes: vec![fill; (width * height) as usize],
-        }
+        TerrainMap { width, height, classes: vec![fill; (width * height) as usize] }
     }
 
     /// Class at `(x, y)`; `None` outside the map.

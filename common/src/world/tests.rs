@@ -13,15 +13,8 @@ fn scenes_are_deterministic_and_distinct() {
 
 #[test]
 fn splits_partition_the_scenes() {
-    let world = World::new(WorldConfig {
-        scenes: 300,
-        ..WorldConfig::default()
-    });
-    let (tr, va, te) = (
-        world.split(Split::Train),
-        world.split(Split::Val),
-        world.split(Split::Test),
-    );
+    let world = World::new(WorldConfig { scenes: 300, ..WorldConfig::default() });
+    let (tr, va, te) = (world.split(Split::Train), world.split(Split::Val), world.split(Split::Test));
     assert_eq!((tr.start, tr.end, va.end, te.end), (0, 150, 201, 300));
     assert_eq!(te.len(), 99);
 }
@@ -40,19 +33,10 @@ fn categories_vary_across_scenes() {
         assert!(none > 0, "{name} is in every scene");
         assert!(counts.iter().any(|&c| c > 0), "{name} never occurs");
     }
-    for name in [
-        "ship",
-        "plane",
-        "large-vehicle",
-        "small-vehicle",
-        "storage-tank",
-    ] {
+    for name in ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"] {
         let cat = Category::new(name);
         let several = scenes.iter().filter(|s| s.target_count(&cat) >= 2).count();
-        assert!(
-            several >= 15,
-            "{name}: only {several} scenes with ≥ 2 target cells"
-        );
+        assert!(several >= 15, "{name}: only {several} scenes with ≥ 2 target cells");
     }
 }
 
@@ -67,9 +51,7 @@ fn objects_are_placed_by_context() {
         let map = scene.terrain.as_ref().unwrap();
         for obj in &scene.objects {
             let c = crate::geometry::centroid(&obj.polygon);
-            let t = map
-                .get(c.x.floor() as i32, c.y.floor() as i32)
-                .expect("object centre outside the scene");
+            let t = map.get(c.x.floor() as i32, c.y.floor() as i32).expect("object centre outside the scene");
             let ok = match obj.category.as_str() {
                 "ship" => t == Terrain::Water,
                 "plane" | "helicopter" => t == Terrain::Apron,
