@@ -69,7 +69,7 @@ fn fitted_rates_follow_the_world_context() {
     );
     assert!(ship_rates[Terrain::Water as usize] > 5.0 * ship_rates[Terrain::Forest as usize]);
     assert!(plane_rates[Terrain::Apron as usize] > 5.0 * plane_rates[Terrain::Urban as usize]);
-    let prior = PriorPolicy::fit(&train, &[ship.clone()]);
+    let prior = PriorPolicy::fit(&train, std::slice::from_ref(&ship));
     let f = prior.frequencies(&ship).unwrap();
     assert_eq!(f.len(), 25);
     assert!(f.iter().all(|v| (0.0..=1.0).contains(v)) && f.iter().any(|&v| v > 0.0));
