@@ -24,11 +24,14 @@ pub struct BenchArgs {
 enum BenchKind {
     /// Embedded-world scene generation (one core), at several grid and cell sizes.
     World,
+    /// CGM reconstruction latency and throughput, GEMM speed, Zenoh overhead.
+    Recon,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchKind::World => bench_world(args.scenes),
+        BenchKind::Recon => return crate::bench_recon::run_bench(),
     }
     Ok(())
 }

@@ -5,13 +5,19 @@
 //! - `render`: a scene drawn with its grid and target cells.
 //! - `bench`: throughput benchmarks.
 //! - `text`: the target text-embedding table.
+//! - `cgm`: CGM training, quality, pictures, and the diffusion-worker role.
+//! - `bench_recon`: reconstruction throughput.
+//! - `zenoh_args`: network flags shared by the role commands.
 //! - `source`: where scenes come from (`--world-*` or `--dota`), shared by the commands above.
 
 mod bench;
+mod bench_recon;
+mod cgm;
 mod eval;
 mod render;
 mod source;
 mod text;
+mod zenoh_args;
 
 use std::process::ExitCode;
 
@@ -35,6 +41,14 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Build or query the target text-embedding table.
     Text(text::TextArgs),
+    /// Train the CGM (patch autoencoder, then latent denoiser) on the embedded world.
+    TrainCgm(cgm::TrainCgmArgs),
+    /// Measure reconstruction quality against simple references.
+    EvalCgm(cgm::EvalCgmArgs),
+    /// Draw observed | samples | uncertainty | truth for one scene.
+    Reconstruct(cgm::ReconstructArgs),
+    /// Serve batched reconstructions over Zenoh.
+    DiffusionWorker(cgm::WorkerArgs),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +62,10 @@ fn main() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Text(a) => text::run(a),
+        Command::TrainCgm(a) => cgm::train(a),
+        Command::EvalCgm(a) => cgm::eval(a),
+        Command::Reconstruct(a) => cgm::reconstruct(a),
+        Command::DiffusionWorker(a) => cgm::worker(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

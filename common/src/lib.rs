@@ -19,10 +19,12 @@ pub mod fsutil;
 pub mod geometry;
 pub mod grid;
 pub mod keys;
+pub mod model;
 pub mod msg;
 pub mod policy;
 pub mod scene;
 pub mod text;
+pub mod transport;
 pub mod viz;
 pub mod world;
 

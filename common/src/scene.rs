@@ -90,6 +90,19 @@ impl GriddedScene {
         self.labels.get(category).cloned().unwrap_or_else(|| vec![false; self.grid.cells()])
     }
 
+    /// RGB bytes (row-major, `cell_px² × 3`) of cell `cell`'s patch.
+    pub fn patch(&self, cell: usize) -> Vec<u8> {
+        let (r, c) = self.grid.row_col(cell);
+        let p = self.cell_px;
+        let mut out = Vec::with_capacity((p * p * 3) as usize);
+        for y in 0..p {
+            for x in 0..p {
+                out.extend_from_slice(&self.image.get_pixel(c as u32 * p + x, r as u32 * p + y).0);
+            }
+        }
+        out
+    }
+
     /// Number of target cells of `category`.
     pub fn target_count(&self, category: &Category) -> usize {
         self.labels.get(category).map_or(0, |row| row.iter().filter(|&&t| t).count())

@@ -1,8 +1,13 @@
-//! The diffusion-worker role: serves batched reconstructions from the conditional generative
-//! module (CGM) to actors over Zenoh.
+//! The diffusion-worker role: serves reconstructions from the conditional generative module
+//! (CGM) to actors over Zenoh, merging concurrent requests into batches; and trains the CGM.
 //!
-//! Not built yet: it arrives with the reconstruction issue. The crate exists now so the
-//! workspace has the shape of the design card.
+//! # Layout
+//! - [`service`]: the worker process — queryable, dynamic batcher, stats, liveliness, shutdown.
+//! - [`training`]: `diffvas train-cgm` — autoencoder then denoiser, checkpoints, resume.
+//! - [`quality`]: reconstruction quality against simple references.
+//! - [`picture`]: `diffvas reconstruct` — observed | samples | uncertainty | truth.
 
-/// What `diffvas-diffusion-worker` prints until the worker exists.
-pub const NOT_YET: &str = "the diffusion worker (CGM over Zenoh) is not built yet; `diffvas eval` runs the baselines";
+pub mod picture;
+pub mod quality;
+pub mod service;
+pub mod training;

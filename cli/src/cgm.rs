@@ -1,0 +1,210 @@
+//! The CGM commands: `train-cgm`, `eval-cgm`, `reconstruct` and `diffusion-worker`.
+
+use std::{path::PathBuf, time::Duration};
+
+use anyhow::{Context, Result, ensure};
+use clap::Args;
+use diffvas_common::{
+    fsutil::write_atomic,
+    keys::Keys,
+    model::{checkpoint::load_cgm, device},
+    world::{Split, World, WorldConfig},
+};
+use diffvas_diffusion_worker::{
+    picture::reconstruction_panel,
+    quality::{TerrainProbe, evaluate_quality, format_quality},
+    service::{self, WorkerConfig},
+    training::{CgmTrainingConfig, train_cgm},
+};
+
+use crate::zenoh_args::ZenohArgs;
+
+/// Flags of `diffvas train-cgm`.
+#[derive(Args, Debug)]
+pub struct TrainCgmArgs {
+    /// Checkpoint directory.
+    #[arg(long, default_value = "checkpoints/cgm")]
+    out: PathBuf,
+    /// Continue the checkpoint in --out (its saved configuration wins, except step targets).
+    #[arg(long)]
+    resume: bool,
+    /// Training configuration (JSON; unknown keys are errors). Defaults: the built-in preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override: autoencoder steps.
+    #[arg(long)]
+    ae_steps: Option<usize>,
+    /// Override: denoiser steps.
+    #[arg(long)]
+    dn_steps: Option<usize>,
+}
+
+pub fn train(args: TrainCgmArgs) -> Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{}: invalid CGM training config", p.display()))?
+        }
+        None => CgmTrainingConfig::default(),
+    };
+    cfg.ae_steps = args.ae_steps.unwrap_or(cfg.ae_steps);
+    cfg.dn_steps = args.dn_steps.unwrap_or(cfg.dn_steps);
+    let started = std::time::Instant::now();
+    let report = train_cgm(&cfg, &args.out, args.resume)?;
+    println!(
+        "{}: {} in {:.1} min (autoencoder loss {:?}, denoiser loss {:?}: first → last 10% of steps)",
+        args.out.display(),
+        report.checkpoint,
+        started.elapsed().as_secs_f64() / 60.0,
+        report.ae_loss,
+        report.dn_loss
+    );
+    Ok(())
+}
+
+/// Flags of `diffvas eval-cgm`.
+#[derive(Args, Debug)]
+pub struct EvalCgmArgs {
+    /// Checkpoint directory.
+    #[arg(long, default_value = "checkpoints/cgm")]
+    checkpoint: PathBuf,
+    /// Observed-cell counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,3,5,10")]
+    observed: Vec<usize>,
+    /// Test scenes to use.
+    #[arg(long, default_value_t = 300)]
+    scenes: usize,
+    /// Samples per reconstruction.
+    #[arg(long, default_value_t = 4)]
+    samples: usize,
+    /// DDIM steps.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// Also write the table as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn world_of(meta: &diffvas_common::model::checkpoint::CgmMeta) -> Result<World> {
+    let cfg: CgmTrainingConfig =
+        serde_json::from_value(meta.training.clone()).context("checkpoint's training config")?;
+    Ok(World::new(WorldConfig {
+        seed: cfg.world_seed,
+        scenes: cfg.world_scenes,
+        grid: cfg.grid(),
+        cell_px: cfg.cell_px as u32,
+    }))
+}
+
+pub fn eval(args: EvalCgmArgs) -> Result<()> {
+    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let world = world_of(&meta)?;
+    let train: Vec<_> = world.split(Split::Train).take(300).map(|i| world.gridded(i)).collect();
+    let test: Vec<_> = world.split(Split::Test).take(args.scenes).map(|i| world.gridded(i)).collect();
+    let probe = TerrainProbe::fit(&cgm, &train);
+    let rows = evaluate_quality(&cgm, &probe, &test, &args.observed, args.samples, args.steps, 0);
+    println!("checkpoint {} — unobserved cells of {} test scenes (MSE in whitened latent units)", meta.id, test.len());
+    print!("{}", format_quality(&rows));
+    if let Some(p) = &args.json {
+        write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Flags of `diffvas reconstruct`.
+#[derive(Args, Debug)]
+pub struct ReconstructArgs {
+    /// Checkpoint directory.
+    #[arg(long, default_value = "checkpoints/cgm")]
+    checkpoint: PathBuf,
+    /// Scene index in the checkpoint's world.
+    #[arg(long, default_value_t = 0)]
+    seed: usize,
+    /// Observed cells, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0,12,24")]
+    observed: Vec<usize>,
+    /// Samples to draw.
+    #[arg(long, default_value_t = 4)]
+    samples: usize,
+    /// DDIM steps.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// Output PNG.
+    #[arg(long, default_value = "recon.png")]
+    out: PathBuf,
+}
+
+pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
+    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let world = world_of(&meta)?;
+    ensure!(args.seed < world.config.scenes, "--seed {} beyond the world's {} scenes", args.seed, world.config.scenes);
+    let n = cgm.grid.cells();
+    ensure!(args.observed.iter().all(|&c| c < n), "observed cells must be below {n}");
+    let scene = world.gridded(args.seed);
+    let img = reconstruction_panel(&cgm, &scene, &args.observed, args.samples, args.steps, 4);
+    img.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("{}: observed | {} samples | uncertainty | truth ({})", args.out.display(), args.samples, scene.name);
+    Ok(())
+}
+
+/// Flags of `diffvas diffusion-worker`.
+#[derive(Args, Debug)]
+pub struct WorkerArgs {
+    /// Checkpoint directory.
+    #[arg(long, default_value = "checkpoints/cgm")]
+    checkpoint: PathBuf,
+    /// Instance id (unique per run).
+    #[arg(long, default_value = "diffusion-worker-0")]
+    id: String,
+    /// Largest batch, in requests.
+    #[arg(long, default_value_t = 32)]
+    max_batch: usize,
+    /// Longest a batch waits for more requests, ms.
+    #[arg(long, default_value_t = 5)]
+    max_wait_ms: u64,
+    /// DDIM steps per reconstruction.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+pub fn worker(args: WorkerArgs) -> Result<()> {
+    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let keys = Keys::new(&args.zenoh.run)?;
+    let cfg = WorkerConfig {
+        id: args.id.clone(),
+        keys,
+        max_batch: args.max_batch.max(1),
+        max_wait: Duration::from_millis(args.max_wait_ms),
+        queue: 1024,
+        steps: args.steps,
+        checkpoint: meta.id,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    rt.block_on(async {
+        let session = diffvas_common::transport::open(&(&args.zenoh).into()).await?;
+        let stats = service::run(session.clone(), cfg, cgm, shutdown_signal()).await?;
+        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
+        println!("{}", serde_json::to_string_pretty(&stats)?);
+        Ok(())
+    })
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term => {}
+    }
+    tracing::info!("shutting down");
+}

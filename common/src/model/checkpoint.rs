@@ -1,0 +1,173 @@
+//! CGM checkpoints: a directory holding `autoencoder.bpk` and `denoiser.bpk` (burnpack records),
+//! `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
+//! progress). Every file is written atomically and `cgm.json` last, so a crash mid-save leaves
+//! the previous checkpoint whole; loading checks every file and names the one that is wrong.
+
+use std::path::{Path, PathBuf};
+
+use burn::{module::Module, prelude::Device, store::ModuleRecord, tensor::Bytes};
+use serde::{Deserialize, Serialize};
+
+use super::{
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+    cgm::{Cgm, LatentNorm},
+    denoiser::{Denoiser, DenoiserConfig},
+};
+use crate::{fsutil::write_atomic, grid::GridSpec};
+
+/// Format version of `cgm.json`.
+pub const FORMAT: u32 = 1;
+
+/// Which training phase a checkpoint is in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Training the autoencoder.
+    Autoencoder,
+    /// Training the denoiser (the autoencoder is frozen).
+    Denoiser,
+    /// Finished.
+    Done,
+}
+
+/// Contents of `cgm.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CgmMeta {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// Identifier served in replies, e.g. `cgm-d001200`.
+    pub id: String,
+    /// Grid the denoiser models.
+    pub grid: GridSpec,
+    /// Autoencoder hyper-parameters.
+    pub autoencoder: PatchAutoencoderConfig,
+    /// Denoiser hyper-parameters.
+    pub denoiser: DenoiserConfig,
+    /// Latent whitening (absent before the denoiser phase).
+    pub norm: Option<LatentNorm>,
+    /// Training phase.
+    pub phase: Phase,
+    /// Autoencoder optimiser steps done.
+    pub autoencoder_steps: usize,
+    /// Denoiser optimiser steps done.
+    pub denoiser_steps: usize,
+    /// The training configuration, verbatim, so a resumed run continues the same experiment.
+    pub training: serde_json::Value,
+}
+
+/// Why a checkpoint could not be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CheckpointError {
+    /// A file is missing or unreadable.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A file is corrupt, truncated, or does not match the configuration.
+    #[error("{path}: {msg}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.to_path_buf(), source })
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    write_atomic(path, bytes).map_err(|source| CheckpointError::Io { path: path.to_path_buf(), source })
+}
+
+/// Serialises a module to burnpack bytes.
+pub fn module_bytes<M: Module>(m: &M) -> Vec<u8> {
+    m.clone().into_record().into_bytes().expect("a live module serialises").to_vec()
+}
+
+/// Loads burnpack `bytes` (from `path`, for errors) into `m`, checking every tensor matches.
+pub fn load_module<M: Module>(m: M, bytes: Vec<u8>, path: &Path) -> Result<M, CheckpointError> {
+    let corrupt = |msg: String| CheckpointError::Corrupt { path: path.to_path_buf(), msg };
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| corrupt(format!("not a burnpack record: {e}")))?;
+    m.try_load_record(record).map_err(|e| corrupt(format!("does not fit the configured model: {e}")))
+}
+
+/// Reads `cgm.json` of a checkpoint directory.
+pub fn read_meta(dir: &Path) -> Result<CgmMeta, CheckpointError> {
+    let path = dir.join("cgm.json");
+    let meta: CgmMeta = serde_json::from_slice(&read(&path)?)
+        .map_err(|e| CheckpointError::Corrupt { path: path.clone(), msg: format!("not a CGM checkpoint: {e}") })?;
+    if meta.format != FORMAT {
+        return Err(CheckpointError::Corrupt {
+            path,
+            msg: format!("format {} (this build reads {FORMAT})", meta.format),
+        });
+    }
+    Ok(meta)
+}
+
+/// Writes a checkpoint: models and optimiser state first, `cgm.json` last.
+pub fn save(
+    dir: &Path,
+    meta: &CgmMeta,
+    autoencoder: &PatchAutoencoder,
+    denoiser: &Denoiser,
+    optimizer: &[u8],
+) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
+    write(&dir.join("autoencoder.bpk"), &module_bytes(autoencoder))?;
+    write(&dir.join("denoiser.bpk"), &module_bytes(denoiser))?;
+    write(&dir.join("optimizer.bin"), optimizer)?;
+    let json = serde_json::to_vec_pretty(meta).expect("metadata serialises");
+    write(&dir.join("cgm.json"), &json)
+}
+
+/// Loads both models of a checkpoint onto `device`.
+pub fn load_models(
+    dir: &Path,
+    meta: &CgmMeta,
+    device: &Device,
+) -> Result<(PatchAutoencoder, Denoiser), CheckpointError> {
+    let ae_path = dir.join("autoencoder.bpk");
+    let dn_path = dir.join("denoiser.bpk");
+    let ae = load_module(meta.autoencoder.init(device), read(&ae_path)?, &ae_path)?;
+    let dn = load_module(meta.denoiser.init(device), read(&dn_path)?, &dn_path)?;
+    Ok((ae, dn))
+}
+
+/// The optimiser state of a checkpoint.
+pub fn load_optimizer(dir: &Path) -> Result<Vec<u8>, CheckpointError> {
+    read(&dir.join("optimizer.bin"))
+}
+
+/// Loads a finished CGM for sampling.
+pub fn load_cgm(dir: &Path, device: &Device) -> Result<(Cgm, CgmMeta), CheckpointError> {
+    let meta = read_meta(dir)?;
+    let norm = match (&meta.norm, meta.phase) {
+        (Some(norm), Phase::Denoiser | Phase::Done) => norm.clone(),
+        _ => {
+            return Err(CheckpointError::Corrupt {
+                path: dir.join("cgm.json"),
+                msg: "the denoiser has not been trained yet (phase autoencoder); run `diffvas train-cgm --resume`"
+                    .into(),
+            });
+        }
+    };
+    let (autoencoder, denoiser) = load_models(dir, &meta, device)?;
+    let cgm = Cgm {
+        autoencoder,
+        denoiser,
+        norm,
+        grid: meta.grid,
+        patch_px: meta.autoencoder.patch_px,
+        latent_dim: meta.autoencoder.latent_dim,
+        device: device.clone(),
+    };
+    Ok((cgm, meta))
+}

@@ -1,0 +1,441 @@
+//! Training the CGM: the patch autoencoder first, then the latent denoiser on the frozen
+//! autoencoder's latents, with periodic atomic checkpoints and `--resume`.
+//!
+//! The denoiser learns what the paper's CGM learns: given a random set of k observed cells
+//! (k uniform over 0..N−1), reconstruct the rest. Its loss is the noise-prediction MSE on the
+//! *unobserved* cells only; observed cells are given.
+
+use std::path::{Path, PathBuf};
+
+use burn::{
+    optim::{AdamConfig, GradientsParams},
+    prelude::*,
+    tensor::Bytes,
+};
+use diffvas_common::{
+    GridSpec,
+    model::{
+        autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+        cgm::{LatentNorm, to_vec},
+        checkpoint::{self, CgmMeta, CheckpointError, FORMAT, Phase},
+        denoiser::{Denoiser, DenoiserConfig},
+        device,
+        schedule::{TRAIN_STEPS, alpha_bar},
+    },
+    world::{Split, World, WorldConfig},
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng, seq::index::sample};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Everything a CGM training run needs; saved inside every checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CgmTrainingConfig {
+    /// Embedded-world seed.
+    pub world_seed: u64,
+    /// Scenes in the world (the train split is half).
+    pub world_scenes: usize,
+    /// Grid rows.
+    pub rows: usize,
+    /// Grid columns.
+    pub cols: usize,
+    /// Pixels per cell side.
+    pub cell_px: usize,
+    /// Latent width per cell.
+    pub latent_dim: usize,
+    /// Autoencoder conv channels.
+    pub ae_channels: usize,
+    /// Autoencoder optimiser steps.
+    pub ae_steps: usize,
+    /// Patches per autoencoder batch.
+    pub ae_batch: usize,
+    /// Autoencoder learning rate.
+    pub ae_lr: f64,
+    /// Denoiser token width.
+    pub d_model: usize,
+    /// Denoiser blocks.
+    pub layers: usize,
+    /// Denoiser attention heads.
+    pub heads: usize,
+    /// Denoiser optimiser steps.
+    pub dn_steps: usize,
+    /// Scenes per denoiser batch.
+    pub dn_batch: usize,
+    /// Denoiser learning rate.
+    pub dn_lr: f64,
+    /// Steps between checkpoints.
+    pub checkpoint_every: usize,
+    /// Seed for initialisation, batches and noise.
+    pub seed: u64,
+}
+
+impl Default for CgmTrainingConfig {
+    fn default() -> Self {
+        CgmTrainingConfig {
+            world_seed: 0,
+            world_scenes: 3000,
+            rows: 5,
+            cols: 5,
+            cell_px: 16,
+            latent_dim: 12,
+            ae_channels: 32,
+            ae_steps: 1500,
+            ae_batch: 128,
+            ae_lr: 2e-3,
+            d_model: 96,
+            layers: 3,
+            heads: 4,
+            dn_steps: 2500,
+            dn_batch: 128,
+            dn_lr: 5e-4,
+            checkpoint_every: 250,
+            seed: 0,
+        }
+    }
+}
+
+impl CgmTrainingConfig {
+    /// The grid.
+    pub fn grid(&self) -> GridSpec {
+        GridSpec::new(self.rows, self.cols)
+    }
+
+    /// The world the training scenes come from.
+    pub fn world(&self) -> World {
+        World::new(WorldConfig {
+            seed: self.world_seed,
+            scenes: self.world_scenes,
+            grid: self.grid(),
+            cell_px: self.cell_px as u32,
+        })
+    }
+
+    fn autoencoder(&self) -> PatchAutoencoderConfig {
+        PatchAutoencoderConfig::new()
+            .with_patch_px(self.cell_px)
+            .with_latent_dim(self.latent_dim)
+            .with_channels(self.ae_channels)
+    }
+
+    fn denoiser(&self) -> DenoiserConfig {
+        DenoiserConfig::new(self.grid().cells(), self.latent_dim)
+            .with_d_model(self.d_model)
+            .with_layers(self.layers)
+            .with_heads(self.heads)
+    }
+}
+
+/// Losses seen during a run, for logs and tests.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainingReport {
+    /// Mean autoencoder loss over the first and the last 10% of this run's steps.
+    pub ae_loss: Option<(f32, f32)>,
+    /// The same for the denoiser.
+    pub dn_loss: Option<(f32, f32)>,
+    /// Id of the final checkpoint.
+    pub checkpoint: String,
+}
+
+/// Why training stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainingError {
+    /// Reading or writing a checkpoint failed.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The saved configuration cannot be read back.
+    #[error("{path}: saved training configuration is invalid: {msg}")]
+    Config {
+        /// The checkpoint's `cgm.json`.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+}
+
+/// Train-split patches, `[scene][cell][patch bytes]` flattened per scene.
+struct Patches {
+    scenes: Vec<Vec<Vec<u8>>>,
+    px: usize,
+}
+
+impl Patches {
+    fn of_train_split(world: &World) -> Self {
+        let scenes = world
+            .split(Split::Train)
+            .map(|i| {
+                let g = world.gridded(i);
+                (0..g.grid.cells()).map(|c| g.patch(c)).collect()
+            })
+            .collect();
+        Patches { scenes, px: world.config.cell_px as usize }
+    }
+
+    /// A `[B, 3, P, P]` batch of the given `(scene, cell)` patches.
+    fn batch(&self, picks: &[(usize, usize)], device: &Device) -> Tensor<4> {
+        let p = self.px;
+        let mut data = Vec::with_capacity(picks.len() * 3 * p * p);
+        for &(s, c) in picks {
+            let patch = &self.scenes[s][c];
+            for ch in 0..3 {
+                data.extend((0..p * p).map(|i| f32::from(patch[i * 3 + ch]) / 255.0));
+            }
+        }
+        Tensor::from_data(TensorData::new(data, [picks.len(), 3, p, p]), device)
+    }
+}
+
+/// Trains (or resumes) a CGM into `dir`. With `resume`, the run continues from the checkpoint
+/// there with its saved configuration, except the step targets, which `cfg` may raise (a
+/// finished run then trains its denoiser further). Without it, `cfg` starts a new run, and an
+/// existing checkpoint in `dir` is refused rather than overwritten.
+pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<TrainingReport, TrainingError> {
+    let dev = device::cpu_autodiff();
+    let (cfg, mut meta, models) = if resume {
+        let mut meta = checkpoint::read_meta(dir)?;
+        let mut saved: CgmTrainingConfig = serde_json::from_value(meta.training.clone())
+            .map_err(|e| TrainingError::Config { path: dir.join("cgm.json"), msg: e.to_string() })?;
+        saved.ae_steps = cfg.ae_steps.max(meta.autoencoder_steps);
+        saved.dn_steps = cfg.dn_steps;
+        if meta.phase == Phase::Done && meta.denoiser_steps < saved.dn_steps {
+            meta.phase = Phase::Denoiser;
+        }
+        meta.training = serde_json::to_value(&saved).expect("config serialises");
+        let models = checkpoint::load_models(dir, &meta, &dev)?;
+        tracing::info!(dir = %dir.display(), id = %meta.id, "resuming");
+        (saved, meta, Some(models))
+    } else {
+        if dir.join("cgm.json").exists() {
+            return Err(TrainingError::Config {
+                path: dir.join("cgm.json"),
+                msg: "a checkpoint already exists here; pass --resume to continue it or choose another directory"
+                    .into(),
+            });
+        }
+        let meta = CgmMeta {
+            format: FORMAT,
+            id: String::new(),
+            grid: cfg.grid(),
+            autoencoder: cfg.autoencoder(),
+            denoiser: cfg.denoiser(),
+            norm: None,
+            phase: Phase::Autoencoder,
+            autoencoder_steps: 0,
+            denoiser_steps: 0,
+            training: serde_json::to_value(cfg).expect("config serialises"),
+        };
+        (cfg.clone(), meta, None)
+    };
+    dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps) as u64);
+    let (mut ae, mut dn) = models.unwrap_or_else(|| (meta.autoencoder.init(&dev), meta.denoiser.init(&dev)));
+    let patches = Patches::of_train_split(&cfg.world());
+    let mut report = TrainingReport::default();
+    let mut optimizer_state = if resume { Some(checkpoint::load_optimizer(dir)?) } else { None };
+
+    if meta.phase == Phase::Autoencoder {
+        let (trained, losses) = train_autoencoder(&cfg, &mut meta, ae, &dn, &patches, optimizer_state.take(), dir)?;
+        ae = trained;
+        report.ae_loss = summarize(&losses);
+        meta.phase = Phase::Denoiser;
+    }
+    if meta.phase == Phase::Denoiser {
+        // Latents of the frozen autoencoder, computed once.
+        let (latents, norm) = encode_train_split(&ae.valid(), &patches, cfg.latent_dim, &dev);
+        meta.norm = Some(norm);
+        let (trained, losses) = train_denoiser(&cfg, &mut meta, &ae, dn, &latents, optimizer_state.take(), dir)?;
+        dn = trained;
+        report.dn_loss = summarize(&losses);
+        meta.phase = Phase::Done;
+    }
+    meta.id = checkpoint_id(&meta);
+    checkpoint::save(dir, &meta, &ae, &dn, &[])?;
+    report.checkpoint = meta.id.clone();
+    Ok(report)
+}
+
+fn checkpoint_id(meta: &CgmMeta) -> String {
+    format!("cgm-a{}-d{}", meta.autoencoder_steps, meta.denoiser_steps)
+}
+
+fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64).with_position(done as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>11} [{bar:40}] {pos}/{len} steps, loss {prefix} ({eta})")
+            .expect("valid template"),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+fn train_autoencoder(
+    cfg: &CgmTrainingConfig,
+    meta: &mut CgmMeta,
+    mut ae: PatchAutoencoder,
+    dn: &Denoiser,
+    patches: &Patches,
+    optimizer_state: Option<Vec<u8>>,
+    dir: &Path,
+) -> Result<(PatchAutoencoder, Vec<f32>), TrainingError> {
+    let dev = device::cpu_autodiff();
+    let mut optim = AdamConfig::new().init();
+    if let Some(bytes) = optimizer_state.filter(|b| !b.is_empty()) {
+        optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
+            TrainingError::Checkpoint(CheckpointError::Corrupt {
+                path: dir.join("optimizer.bin"),
+                msg: format!("not an optimiser state: {e}"),
+            })
+        })?;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE ^ meta.autoencoder_steps as u64);
+    let bar = progress(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
+    let mut losses = Vec::new();
+    let cells = cfg.grid().cells();
+    while meta.autoencoder_steps < cfg.ae_steps {
+        let picks: Vec<(usize, usize)> = (0..cfg.ae_batch)
+            .map(|_| (rng.random_range(0..patches.scenes.len()), rng.random_range(0..cells)))
+            .collect();
+        let x = patches.batch(&picks, &dev);
+        let loss = (ae.decode(ae.encode(x.clone())) - x).powi_scalar(2).mean();
+        let value = loss.clone().into_scalar();
+        let grads = GradientsParams::from_grads(loss.backward(), &ae);
+        ae = optim.step(cfg.ae_lr, ae, grads);
+        losses.push(value);
+        meta.autoencoder_steps += 1;
+        bar.set_prefix(format!("{value:.5}"));
+        bar.inc(1);
+        if meta.autoencoder_steps % cfg.checkpoint_every == 0 {
+            meta.id = checkpoint_id(meta);
+            checkpoint::save(dir, meta, &ae, dn, &optim.into_bytes().expect("optimiser state serialises"))?;
+        }
+    }
+    bar.finish_and_clear();
+    tracing::info!(
+        steps = meta.autoencoder_steps,
+        loss = losses.last().copied().unwrap_or(f32::NAN),
+        "autoencoder trained"
+    );
+    Ok((ae, losses))
+}
+
+/// Whitened latents of every train scene, `[scene][cell][dim]` flattened, and the whitening.
+fn encode_train_split(ae: &PatchAutoencoder, patches: &Patches, dim: usize, dev: &Device) -> (Vec<f32>, LatentNorm) {
+    let inference = dev.clone().without_autodiff();
+    let cells = patches.scenes.first().map_or(0, Vec::len);
+    let all: Vec<(usize, usize)> = (0..patches.scenes.len()).flat_map(|s| (0..cells).map(move |c| (s, c))).collect();
+    let mut raw = Vec::with_capacity(all.len() * dim);
+    for chunk in all.chunks(1024) {
+        raw.extend(to_vec(ae.encode(patches.batch(chunk, &inference))));
+    }
+    let norm = LatentNorm::fit(&raw, dim);
+    let whitened =
+        raw.chunks(dim).flat_map(|row| row.iter().enumerate().map(|(k, v)| (v - norm.mean[k]) / norm.std[k])).collect();
+    (whitened, norm)
+}
+
+fn train_denoiser(
+    cfg: &CgmTrainingConfig,
+    meta: &mut CgmMeta,
+    ae: &PatchAutoencoder,
+    mut dn: Denoiser,
+    latents: &[f32],
+    optimizer_state: Option<Vec<u8>>,
+    dir: &Path,
+) -> Result<(Denoiser, Vec<f32>), TrainingError> {
+    let dev = device::cpu_autodiff();
+    let mut optim = AdamConfig::new().init();
+    if let Some(bytes) = optimizer_state.filter(|b| !b.is_empty()) {
+        optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
+            TrainingError::Checkpoint(CheckpointError::Corrupt {
+                path: dir.join("optimizer.bin"),
+                msg: format!("not an optimiser state: {e}"),
+            })
+        })?;
+    }
+    let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
+    let scenes = latents.len() / (n * d);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
+    let bar = progress(cfg.dn_steps, meta.denoiser_steps, "denoiser");
+    let mut losses = Vec::new();
+    while meta.denoiser_steps < cfg.dn_steps {
+        let batch = DenoiserBatch::sample(latents, scenes, n, d, b, &mut rng);
+        let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
+        let (noisy, observed, mask, eps) =
+            (t(batch.noisy, d), t(batch.observed, d), t(batch.mask, 1), t(batch.noise, d));
+        let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
+        let unobserved = mask.clone().ones_like() - mask.clone();
+        let pred = dn.forward(noisy, observed, mask, time);
+        let err = (pred - eps).powi_scalar(2) * unobserved.clone();
+        let loss = err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6);
+        let value = loss.clone().into_scalar();
+        let grads = GradientsParams::from_grads(loss.backward(), &dn);
+        dn = optim.step(cfg.dn_lr, dn, grads);
+        losses.push(value);
+        meta.denoiser_steps += 1;
+        bar.set_prefix(format!("{value:.4}"));
+        bar.inc(1);
+        if meta.denoiser_steps % cfg.checkpoint_every == 0 {
+            meta.id = checkpoint_id(meta);
+            checkpoint::save(dir, meta, ae, &dn, &optim.into_bytes().expect("optimiser state serialises"))?;
+        }
+    }
+    bar.finish_and_clear();
+    tracing::info!(steps = meta.denoiser_steps, loss = losses.last().copied().unwrap_or(f32::NAN), "denoiser trained");
+    Ok((dn, losses))
+}
+
+/// One denoiser training batch, built on the host: clean latents of random scenes, a random
+/// observed set of k ~ U{0..N−1} cells each, a random step t and its noise.
+struct DenoiserBatch {
+    noisy: Vec<f32>,
+    observed: Vec<f32>,
+    mask: Vec<f32>,
+    noise: Vec<f32>,
+    t: Vec<f32>,
+}
+
+impl DenoiserBatch {
+    fn sample(latents: &[f32], scenes: usize, n: usize, d: usize, b: usize, rng: &mut ChaCha8Rng) -> Self {
+        let mut out = DenoiserBatch {
+            noisy: Vec::with_capacity(b * n * d),
+            observed: vec![0.0; b * n * d],
+            mask: vec![0.0; b * n],
+            noise: Vec::with_capacity(b * n * d),
+            t: Vec::with_capacity(b),
+        };
+        for i in 0..b {
+            let s = rng.random_range(0..scenes);
+            let z0 = &latents[s * n * d..(s + 1) * n * d];
+            let k = rng.random_range(0..n);
+            for c in sample(rng, n, k) {
+                out.mask[i * n + c] = 1.0;
+                out.observed[(i * n + c) * d..][..d].copy_from_slice(&z0[c * d..][..d]);
+            }
+            let step = rng.random_range(0..TRAIN_STEPS);
+            let ab = alpha_bar(step);
+            out.t.push(step as f32 / TRAIN_STEPS as f32);
+            for &z in z0 {
+                let e = gaussian(rng);
+                out.noise.push(e);
+                out.noisy.push(ab.sqrt() * z + (1.0 - ab).sqrt() * e);
+            }
+        }
+        out
+    }
+}
+
+/// A standard normal draw (Box–Muller).
+fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
+}
+
+fn summarize(losses: &[f32]) -> Option<(f32, f32)> {
+    if losses.is_empty() {
+        return None;
+    }
+    let k = (losses.len() / 10).max(1);
+    let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
+    Some((mean(&losses[..k]), mean(&losses[losses.len() - k..])))
+}

@@ -1,0 +1,232 @@
+//! The diffusion worker over loopback Zenoh (explicit endpoints, multicast scouting off):
+//! concurrent requests are merged, two workers share load, a dead worker's requests move to
+//! another, and bad requests get error replies.
+
+use std::{sync::Arc, time::Duration};
+
+use diffvas_common::{
+    GridSpec,
+    keys::{Keys, Role},
+    model::{autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device},
+    msg::{ObservedPatch, ReconRequest},
+    transport::{ClientError, Endpoints, ReconClient, announce, listening_locators, open},
+};
+use diffvas_diffusion_worker::service::{WorkerConfig, WorkerStats, run};
+use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
+use zenoh::{Session, query::ConsolidationMode};
+
+const GRID: GridSpec = GridSpec::new(3, 3);
+const PX: usize = 8;
+/// Bound on every await, so a broken test fails instead of hanging.
+const T: Duration = Duration::from_secs(60);
+
+fn tiny_cgm() -> Cgm {
+    let ae = PatchAutoencoderConfig::new().with_patch_px(PX).with_latent_dim(4).with_channels(8);
+    let dn = DenoiserConfig::new(GRID.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
+    Cgm::untrained(GRID, &ae, &dn, &device::cpu())
+}
+
+struct Worker {
+    locators: Vec<String>,
+    stop: oneshot::Sender<()>,
+    done: JoinHandle<WorkerStats>,
+}
+
+async fn spawn_worker(id: &str, keys: &Keys, max_batch: usize, max_wait_ms: u64) -> Worker {
+    let session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
+    let locators = listening_locators(&session).await;
+    let cfg = WorkerConfig {
+        id: id.into(),
+        keys: keys.clone(),
+        max_batch,
+        max_wait: Duration::from_millis(max_wait_ms),
+        queue: 256,
+        steps: 2,
+        checkpoint: format!("test-{id}"),
+    };
+    let (stop, stopped) = oneshot::channel::<()>();
+    let done = tokio::spawn(async move {
+        let stats = run(session.clone(), cfg, tiny_cgm(), async {
+            let _ = stopped.await;
+        })
+        .await
+        .unwrap();
+        session.close().await.unwrap();
+        stats
+    });
+    Worker { locators, stop, done }
+}
+
+async fn client_session(workers: &[&Worker]) -> Session {
+    let locators: Vec<String> = workers.iter().flat_map(|w| w.locators.clone()).collect();
+    timeout(T, open(&Endpoints::connecting_to(&locators))).await.unwrap().unwrap()
+}
+
+fn request(id: u64, observed: &[u16]) -> ReconRequest {
+    ReconRequest {
+        request_id: id,
+        grid: GRID,
+        cell_px: PX as u16,
+        observed: observed
+            .iter()
+            .map(|&cell| ObservedPatch { cell, rgb: vec![(cell * 20) as u8; PX * PX * 3] })
+            .collect(),
+        samples: 3,
+        decode: id == 0,
+    }
+}
+
+async fn stats_of(session: &Session, keys: &Keys, id: &str) -> WorkerStats {
+    let replies = session
+        .get(keys.stats(Role::DiffusionWorker, id).unwrap())
+        .consolidation(ConsolidationMode::None)
+        .timeout(Duration::from_secs(5))
+        .await
+        .unwrap();
+    let reply = timeout(T, replies.recv_async()).await.unwrap().unwrap();
+    let json: serde_json::Value = serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    WorkerStats {
+        requests_served: json["requests_served"].as_u64().unwrap(),
+        requests_rejected: json["requests_rejected"].as_u64().unwrap(),
+        batches: json["batches"].as_u64().unwrap(),
+        mean_batch_size: json["mean_batch_size"].as_f64().unwrap(),
+        checkpoint: json["checkpoint"].as_str().unwrap().into(),
+        ..WorkerStats::default()
+    }
+}
+
+async fn stop(w: Worker) -> WorkerStats {
+    w.stop.send(()).unwrap();
+    timeout(T, w.done).await.unwrap().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn concurrent_requests_are_merged_into_batches() {
+    let keys = Keys::new("batching").unwrap();
+    let w = spawn_worker("w0", &keys, 16, 200).await;
+    let session = client_session(&[&w]).await;
+    let client = Arc::new(ReconClient::new(&session, &keys, Duration::from_secs(10)).await.unwrap());
+    assert_eq!(client.wait_for_workers(1, T).await, 1);
+    let mut tasks = Vec::new();
+    for i in 0..16u64 {
+        let c = client.clone();
+        tasks.push(tokio::spawn(async move { c.reconstruct(&request(i, &[0, (i % 8 + 1) as u16])).await }));
+    }
+    for (i, t) in tasks.into_iter().enumerate() {
+        let (rec, checkpoint) = timeout(T, t).await.unwrap().unwrap().unwrap();
+        assert_eq!(checkpoint, "test-w0");
+        assert_eq!(rec.latents.len(), 9 * 4);
+        assert_eq!(rec.uncertainty.len(), 9);
+        // Observed cells are held at their latents: no spread across samples.
+        assert!(rec.uncertainty[0] < 1e-5, "observed cell uncertainty {}", rec.uncertainty[0]);
+        assert!(rec.uncertainty.iter().enumerate().any(|(c, u)| c != 0 && *u > 1e-3));
+        assert_eq!(rec.rgb.as_ref().map(Vec::len), (i == 0).then_some(24 * 24 * 3));
+    }
+    let stats = stats_of(&session, &keys, "w0").await;
+    println!("16 concurrent requests: {} batches, mean batch {:.1}", stats.batches, stats.mean_batch_size);
+    assert_eq!(stats.requests_served, 16);
+    assert!(stats.mean_batch_size > 1.0, "requests were not merged: {stats:?}");
+    session.close().await.unwrap();
+    assert_eq!(stop(w).await.requests_served, 16);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_workers_share_the_load() {
+    let keys = Keys::new("sharing").unwrap();
+    let (a, b) = (spawn_worker("wa", &keys, 4, 5).await, spawn_worker("wb", &keys, 4, 5).await);
+    let session = client_session(&[&a, &b]).await;
+    let client = ReconClient::new(&session, &keys, Duration::from_secs(10)).await.unwrap();
+    assert_eq!(client.wait_for_workers(2, T).await, 2);
+    for i in 0..12 {
+        timeout(T, client.reconstruct(&request(i, &[4]))).await.unwrap().unwrap();
+    }
+    let (sa, sb) = (stats_of(&session, &keys, "wa").await, stats_of(&session, &keys, "wb").await);
+    assert_eq!(sa.requests_served + sb.requests_served, 12);
+    assert!(
+        sa.requests_served >= 4 && sb.requests_served >= 4,
+        "unbalanced: {} / {}",
+        sa.requests_served,
+        sb.requests_served
+    );
+    session.close().await.unwrap();
+    stop(a).await;
+    stop(b).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_dead_workers_request_is_retried_on_another() {
+    let keys = Keys::new("failover").unwrap();
+    // "wa" accepts queries and then dies without answering; "wb" is a real worker.
+    let dying = open(&Endpoints::loopback_listener()).await.unwrap();
+    let dying_locators = listening_locators(&dying).await;
+    let (got_query, query_arrived) = tokio::sync::mpsc::unbounded_channel::<()>();
+    let held = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let h = held.clone();
+    let _black_hole = dying
+        .declare_queryable(keys.recon("wa").unwrap())
+        .callback(move |q| {
+            h.lock().unwrap().push(q);
+            let _ = got_query.send(());
+        })
+        .await
+        .unwrap();
+    let _token = announce(&dying, &keys, Role::DiffusionWorker, "wa").await.unwrap();
+    let b = spawn_worker("wb", &keys, 4, 5).await;
+    let locators: Vec<String> = dying_locators.into_iter().chain(b.locators.clone()).collect();
+    let session = open(&Endpoints::connecting_to(&locators)).await.unwrap();
+    let client = Arc::new(ReconClient::new(&session, &keys, Duration::from_millis(1500)).await.unwrap());
+    assert_eq!(client.wait_for_workers(2, T).await, 2);
+    assert_eq!(client.workers(), vec!["wa".to_string(), "wb".to_string()]);
+    // The first attempt goes to "wa" (round robin starts at the first worker).
+    let c = client.clone();
+    let pending = tokio::spawn(async move { c.reconstruct(&request(7, &[1, 2])).await });
+    let mut query_arrived = query_arrived;
+    timeout(T, query_arrived.recv()).await.unwrap().unwrap();
+    held.lock().unwrap().clear();
+    dying.close().await.unwrap();
+    let (rec, checkpoint) = timeout(T, pending).await.unwrap().unwrap().unwrap();
+    assert_eq!(checkpoint, "test-wb", "answered by the surviving worker");
+    assert_eq!(rec.uncertainty.len(), 9);
+    session.close().await.unwrap();
+    stop(b).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_requests_get_error_replies() {
+    let keys = Keys::new("bad").unwrap();
+    let w = spawn_worker("w0", &keys, 4, 5).await;
+    let session = client_session(&[&w]).await;
+    let client = ReconClient::new(&session, &keys, Duration::from_secs(10)).await.unwrap();
+    client.wait_for_workers(1, T).await;
+    let mut wrong_grid = request(1, &[0]);
+    wrong_grid.grid = GridSpec::new(5, 5);
+    let mut short_patch = request(2, &[0]);
+    short_patch.observed[0].rgb.truncate(10);
+    let mut twice = request(3, &[4]);
+    twice.observed.push(twice.observed[0].clone());
+    let mut off_grid = request(4, &[0]);
+    off_grid.observed[0].cell = 9;
+    for (req, needle) in [(wrong_grid, "grid 5x5"), (short_patch, "10 bytes"), (twice, "twice"), (off_grid, "outside")]
+    {
+        match timeout(T, client.reconstruct(&req)).await.unwrap() {
+            Err(ClientError::Rejected { reason, .. }) => assert!(reason.contains(needle), "{reason}"),
+            other => panic!("expected a rejection containing {needle:?}, got {other:?}"),
+        }
+    }
+    // Raw garbage, straight to the queryable.
+    let replies = session
+        .get(keys.recon("w0").unwrap())
+        .payload(vec![1u8, 2, 3])
+        .consolidation(ConsolidationMode::None)
+        .await
+        .unwrap();
+    let reply = timeout(T, replies.recv_async()).await.unwrap().unwrap();
+    let err = reply.result().expect_err("garbage must get an error reply");
+    assert!(String::from_utf8_lossy(&err.payload().to_bytes()).contains("ReconRequest"));
+    // The worker survived all of it.
+    timeout(T, client.reconstruct(&request(5, &[0]))).await.unwrap().unwrap();
+    let stats = stats_of(&session, &keys, "w0").await;
+    assert_eq!((stats.requests_rejected, stats.requests_served), (5, 1));
+    session.close().await.unwrap();
+    stop(w).await;
+}

@@ -1,0 +1,70 @@
+//! CGM training on a tiny config: losses fall, checkpoints are whole, resume continues, and a
+//! damaged checkpoint is an error naming the file.
+
+use diffvas_common::model::{
+    checkpoint::{Phase, load_cgm, read_meta},
+    device,
+};
+use diffvas_diffusion_worker::training::{CgmTrainingConfig, train_cgm};
+
+fn tiny() -> CgmTrainingConfig {
+    CgmTrainingConfig {
+        world_scenes: 40,
+        rows: 3,
+        cols: 3,
+        cell_px: 8,
+        latent_dim: 4,
+        ae_channels: 8,
+        ae_steps: 60,
+        ae_batch: 32,
+        ae_lr: 3e-3,
+        d_model: 16,
+        layers: 1,
+        heads: 2,
+        dn_steps: 20,
+        dn_batch: 16,
+        dn_lr: 1e-3,
+        checkpoint_every: 10,
+        ..CgmTrainingConfig::default()
+    }
+}
+
+#[test]
+fn tiny_training_learns_checkpoints_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny();
+    let report = train_cgm(&cfg, dir.path(), false).unwrap();
+    let (ae_first, ae_last) = report.ae_loss.unwrap();
+    println!("autoencoder loss {ae_first:.4} → {ae_last:.4}; denoiser {:?}", report.dn_loss);
+    assert!(ae_last < 0.8 * ae_first, "autoencoder loss did not fall: {ae_first} → {ae_last}");
+    let meta = read_meta(dir.path()).unwrap();
+    assert_eq!((meta.phase, meta.autoencoder_steps, meta.denoiser_steps), (Phase::Done, 60, 20));
+    assert_eq!(report.checkpoint, "cgm-a60-d20");
+
+    // A new run refuses to overwrite it; a resume with a higher target trains on.
+    assert!(train_cgm(&cfg, dir.path(), false).is_err());
+    let more = CgmTrainingConfig { dn_steps: 30, ..cfg };
+    let resumed = train_cgm(&more, dir.path(), true).unwrap();
+    assert!(resumed.ae_loss.is_none(), "the autoencoder is not retrained");
+    assert_eq!(read_meta(dir.path()).unwrap().denoiser_steps, 30);
+
+    let (cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
+    assert_eq!(meta.id, "cgm-a60-d30");
+    assert_eq!(cgm.grid.cells(), 9);
+}
+
+#[test]
+fn damaged_checkpoints_are_errors_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    train_cgm(&CgmTrainingConfig { ae_steps: 10, dn_steps: 10, ..tiny() }, dir.path(), false).unwrap();
+    let bpk = dir.path().join("denoiser.bpk");
+    let bytes = std::fs::read(&bpk).unwrap();
+    std::fs::write(&bpk, &bytes[..bytes.len() / 2]).unwrap();
+    let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
+    assert!(e.contains("denoiser.bpk"), "{e}");
+    std::fs::write(dir.path().join("cgm.json"), "{ not json").unwrap();
+    let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
+    assert!(e.contains("cgm.json"), "{e}");
+    // The other files are untouched.
+    assert!(dir.path().join("autoencoder.bpk").metadata().unwrap().len() > 0);
+}
