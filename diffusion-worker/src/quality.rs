@@ -261,3 +261,45 @@ pub fn format_quality(rows: &[QualityRow]) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use diffvas_common::{
+        GridSpec,
+        model::{autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig, device},
+        world::{World, WorldConfig},
+    };
+
+    use super::*;
+
+    #[test]
+    fn references_are_scored_as_defined() {
+        let grid = GridSpec::new(3, 3);
+        let ae = PatchAutoencoderConfig::new().with_patch_px(16).with_latent_dim(4).with_channels(8);
+        let dn = DenoiserConfig::new(9, 4).with_d_model(16).with_layers(1).with_heads(2);
+        let cgm = Cgm::untrained(grid, &ae, &dn, &device::cpu());
+        let world = World::new(WorldConfig { scenes: 20, grid, ..WorldConfig::default() });
+        let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
+        let probe = TerrainProbe::fit(&cgm, &scenes);
+        let rows = evaluate_quality(&cgm, &probe, &scenes, &[0, 8], 2, 2, 1);
+        assert_eq!(rows.len(), 2);
+        // The mean reference predicts 0 (whitened) everywhere: its MSE is the mean square latent.
+        let truth: Vec<f32> = scenes.iter().flat_map(|s| scene_latents(&cgm, s)).collect();
+        let mean_sq = truth.iter().map(|v| f64::from(v * v)).sum::<f64>() / truth.len() as f64;
+        assert!(
+            (rows[0].mean.latent_mse - mean_sq).abs() < 1e-4 * mean_sq.max(1.0),
+            "{} vs {mean_sq}",
+            rows[0].mean.latent_mse
+        );
+        // Nothing observed: the nearest reference falls back to the mean.
+        assert_eq!(rows[0].nearest, rows[0].mean);
+        assert_eq!(rows[0].uncertainty_observed, 0.0);
+        assert!(rows[1].uncertainty_unobserved > 0.0);
+        for r in &rows {
+            for s in [&r.cgm, &r.mean, &r.nearest] {
+                assert!(s.psnr_db.is_finite() && (0.0..=1.0).contains(&s.terrain_accuracy));
+            }
+        }
+        assert_eq!(format_quality(&rows).lines().count(), 4);
+    }
+}
