@@ -17,6 +17,9 @@ use super::{
 };
 use crate::grid::GridSpec;
 
+/// Bound on the predicted clean latent during sampling, in whitened units.
+const X0_CLIP: f32 = 4.0;
+
 /// Per-dimension statistics that whiten latents to unit variance, which the diffusion
 /// schedule assumes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -195,7 +198,9 @@ impl Cgm {
             let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
             let tt = Tensor::<1>::full([rows], t as f32 / TRAIN_STEPS as f32, &self.device);
             let eps = self.denoiser.forward(x.clone(), obs.clone(), mask.clone(), tt);
-            let x0 = (x - eps.clone().mul_scalar((1.0 - ab).sqrt())).div_scalar(ab.sqrt());
+            // At the noisiest steps √ᾱ is ~0.01, so ε errors are amplified ~100× in x̂₀; whitened
+            // latents live within a few units of 0, so clipping x̂₀ there keeps samples sane.
+            let x0 = (x - eps.clone().mul_scalar((1.0 - ab).sqrt())).div_scalar(ab.sqrt()).clamp(-X0_CLIP, X0_CLIP);
             let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
             let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
             x = next * keep.clone() + held * mask.clone();
