@@ -2,7 +2,7 @@
 //! autoencoder's latents, with periodic atomic checkpoints and `--resume`.
 //!
 //! The denoiser learns what the paper's CGM learns: given a random set of k observed cells
-//! (k uniform over 0..N−1), reconstruct the rest. Its loss is the noise-prediction MSE on the
+//! (k uniform over 0..N−1), reconstruct the rest. Its loss is the v-prediction MSE on the
 //! *unobserved* cells only; observed cells are given.
 
 use std::path::{Path, PathBuf};
@@ -360,12 +360,12 @@ fn train_denoiser(
     while meta.denoiser_steps < cfg.dn_steps {
         let batch = DenoiserBatch::sample(latents, scenes, n, d, b, &mut rng);
         let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
-        let (noisy, observed, mask, eps) =
-            (t(batch.noisy, d), t(batch.observed, d), t(batch.mask, 1), t(batch.noise, d));
+        let (noisy, observed, mask, target) =
+            (t(batch.noisy, d), t(batch.observed, d), t(batch.mask, 1), t(batch.target, d));
         let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
         let unobserved = mask.clone().ones_like() - mask.clone();
         let pred = dn.forward(noisy, observed, mask, time);
-        let err = (pred - eps).powi_scalar(2) * unobserved.clone();
+        let err = (pred - target).powi_scalar(2) * unobserved.clone();
         let loss = err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6);
         let value = loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(loss.backward(), &dn);
@@ -385,12 +385,12 @@ fn train_denoiser(
 }
 
 /// One denoiser training batch, built on the host: clean latents of random scenes, a random
-/// observed set of k ~ U{0..N−1} cells each, a random step t and its noise.
+/// observed set of k ~ U{0..N−1} cells each, a random step t, and the v target.
 struct DenoiserBatch {
     noisy: Vec<f32>,
     observed: Vec<f32>,
     mask: Vec<f32>,
-    noise: Vec<f32>,
+    target: Vec<f32>,
     t: Vec<f32>,
 }
 
@@ -400,7 +400,7 @@ impl DenoiserBatch {
             noisy: Vec::with_capacity(b * n * d),
             observed: vec![0.0; b * n * d],
             mask: vec![0.0; b * n],
-            noise: Vec::with_capacity(b * n * d),
+            target: Vec::with_capacity(b * n * d),
             t: Vec::with_capacity(b),
         };
         for i in 0..b {
@@ -416,7 +416,7 @@ impl DenoiserBatch {
             out.t.push(step as f32 / TRAIN_STEPS as f32);
             for &z in z0 {
                 let e = gaussian(rng);
-                out.noise.push(e);
+                out.target.push(ab.sqrt() * e - (1.0 - ab).sqrt() * z);
                 out.noisy.push(ab.sqrt() * z + (1.0 - ab).sqrt() * e);
             }
         }

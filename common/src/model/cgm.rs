@@ -1,7 +1,8 @@
 //! The conditional generative module (CGM): from the patches seen so far, reconstruct the
 //! whole scene as a grid of cell latents, with a per-cell uncertainty from S samples.
 //!
-//! Sampling is DDIM (η = 0) in a few steps. Observed cells are *held*: after every step their
+//! The denoiser predicts v (Salimans & Ho 2022), which stays well conditioned at every noise
+//! level, so few-step sampling is stable. Sampling is DDIM (η = 0) in a few steps. Observed cells are *held*: after every step their
 //! noisy latent is reset to the true latent noised to the current level, and the final output
 //! carries their true latent exactly. All requests of a batch, times S samples, run as one
 //! denoiser forward per step.
@@ -197,10 +198,13 @@ impl Cgm {
             let ab = alpha_bar(t);
             let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
             let tt = Tensor::<1>::full([rows], t as f32 / TRAIN_STEPS as f32, &self.device);
-            let eps = self.denoiser.forward(x.clone(), obs.clone(), mask.clone(), tt);
-            // At the noisiest steps √ᾱ is ~0.01, so ε errors are amplified ~100× in x̂₀; whitened
-            // latents live within a few units of 0, so clipping x̂₀ there keeps samples sane.
-            let x0 = (x - eps.clone().mul_scalar((1.0 - ab).sqrt())).div_scalar(ab.sqrt()).clamp(-X0_CLIP, X0_CLIP);
+            // v-prediction: v = √ᾱ·ε − √(1−ᾱ)·z₀, so x̂₀ = √ᾱ·x − √(1−ᾱ)·v and ε̂ = √(1−ᾱ)·x + √ᾱ·v.
+            let v = self.denoiser.forward(x.clone(), obs.clone(), mask.clone(), tt);
+            let (sa, sb) = (ab.sqrt(), (1.0 - ab).sqrt());
+            // Whitened latents live within a few units of 0; clipping x̂₀ there keeps the first,
+            // noisiest steps from throwing samples far off.
+            let x0 = (x.clone().mul_scalar(sa) - v.clone().mul_scalar(sb)).clamp(-X0_CLIP, X0_CLIP);
+            let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
             let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
             let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
             x = next * keep.clone() + held * mask.clone();

@@ -1,5 +1,5 @@
 //! The latent denoiser: a small transformer over the grid of cell latents, one token per cell,
-//! conditioned on the observed latents and the observation mask, predicting the noise.
+//! conditioned on the observed latents and the observation mask, predicting v = √ᾱ·ε − √(1−ᾱ)·z₀.
 
 use burn::{
     nn::{
@@ -48,7 +48,7 @@ impl Block {
     }
 }
 
-/// Noise predictor ε_θ(z_t, t | observed latents, mask).
+/// Velocity predictor v_θ(z_t, t | observed latents, mask).
 #[derive(Module, Debug)]
 pub struct Denoiser {
     input: Linear,
@@ -91,7 +91,7 @@ impl DenoiserConfig {
 }
 
 impl Denoiser {
-    /// Predicts the noise in `noisy`.
+    /// Predicts v for `noisy`.
     ///
     /// # Shapes
     /// - `noisy`, `observed`: `[B, N, D]` (observed is zero where unobserved)
