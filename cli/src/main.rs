@@ -49,6 +49,8 @@ enum Command {
     Reconstruct(cgm::ReconstructArgs),
     /// Serve batched reconstructions over Zenoh.
     DiffusionWorker(cgm::WorkerArgs),
+    /// The learner role (not built yet: says so).
+    Learner,
 }
 
 fn main() -> ExitCode {
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
         Command::EvalCgm(a) => cgm::eval(a),
         Command::Reconstruct(a) => cgm::reconstruct(a),
         Command::DiffusionWorker(a) => cgm::worker(a),
+        Command::Learner => Err(anyhow::anyhow!(diffvas_learner::NOT_YET)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

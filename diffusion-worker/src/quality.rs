@@ -145,9 +145,9 @@ pub fn evaluate_quality(
                         acc[m].cells += 1;
                     }
                 }
-                for c in 0..n {
-                    let u = f64::from(outputs[i].uncertainty[c]);
-                    if is_obs[c] {
+                for (u, &observed) in outputs[i].uncertainty.iter().zip(&is_obs) {
+                    let u = f64::from(*u);
+                    if observed {
                         u_obs += u;
                         n_obs += 1;
                     } else {

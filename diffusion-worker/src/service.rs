@@ -75,6 +75,9 @@ pub struct WorkerStats {
     pub uptime_s: f64,
 }
 
+/// A query and when it arrived (for the latency statistics).
+type Queued = (Instant, Query);
+
 /// Shared counters: the batcher writes, the stats queryable reads.
 #[derive(Default)]
 struct Counters {
@@ -146,7 +149,7 @@ pub async fn run(
 ) -> Result<WorkerStats, WorkerError> {
     let started = Instant::now();
     let counters = Arc::new(Counters::default());
-    let (tx, rx): (SyncSender<(Instant, Query)>, Receiver<(Instant, Query)>) = sync_channel(cfg.queue.max(1));
+    let (tx, rx): (SyncSender<Queued>, Receiver<Queued>) = sync_channel(cfg.queue.max(1));
     let c = counters.clone();
     let queryable = session
         .declare_queryable(cfg.keys.recon(&cfg.id)?)
@@ -195,7 +198,7 @@ pub async fn run(
     Ok(stats)
 }
 
-fn batch_loop(rx: &Receiver<(Instant, Query)>, cgm: &Cgm, cfg: &WorkerConfig, counters: &Counters, stop: &AtomicBool) {
+fn batch_loop(rx: &Receiver<Queued>, cgm: &Cgm, cfg: &WorkerConfig, counters: &Counters, stop: &AtomicBool) {
     loop {
         let first = match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(item) => item,
@@ -219,7 +222,7 @@ fn batch_loop(rx: &Receiver<(Instant, Query)>, cgm: &Cgm, cfg: &WorkerConfig, co
 
 /// Decodes and checks every query, runs the valid ones together (grouped by sample count) and
 /// answers all of them.
-fn serve_batch(batch: Vec<(Instant, Query)>, cgm: &Cgm, cfg: &WorkerConfig, counters: &Counters) {
+fn serve_batch(batch: Vec<Queued>, cgm: &Cgm, cfg: &WorkerConfig, counters: &Counters) {
     let mut groups: BTreeMap<u8, Vec<(Instant, Query, ReconRequest)>> = BTreeMap::new();
     for (arrived, q) in batch {
         let bytes = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();

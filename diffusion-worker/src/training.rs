@@ -304,7 +304,7 @@ fn train_autoencoder(
         meta.autoencoder_steps += 1;
         bar.set_prefix(format!("{value:.5}"));
         bar.inc(1);
-        if meta.autoencoder_steps % cfg.checkpoint_every == 0 {
+        if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
             checkpoint::save(dir, meta, &ae, dn, &optim.into_bytes().expect("optimiser state serialises"))?;
         }
@@ -374,7 +374,7 @@ fn train_denoiser(
         meta.denoiser_steps += 1;
         bar.set_prefix(format!("{value:.4}"));
         bar.inc(1);
-        if meta.denoiser_steps % cfg.checkpoint_every == 0 {
+        if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
             checkpoint::save(dir, meta, ae, &dn, &optim.into_bytes().expect("optimiser state serialises"))?;
         }

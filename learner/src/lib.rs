@@ -2,8 +2,8 @@
 //! target-conditioned planning module (TCPM) and publishes versioned weights.
 //!
 //! Not built yet: the policy and the distributed trainer arrive with the planner issue. The
-//! crate exists now so the workspace has the shape of the design card, and `diffvas-learner`
-//! says so instead of pretending to train.
+//! crate exists so the workspace has the shape of the design card, and `diffvas learner` says
+//! so instead of pretending to train.
 
-/// What `diffvas-learner` prints until the learner exists.
+/// What `diffvas learner` answers until the learner exists.
 pub const NOT_YET: &str = "the learner (TCPM + PPO over Zenoh) is not built yet; `diffvas eval` runs the baselines";

@@ -43,7 +43,7 @@ pub struct PatchAutoencoder {
 impl PatchAutoencoderConfig {
     /// Builds the model on `device`.
     pub fn init(&self, device: &Device) -> PatchAutoencoder {
-        assert!(self.patch_px % 4 == 0 && self.patch_px >= 8, "patch_px must be a multiple of 4, at least 8");
+        assert!(self.patch_px.is_multiple_of(4) && self.patch_px >= 8, "patch_px must be a multiple of 4, at least 8");
         let (c, q) = (self.channels, self.patch_px / 4);
         let half = (c / 2).max(1);
         PatchAutoencoder {

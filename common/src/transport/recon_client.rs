@@ -106,8 +106,8 @@ impl ReconClient {
     pub async fn wait_for_workers(&self, n: usize, timeout: Duration) -> usize {
         let mut rx = self.count.clone();
         let _ = tokio::time::timeout(timeout, rx.wait_for(|&c| c >= n)).await;
-        let c = *rx.borrow();
-        c
+
+        *rx.borrow()
     }
 
     /// Reconstructs `req` on some live worker, moving on to the next after a timeout or a
