@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use burn::{
-    optim::{AdamConfig, GradientsParams},
+    optim::{AdamConfig, GradientsParams, ModuleOptimizer},
     prelude::*,
     tensor::Bytes,
 };
@@ -268,6 +268,20 @@ fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
     bar
 }
 
+/// A fresh Adam optimiser, or the one saved in a checkpoint when resuming.
+fn adam(saved: Option<Vec<u8>>, dir: &Path) -> Result<ModuleOptimizer, TrainingError> {
+    let optim = AdamConfig::new().init();
+    match saved.filter(|b| !b.is_empty()) {
+        None => Ok(optim),
+        Some(bytes) => optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
+            TrainingError::Checkpoint(CheckpointError::Corrupt {
+                path: dir.join("optimizer.bin"),
+                msg: format!("not an optimiser state: {e}"),
+            })
+        }),
+    }
+}
+
 fn train_autoencoder(
     cfg: &CgmTrainingConfig,
     meta: &mut CgmMeta,
@@ -278,15 +292,7 @@ fn train_autoencoder(
     dir: &Path,
 ) -> Result<(PatchAutoencoder, Vec<f32>), TrainingError> {
     let dev = device::cpu_autodiff();
-    let mut optim = AdamConfig::new().init();
-    if let Some(bytes) = optimizer_state.filter(|b| !b.is_empty()) {
-        optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
-            TrainingError::Checkpoint(CheckpointError::Corrupt {
-                path: dir.join("optimizer.bin"),
-                msg: format!("not an optimiser state: {e}"),
-            })
-        })?;
-    }
+    let mut optim = adam(optimizer_state, dir)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE ^ meta.autoencoder_steps as u64);
     let bar = progress(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
     let mut losses = Vec::new();
@@ -343,15 +349,7 @@ fn train_denoiser(
     dir: &Path,
 ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
     let dev = device::cpu_autodiff();
-    let mut optim = AdamConfig::new().init();
-    if let Some(bytes) = optimizer_state.filter(|b| !b.is_empty()) {
-        optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
-            TrainingError::Checkpoint(CheckpointError::Corrupt {
-                path: dir.join("optimizer.bin"),
-                msg: format!("not an optimiser state: {e}"),
-            })
-        })?;
-    }
+    let mut optim = adam(optimizer_state, dir)?;
     let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
     let scenes = latents.len() / (n * d);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
