@@ -8,7 +8,7 @@
 //! with an error reply.
 
 use std::{
-    collections::BTreeMap,
+    collections::{BTreeMap, VecDeque},
     future::Future,
     sync::{
         Arc, Mutex,
@@ -87,7 +87,7 @@ struct Counters {
     batches: AtomicU64,
     queued: AtomicU64,
     /// Most recent latencies, ms (bounded).
-    latencies: Mutex<Vec<f64>>,
+    latencies: Mutex<VecDeque<f64>>,
 }
 
 const LATENCY_WINDOW: usize = 4096;
@@ -97,7 +97,7 @@ impl Counters {
         let served = self.served.load(Ordering::Relaxed);
         let rejected = self.rejected.load(Ordering::Relaxed);
         let batches = self.batches.load(Ordering::Relaxed);
-        let mut lat = self.latencies.lock().expect("latency lock").clone();
+        let mut lat: Vec<f64> = self.latencies.lock().expect("latency lock").iter().copied().collect();
         lat.sort_by(f64::total_cmp);
         let pct = |p: f64| if lat.is_empty() { 0.0 } else { lat[((lat.len() - 1) as f64 * p).round() as usize] };
         WorkerStats {
@@ -119,9 +119,9 @@ impl Counters {
     fn record_latency(&self, ms: f64) {
         let mut l = self.latencies.lock().expect("latency lock");
         if l.len() == LATENCY_WINDOW {
-            l.remove(0);
+            l.pop_front();
         }
-        l.push(ms);
+        l.push_back(ms);
     }
 }
 

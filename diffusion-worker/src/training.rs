@@ -15,7 +15,7 @@ use burn::{
 use diffvas_common::{
     GridSpec,
     model::{
-        autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+        autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
         cgm::{LatentNorm, to_vec},
         checkpoint::{self, CgmMeta, CheckpointError, FORMAT, Phase},
         denoiser::{Denoiser, DenoiserConfig},
@@ -174,15 +174,8 @@ impl Patches {
 
     /// A `[B, 3, P, P]` batch of the given `(scene, cell)` patches.
     fn batch(&self, picks: &[(usize, usize)], device: &Device) -> Tensor<4> {
-        let p = self.px;
-        let mut data = Vec::with_capacity(picks.len() * 3 * p * p);
-        for &(s, c) in picks {
-            let patch = &self.scenes[s][c];
-            for ch in 0..3 {
-                data.extend((0..p * p).map(|i| f32::from(patch[i * 3 + ch]) / 255.0));
-            }
-        }
-        Tensor::from_data(TensorData::new(data, [picks.len(), 3, p, p]), device)
+        let patches: Vec<&[u8]> = picks.iter().map(|&(s, c)| self.scenes[s][c].as_slice()).collect();
+        patch_tensor(&patches, self.px, device)
     }
 }
 

@@ -70,6 +70,21 @@ impl PatchAutoencoderConfig {
     }
 }
 
+/// RGB patches (row-major HWC bytes, `patch_px² × 3` each) as the autoencoder's input.
+///
+/// # Shapes
+/// `patches.len()` patches → `[B, 3, P, P]` in `[0, 1]`.
+pub fn patch_tensor(patches: &[&[u8]], patch_px: usize, device: &Device) -> Tensor<4> {
+    let p = patch_px;
+    let mut data = Vec::with_capacity(patches.len() * 3 * p * p);
+    for patch in patches {
+        for c in 0..3 {
+            data.extend((0..p * p).map(|i| f32::from(patch[i * 3 + c]) / 255.0));
+        }
+    }
+    Tensor::from_data(TensorData::new(data, [patches.len(), 3, p, p]), device)
+}
+
 impl PatchAutoencoder {
     /// Patches to latents.
     ///

@@ -12,7 +12,7 @@ use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
     denoiser::{Denoiser, DenoiserConfig},
     schedule::{TRAIN_STEPS, alpha_bar, ddim_timesteps},
 };
@@ -133,16 +133,7 @@ impl Cgm {
     /// # Shapes
     /// `patches.len()` patches of `patch_px² × 3` bytes → `[count, latent_dim]`.
     pub fn encode_patches(&self, patches: &[&[u8]]) -> Tensor<2> {
-        let p = self.patch_px;
-        let mut data = Vec::with_capacity(patches.len() * 3 * p * p);
-        for patch in patches {
-            // HWC bytes → CHW floats.
-            for c in 0..3 {
-                data.extend((0..p * p).map(|i| f32::from(patch[i * 3 + c]) / 255.0));
-            }
-        }
-        let x = Tensor::<4>::from_data(TensorData::new(data, [patches.len(), 3, p, p]), &self.device);
-        self.norm.whiten(self.autoencoder.encode(x))
+        self.norm.whiten(self.autoencoder.encode(patch_tensor(patches, self.patch_px, &self.device)))
     }
 
     /// RGB image of a latent grid (whitened, `[cell][latent_dim]` flattened).

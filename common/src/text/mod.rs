@@ -116,11 +116,6 @@ impl TargetEncoder {
         self.table.dim
     }
 
-    /// The table's entries.
-    pub fn table(&self) -> &EmbeddingTable {
-        &self.table
-    }
-
     /// The unit-length embedding of `text`.
     pub fn embed(&self, text: &str) -> Result<Vec<f32>, TextError> {
         let key = text_key(text);
