@@ -6,6 +6,7 @@
 //! - [`scene`], [`grid`], [`geometry`], [`category`]: scenes, the search grid and the target rule.
 //! - [`env`]: the TC-POVAS search environment (costs, masking, rewards).
 //! - [`policy`]: the search-policy trait and the baselines.
+//! - [`planner`]: the learned planner's inputs, decisions, training configuration and checkpoints.
 //! - [`text`]: target text embeddings (`TargetEncoder`, MiniLM in Rust, the embedded table).
 //! - [`msg`]: versioned wire messages and their bounded codec.
 //! - [`keys`]: every Zenoh key expression, under `diffvas/<run>/…`.
@@ -20,6 +21,7 @@ pub mod geometry;
 pub mod grid;
 pub mod keys;
 pub mod model;
+pub mod planner;
 pub mod msg;
 pub mod policy;
 pub mod scene;

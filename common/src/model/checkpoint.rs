@@ -77,11 +77,11 @@ pub enum CheckpointError {
     },
 }
 
-fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+pub(crate) fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
     std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.to_path_buf(), source })
 }
 
-fn write(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+pub(crate) fn write(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     write_atomic(path, bytes).map_err(|source| CheckpointError::Io { path: path.to_path_buf(), source })
 }
 

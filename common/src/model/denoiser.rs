@@ -2,13 +2,12 @@
 //! conditioned on the observed latents and the observation mask, predicting v = √ᾱ·ε − √(1−ᾱ)·z₀.
 
 use burn::{
-    nn::{
-        Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
-        attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig},
-    },
+    nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig},
     prelude::*,
     tensor::activation::relu,
 };
+
+use super::block::Block;
 
 /// Hyper-parameters of [`Denoiser`].
 #[derive(Config, Debug)]
@@ -26,26 +25,6 @@ pub struct DenoiserConfig {
     /// Attention heads.
     #[config(default = 4)]
     pub heads: usize,
-}
-
-/// One pre-norm transformer block. ReLU, not GELU: Flex's exact GELU is element-by-element
-/// and was half of a forward pass when measured (`shared/notes/burn-0.22.md` §9).
-#[derive(Module, Debug)]
-struct Block {
-    norm1: LayerNorm,
-    attn: MultiHeadAttention,
-    norm2: LayerNorm,
-    mlp_in: Linear,
-    mlp_out: Linear,
-}
-
-impl Block {
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let a = self.attn.forward(MhaInput::self_attn(self.norm1.forward(x.clone()))).context;
-        let x = x + a;
-        let m = self.mlp_out.forward(relu(self.mlp_in.forward(self.norm2.forward(x.clone()))));
-        x + m
-    }
 }
 
 /// Velocity predictor v_θ(z_t, t | observed latents, mask).
@@ -66,16 +45,7 @@ impl DenoiserConfig {
     /// Builds the model on `device`.
     pub fn init(&self, device: &Device) -> Denoiser {
         let d = self.d_model;
-        let blocks = (0..self.layers)
-            .map(|_| Block {
-                norm1: LayerNormConfig::new(d).init(device),
-                // Dropout off: sampling must be deterministic given the noise.
-                attn: MultiHeadAttentionConfig::new(d, self.heads).with_dropout(0.0).init(device),
-                norm2: LayerNormConfig::new(d).init(device),
-                mlp_in: LinearConfig::new(d, 4 * d).init(device),
-                mlp_out: LinearConfig::new(4 * d, d).init(device),
-            })
-            .collect();
+        let blocks = (0..self.layers).map(|_| Block::new(d, self.heads, device)).collect();
         Denoiser {
             input: LinearConfig::new(2 * self.latent_dim + 1, d).init(device),
             position: EmbeddingConfig::new(self.cells, d).init(device),

@@ -117,13 +117,19 @@ pub struct Trajectory {
     pub policy_version: u64,
     /// Target categories.
     pub targets: Vec<String>,
+    /// Text embedding of each target category, concatenated (what the policy was given).
+    pub target_embedding: Vec<f32>,
+    /// The episode's budget.
+    pub budget: u32,
+    /// Target hits of the episode (its ANT count).
+    pub found: u32,
     /// Steps in order.
     pub steps: Vec<TrajectoryStep>,
 }
 
 impl Message for Trajectory {
     const KIND: u8 = 3;
-    const VERSION: u16 = 1;
+    const VERSION: u16 = 2;
     const MAX_BYTES: usize = 32 << 20;
     const NAME: &'static str = "Trajectory";
 }
@@ -133,13 +139,15 @@ impl Message for Trajectory {
 pub struct PolicyWeights {
     /// Monotonic policy version.
     pub version: u64,
+    /// The network's hyper-parameters (`TcpmConfig` as JSON), so a receiver can build it.
+    pub model: String,
     /// Serialised model record (burnpack).
     pub record: Vec<u8>,
 }
 
 impl Message for PolicyWeights {
     const KIND: u8 = 4;
-    const VERSION: u16 = 1;
+    const VERSION: u16 = 2;
     const MAX_BYTES: usize = 64 << 20;
     const NAME: &'static str = "PolicyWeights";
 }

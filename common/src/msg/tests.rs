@@ -27,6 +27,9 @@ fn every_message_round_trips() {
         actor: "actor-0".into(),
         policy_version: 9,
         targets: vec!["ship".into()],
+        target_embedding: vec![0.25; 384],
+        budget: 5,
+        found: 1,
         steps: vec![TrajectoryStep {
             inputs: vec![1.0; 10],
             legal: vec![true; 25],
@@ -38,7 +41,7 @@ fn every_message_round_trips() {
         }],
     };
     assert_eq!(decode::<Trajectory>(&encode(&traj)).unwrap(), traj);
-    let w = PolicyWeights { version: 3, record: vec![1, 2, 3] };
+    let w = PolicyWeights { version: 3, model: "{}".into(), record: vec![1, 2, 3] };
     assert_eq!(decode::<PolicyWeights>(&encode(&w)).unwrap(), w);
     let s = RoleStats {
         role: "actor".into(),
@@ -72,7 +75,7 @@ fn oversized_and_hostile_lengths_are_refused() {
     let big = vec![0u8; ReconRequest::MAX_BYTES + 1];
     assert!(matches!(decode::<ReconRequest>(&big), Err(MsgError::TooLarge { .. })));
     // A frame whose vector claims 2^62 elements must fail without trying to allocate them.
-    let mut hostile = encode(&PolicyWeights { version: 1, record: vec![] });
+    let mut hostile = encode(&PolicyWeights { version: 1, model: String::new(), record: vec![] });
     hostile.truncate(6); // header + version varint (1)
     hostile.push(253); // bincode varint marker: a u64 length follows
     hostile.extend_from_slice(&(1u64 << 62).to_le_bytes());
