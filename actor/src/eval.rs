@@ -6,11 +6,15 @@
 //! category; other scenes are skipped and counted. Episode `e` searches eligible scene
 //! `e mod #eligible`, so every budget and every policy sees the same scenes in the same order.
 
+use std::collections::HashMap;
+
 use diffvas_common::{
     category::Category,
     env::{CostModel, EnvOptions, SearchEnv},
+    planner::{Mode, RewardWeights},
     policy::SearchPolicy,
     scene::GriddedScene,
+    transport::ClientError,
     world::noise::mix64,
 };
 use indicatif::ProgressBar;
@@ -18,7 +22,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::rollout::run_episode;
+use crate::{
+    current_policy::CurrentPolicy,
+    lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
+    recon::Reconstructor,
+    rollout::run_episode,
+};
 
 /// What to evaluate.
 #[derive(Clone, Debug)]
@@ -84,6 +93,60 @@ pub enum EvalError {
     },
 }
 
+/// The episodes of an evaluation: per budget, `cfg.episodes` (scene index, seed) pairs.
+struct Plan {
+    names: Vec<String>,
+    skipped: usize,
+    /// Per budget: scene index and seed of each episode.
+    episodes: Vec<Vec<(usize, u64)>>,
+}
+
+fn plan(scenes: &[GriddedScene], cfg: &EvalConfig) -> Result<Plan, EvalError> {
+    let eligible: Vec<usize> =
+        (0..scenes.len()).filter(|&i| cfg.targets.iter().all(|t| scenes[i].target_count(t) > 0)).collect();
+    let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
+    if eligible.is_empty() {
+        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names });
+    }
+    let episodes = cfg
+        .budgets
+        .iter()
+        .map(|&budget| {
+            (0..cfg.episodes)
+                .map(|e| (eligible[e % eligible.len()], mix64(cfg.seed ^ mix64(e as u64) ^ (u64::from(budget) << 40))))
+                .collect()
+        })
+        .collect();
+    Ok(Plan { names, skipped: scenes.len() - eligible.len(), episodes })
+}
+
+fn report(policy: &str, scenes: &[GriddedScene], cfg: &EvalConfig, plan: Plan, found: Vec<Vec<u32>>) -> EvalReport {
+    let rows = cfg
+        .budgets
+        .iter()
+        .zip(plan.episodes.iter().zip(found))
+        .map(|(&budget, (episodes, found))| {
+            let success: Vec<f64> = episodes
+                .iter()
+                .zip(&found)
+                .map(|(&(scene, _), &f)| f64::from(f) / best_possible(&scenes[scene], &cfg.targets, budget))
+                .collect();
+            let found: Vec<f64> = found.iter().map(|&f| f64::from(f)).collect();
+            let (ant, ant_ci95) = mean_ci95(&found);
+            let (success_ratio, success_ci95) = mean_ci95(&success);
+            BudgetResult { budget, episodes: cfg.episodes, ant, ant_ci95, success_ratio, success_ci95 }
+        })
+        .collect();
+    EvalReport {
+        policy: policy.to_string(),
+        targets: plan.names,
+        cost: cfg.cost.to_string(),
+        scenes: scenes.len(),
+        skipped: plan.skipped,
+        rows,
+    }
+}
+
 /// Runs `policy` for `cfg.episodes` episodes per budget over `scenes`, ticking `progress` once
 /// per episode.
 pub fn evaluate(
@@ -92,41 +155,89 @@ pub fn evaluate(
     cfg: &EvalConfig,
     progress: &ProgressBar,
 ) -> Result<EvalReport, EvalError> {
-    let eligible: Vec<&GriddedScene> =
-        scenes.iter().filter(|s| cfg.targets.iter().all(|t| s.target_count(t) > 0)).collect();
-    let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
-    if eligible.is_empty() {
-        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names });
-    }
-    let rows = cfg
+    let plan = plan(scenes, cfg)?;
+    let found = cfg
         .budgets
         .iter()
-        .map(|&budget| {
-            let mut found = Vec::with_capacity(cfg.episodes);
-            let mut success = Vec::with_capacity(cfg.episodes);
-            for e in 0..cfg.episodes {
-                let scene = eligible[e % eligible.len()];
-                let seed = mix64(cfg.seed ^ mix64(e as u64) ^ (u64::from(budget) << 40));
-                let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                let mut env = SearchEnv::new(scene, &cfg.targets, budget, cfg.cost, cfg.options, seed);
-                let result = run_episode(policy, &mut env, &mut rng);
-                found.push(f64::from(result.found));
-                success.push(f64::from(result.found) / best_possible(scene, &cfg.targets, budget));
-                progress.inc(1);
-            }
-            let (ant, ant_ci95) = mean_ci95(&found);
-            let (success_ratio, success_ci95) = mean_ci95(&success);
-            BudgetResult { budget, episodes: cfg.episodes, ant, ant_ci95, success_ratio, success_ci95 }
+        .zip(&plan.episodes)
+        .map(|(&budget, episodes)| {
+            episodes
+                .iter()
+                .map(|&(scene, seed)| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    let mut env = SearchEnv::new(&scenes[scene], &cfg.targets, budget, cfg.cost, cfg.options, seed);
+                    progress.inc(1);
+                    run_episode(policy, &mut env, &mut rng).found
+                })
+                .collect()
         })
         .collect();
-    Ok(EvalReport {
-        policy: policy.name().to_string(),
-        targets: names,
-        cost: cfg.cost.to_string(),
-        scenes: scenes.len(),
-        skipped: scenes.len() - eligible.len(),
-        rows,
-    })
+    Ok(report(policy.name(), scenes, cfg, plan, found))
+}
+
+/// Evaluates a learned policy: the same episodes as [`evaluate`], run [`Mode::Greedy`] in
+/// lockstep batches of `concurrent` over `recon`. `text` must embed every target category.
+pub async fn evaluate_learned(
+    name: &str,
+    policy: &CurrentPolicy,
+    recon: &Reconstructor,
+    scenes: &[GriddedScene],
+    text: &HashMap<Category, Vec<f32>>,
+    cfg: &EvalConfig,
+    run: LearnedEvalConfig,
+    progress: &ProgressBar,
+) -> Result<EvalReport, LearnedEvalError> {
+    let plan = plan(scenes, cfg)?;
+    let mut found = Vec::with_capacity(cfg.budgets.len());
+    for (&budget, episodes) in cfg.budgets.iter().zip(&plan.episodes) {
+        let lock_cfg = LockstepConfig {
+            mode: Mode::Greedy,
+            reward: RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 },
+            cost: cfg.cost,
+            options: cfg.options,
+            samples: run.samples,
+            concurrent: run.concurrent,
+            seed: cfg.seed,
+        };
+        let mut lockstep = Lockstep::new(scenes, text, lock_cfg);
+        let mut queue = episodes.iter().enumerate();
+        let mut next = || {
+            queue.next().map(|(id, &(scene, seed))| EpisodeSpec { id, scene, targets: cfg.targets.clone(), budget, seed })
+        };
+        let mut row = vec![0u32; episodes.len()];
+        loop {
+            let done = lockstep.round(policy, recon, &mut next).await?;
+            for f in &done {
+                row[f.spec.id] = f.found;
+                progress.inc(1);
+            }
+            if lockstep.active() == 0 {
+                break;
+            }
+        }
+        found.push(row);
+    }
+    Ok(report(name, scenes, cfg, plan, found))
+}
+
+/// How a learned policy's evaluation runs.
+#[derive(Clone, Copy, Debug)]
+pub struct LearnedEvalConfig {
+    /// Diffusion samples per reconstruction.
+    pub samples: u8,
+    /// Episodes in flight.
+    pub concurrent: usize,
+}
+
+/// Why a learned policy's evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnedEvalError {
+    /// The episodes could not be planned.
+    #[error(transparent)]
+    Plan(#[from] EvalError),
+    /// Reconstructions failed.
+    #[error("reconstruction: {0}")]
+    Recon(#[from] ClientError),
 }
 
 /// Most hits B uniform-cost queries can collect: the B cells with the most target categories.

@@ -116,6 +116,14 @@ impl TargetEncoder {
         self.table.dim
     }
 
+    /// The embedding of each category's text, keyed by category.
+    pub fn embed_categories<'c>(
+        &self,
+        categories: impl IntoIterator<Item = &'c crate::Category>,
+    ) -> Result<std::collections::HashMap<crate::Category, Vec<f32>>, TextError> {
+        categories.into_iter().map(|c| Ok((c.clone(), self.embed(&c.text())?))).collect()
+    }
+
     /// The unit-length embedding of `text`.
     pub fn embed(&self, text: &str) -> Result<Vec<f32>, TextError> {
         let key = text_key(text);

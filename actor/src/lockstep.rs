@@ -1,0 +1,271 @@
+//! Many episodes stepped together: each round sends every live episode's reconstruction
+//! request at once (so workers batch them), runs one policy forward for all of them, and
+//! steps each environment. Finished episodes leave, new ones take their slot.
+//!
+//! Rewards per query (weights from [`RewardWeights`]):
+//! - R^AS: target categories the queried cell holds;
+//! - R^LU: the CGM's uncertainty at the queried cell, before the query;
+//! - R^GR: sign of the drop in pixel MSE of the reconstruction over the cells still unrevealed
+//!   after the query, from the reconstruction before the query to the one after (which the
+//!   next round fetches anyway; the last query costs one extra reconstruction).
+
+use std::collections::HashMap;
+
+use diffvas_common::{
+    category::Category,
+    env::{CostModel, EnvOptions, SearchEnv},
+    msg::{ObservedPatch, ReconRequest, Reconstruction, TrajectoryStep},
+    planner::{Mode, PlannerInput, RewardWeights, cell_features, decide},
+    scene::GriddedScene,
+    transport::ClientError,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::{current_policy::CurrentPolicy, recon::Reconstructor};
+
+/// One episode to run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeSpec {
+    /// Caller's id of the episode.
+    pub id: usize,
+    /// Index into the scene list.
+    pub scene: usize,
+    /// Target set Z.
+    pub targets: Vec<Category>,
+    /// Budget B.
+    pub budget: u32,
+    /// Seed of detector noise.
+    pub seed: u64,
+}
+
+/// A finished episode.
+#[derive(Clone, Debug)]
+pub struct Finished {
+    /// What was run.
+    pub spec: EpisodeSpec,
+    /// Target hits.
+    pub found: u32,
+    /// Queried cells, in order.
+    pub queries: Vec<usize>,
+    /// Policy version at the episode's start.
+    pub policy_version: u64,
+    /// Per-step PPO data (inputs of the first target category).
+    pub steps: Vec<TrajectoryStep>,
+    /// Target embeddings, concatenated.
+    pub text: Vec<f32>,
+}
+
+/// How the episodes run.
+#[derive(Clone, Debug)]
+pub struct LockstepConfig {
+    /// Sample (training) or take the most likely cell (evaluation).
+    pub mode: Mode,
+    /// Reward weights.
+    pub reward: RewardWeights,
+    /// Query cost model.
+    pub cost: CostModel,
+    /// Environment options.
+    pub options: EnvOptions,
+    /// Diffusion samples per reconstruction.
+    pub samples: u8,
+    /// Episodes in flight.
+    pub concurrent: usize,
+    /// Seed of action sampling.
+    pub seed: u64,
+}
+
+struct Slot<'s> {
+    spec: EpisodeSpec,
+    env: SearchEnv<'s>,
+    version: u64,
+    steps: Vec<TrajectoryStep>,
+    /// After a query, with R^GR on: the cells still unrevealed and the pre-query error on them.
+    pending_gr: Option<(Vec<usize>, f32)>,
+}
+
+/// The set of episodes in flight.
+pub struct Lockstep<'s> {
+    scenes: &'s [GriddedScene],
+    text: &'s HashMap<Category, Vec<f32>>,
+    cfg: LockstepConfig,
+    slots: Vec<Slot<'s>>,
+    rng: ChaCha8Rng,
+    next_request: u64,
+}
+
+impl<'s> Lockstep<'s> {
+    /// Episodes over `scenes`, with the target embeddings in `text`.
+    pub fn new(scenes: &'s [GriddedScene], text: &'s HashMap<Category, Vec<f32>>, cfg: LockstepConfig) -> Self {
+        let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        Lockstep { scenes, text, cfg, slots: Vec::new(), rng, next_request: 0 }
+    }
+
+    /// Episodes in flight.
+    pub fn active(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Fills free slots from `next`, then advances every episode by one query; returns the
+    /// episodes that finished.
+    ///
+    /// # Panics
+    /// If a spec names a scene out of range or a category without an embedding (caller bugs).
+    pub async fn round(
+        &mut self,
+        policy: &CurrentPolicy,
+        recon: &Reconstructor,
+        next: &mut dyn FnMut() -> Option<EpisodeSpec>,
+    ) -> Result<Vec<Finished>, ClientError> {
+        while self.slots.len() < self.cfg.concurrent {
+            let Some(spec) = next() else { break };
+            let scene = &self.scenes[spec.scene];
+            let env = SearchEnv::new(scene, &spec.targets, spec.budget, self.cfg.cost, self.cfg.options, spec.seed);
+            self.slots.push(Slot { spec, env, version: policy.version, steps: Vec::new(), pending_gr: None });
+        }
+        if self.slots.is_empty() {
+            return Ok(Vec::new());
+        }
+        let decode = self.cfg.reward.needs_images();
+        let requests: Vec<ReconRequest> =
+            self.slots.iter().enumerate().map(|(i, s)| self.request(s, self.next_request + i as u64, decode)).collect();
+        self.next_request += requests.len() as u64;
+        let recons = recon.reconstruct_all(requests).await?;
+
+        let mut finished = Vec::new();
+        let mut deciding: Vec<(Slot<'s>, Reconstruction)> = Vec::new();
+        for (mut slot, r) in std::mem::take(&mut self.slots).into_iter().zip(recons) {
+            if let Some((cells, before)) = slot.pending_gr.take() {
+                let after = region_error(slot.env.scene(), r.rgb.as_deref(), &cells);
+                let gr = if cells.is_empty() { 0.0 } else { (before - after).signum() };
+                slot.steps.last_mut().expect("a pending reward follows a step").reward += self.cfg.reward.w_gr * gr;
+            }
+            if slot.env.done() {
+                finished.push(self.finish(slot));
+            } else {
+                deciding.push((slot, r));
+            }
+        }
+        let inputs: Vec<PlannerInput> = deciding.iter().map(|(s, r)| self.input(s, r, policy)).collect();
+        let decisions = decide(&policy.model, &inputs, self.cfg.mode, &mut self.rng, policy.device());
+        for (((mut slot, r), input), d) in deciding.into_iter().zip(inputs).zip(decisions) {
+            let step = slot.env.step(d.action).expect("the policy only picks legal cells");
+            let w = self.cfg.reward;
+            let reward = w.w_as * step.reward as f32 + w.w_lu * r.uncertainty[d.action];
+            let mut rows = input.rows;
+            slot.steps.push(TrajectoryStep {
+                inputs: rows.swap_remove(0),
+                legal: input.legal,
+                action: d.action as u16,
+                log_prob: d.log_prob,
+                value: d.value,
+                reward,
+                done: false,
+            });
+            if w.needs_images() {
+                let obs = slot.env.observation();
+                let cells: Vec<usize> = (0..obs.grid.cells()).filter(|&c| !obs.revealed[c]).collect();
+                slot.pending_gr = Some((cells.clone(), region_error(slot.env.scene(), r.rgb.as_deref(), &cells)));
+            }
+            if step.done && slot.pending_gr.is_none() {
+                finished.push(self.finish(slot));
+            } else {
+                self.slots.push(slot);
+            }
+        }
+        Ok(finished)
+    }
+
+    fn request(&self, slot: &Slot<'_>, request_id: u64, decode: bool) -> ReconRequest {
+        let obs = slot.env.observation();
+        let scene = slot.env.scene();
+        ReconRequest {
+            request_id,
+            grid: scene.grid,
+            cell_px: scene.cell_px as u16,
+            observed: (0..obs.grid.cells())
+                .filter(|&c| obs.revealed[c])
+                .map(|c| ObservedPatch { cell: c as u16, rgb: scene.patch(c) })
+                .collect(),
+            samples: self.cfg.samples,
+            decode,
+        }
+    }
+
+    fn input(&self, slot: &Slot<'_>, r: &Reconstruction, policy: &CurrentPolicy) -> PlannerInput {
+        let obs = slot.env.observation();
+        let legal = slot.env.legal();
+        let targets = slot.env.targets();
+        PlannerInput {
+            rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.use_cgm)).collect(),
+            text: targets.iter().map(|t| self.text[t].clone()).collect(),
+            legal,
+        }
+    }
+
+    fn finish(&self, mut slot: Slot<'_>) -> Finished {
+        if let Some(last) = slot.steps.last_mut() {
+            last.done = true;
+        }
+        Finished {
+            text: slot.spec.targets.iter().flat_map(|t| self.text[t].iter().copied()).collect(),
+            found: slot.env.found(),
+            queries: slot.env.history().to_vec(),
+            policy_version: slot.version,
+            steps: slot.steps,
+            spec: slot.spec,
+        }
+    }
+}
+
+/// Mean squared pixel error (0..1 scale) of a decoded reconstruction over `cells`; 0 when
+/// there is no image or no cell.
+fn region_error(scene: &GriddedScene, rgb: Option<&[u8]>, cells: &[usize]) -> f32 {
+    let Some(rgb) = rgb else { return 0.0 };
+    if cells.is_empty() {
+        return 0.0;
+    }
+    let p = scene.cell_px as usize;
+    let width = scene.grid.cols * p;
+    let truth = scene.image.as_raw();
+    let mut sum = 0f64;
+    for &c in cells {
+        let (r, col) = scene.grid.row_col(c);
+        for y in 0..p {
+            let start = ((r * p + y) * width + col * p) * 3;
+            for i in start..start + 3 * p {
+                let d = (f64::from(truth[i]) - f64::from(rgb[i])) / 255.0;
+                sum += d * d;
+            }
+        }
+    }
+    (sum / (cells.len() * p * p * 3) as f64) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use diffvas_common::world::{World, WorldConfig};
+
+    #[test]
+    fn region_error_measures_only_the_given_cells() {
+        let world = World::new(WorldConfig { scenes: 4, ..WorldConfig::default() });
+        let scene = world.gridded(0);
+        let mut rgb = scene.image.as_raw().clone();
+        assert_eq!(region_error(&scene, Some(&rgb), &[0, 1, 2]), 0.0);
+        // Invert cell 1 only.
+        let p = scene.cell_px as usize;
+        let width = scene.grid.cols * p;
+        for y in 0..p {
+            for x in p..2 * p {
+                for ch in 0..3 {
+                    let i = (y * width + x) * 3 + ch;
+                    rgb[i] = 255 - rgb[i];
+                }
+            }
+        }
+        assert_eq!(region_error(&scene, Some(&rgb), &[0, 2]), 0.0);
+        assert!(region_error(&scene, Some(&rgb), &[1]) > 0.01);
+        assert_eq!(region_error(&scene, None, &[1]), 0.0);
+    }
+}
