@@ -66,7 +66,7 @@ pub fn train(args: TrainCgmArgs) -> Result<()> {
 #[derive(Args, Debug)]
 pub struct EvalCgmArgs {
     /// Checkpoint directory.
-    #[arg(long, default_value = "checkpoints/cgm")]
+    #[arg(long, default_value = "models/cgm")]
     checkpoint: PathBuf,
     /// Observed-cell counts, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,3,5,10")]
@@ -116,7 +116,7 @@ pub fn eval(args: EvalCgmArgs) -> Result<()> {
 #[derive(Args, Debug)]
 pub struct ReconstructArgs {
     /// Checkpoint directory.
-    #[arg(long, default_value = "checkpoints/cgm")]
+    #[arg(long, default_value = "models/cgm")]
     checkpoint: PathBuf,
     /// Scene index in the checkpoint's world.
     #[arg(long, default_value_t = 0)]
@@ -152,7 +152,7 @@ pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
 #[derive(Args, Debug)]
 pub struct WorkerArgs {
     /// Checkpoint directory.
-    #[arg(long, default_value = "checkpoints/cgm")]
+    #[arg(long, default_value = "models/cgm")]
     checkpoint: PathBuf,
     /// Instance id (unique per run).
     #[arg(long, default_value = "diffusion-worker-0")]

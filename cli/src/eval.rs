@@ -1,14 +1,22 @@
 //! `diffvas eval`: ANT tables of the search policies.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use diffvas_actor::eval::{EvalConfig, EvalReport, evaluate, format_table};
+use diffvas_actor::{
+    current_policy::CurrentPolicy,
+    eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
+    recon::Reconstructor,
+};
 use diffvas_common::{
     Category,
     env::{CostModel, DetectorNoise, EnvOptions},
+    model::{checkpoint::load_cgm, device},
+    planner::checkpoint::load_policy,
     policy::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
+    scene::GriddedScene,
+    text::TargetEncoder,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -17,7 +25,7 @@ use crate::source::SourceArgs;
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Policies to evaluate, comma-separated: random, prior, terrain, oracle, or `all`.
+    /// Baselines to evaluate, comma-separated: random, prior, terrain, oracle, `all` or `none`.
     #[arg(long, default_value = "all")]
     policy: String,
     /// Target category (repeat for multi-target search).
@@ -47,6 +55,16 @@ pub struct EvalArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// A trained policy checkpoint to evaluate too (repeatable); named `diffvas`, or `no-cgm`
+    /// for a policy trained without the CGM.
+    #[arg(long = "checkpoint")]
+    checkpoints: Vec<PathBuf>,
+    /// CGM checkpoint whose reconstructions the learned policies use (run in this process).
+    #[arg(long, default_value = "models/cgm")]
+    cgm: PathBuf,
+    /// Episodes a learned policy runs at once (one reconstruction batch).
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -54,6 +72,8 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<()> {
     let baselines: Vec<Baseline> = if args.policy == "all" {
         Baseline::ALL.to_vec()
+    } else if args.policy == "none" {
+        Vec::new()
     } else {
         args.policy
             .split(',')
@@ -81,7 +101,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let scenes = args.source.scenes()?;
     let fit = if baselines.iter().any(|b| b.needs_fit()) { args.source.fit_scenes()? } else { Vec::new() };
-    let bar = ProgressBar::new((baselines.len() * args.budgets.len() * args.episodes) as u64);
+    let runs = baselines.len() + args.checkpoints.len();
+    let bar = ProgressBar::new((runs * args.budgets.len() * args.episodes) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
     );
@@ -96,13 +117,64 @@ pub fn run(args: EvalArgs) -> Result<()> {
         bar.set_message(b.to_string());
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
+    if !args.checkpoints.is_empty() {
+        let learned = LearnedPolicies::load(&args.checkpoints, &args.cgm)?;
+        reports.extend(learned.evaluate(&scenes, &cfg, args.batch, &bar)?);
+    }
     bar.finish_and_clear();
     print!("{}", format_table(&reports));
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&reports)?;
-        diffvas_common::fsutil::write_atomic(path, text.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
-        tracing::info!(path = %path.display(), "wrote JSON results");
+        write_json(path, &reports)?;
     }
     Ok(())
 }
+
+/// Writes evaluation reports as JSON, atomically.
+pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
+    let text = serde_json::to_string_pretty(reports)?;
+    diffvas_common::fsutil::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    tracing::info!(path = %path.display(), "wrote JSON results");
+    Ok(())
+}
+
+/// Trained policies and the CGM they plan with.
+pub struct LearnedPolicies {
+    policies: Vec<(String, CurrentPolicy, u8)>,
+    recon: Reconstructor,
+}
+
+impl LearnedPolicies {
+    /// Loads every checkpoint and the CGM.
+    pub fn load(checkpoints: &[PathBuf], cgm: &Path) -> Result<Self> {
+        let dev = device::cpu();
+        let mut policies: Vec<(String, CurrentPolicy, u8)> = Vec::new();
+        for dir in checkpoints {
+            let (model, meta) = load_policy(dir, &dev)?;
+            let mut name = if meta.model.use_cgm { "diffvas".to_string() } else { "no-cgm".to_string() };
+            if policies.iter().any(|(n, ..)| *n == name) {
+                name = format!("{name}:{}", dir.display());
+            }
+            tracing::info!(%name, version = meta.version, episodes = meta.episodes, "loaded policy");
+            let samples = meta.train.episodes.recon_samples;
+            policies.push((name, CurrentPolicy::fixed(model, meta.model, meta.version, &dev), samples));
+        }
+        let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;
+        Ok(LearnedPolicies { policies, recon: Reconstructor::Local(Box::new(cgm), CGM_STEPS) })
+    }
+
+    /// One report per policy, on the same episodes as the baselines.
+    pub fn evaluate(&self, scenes: &[GriddedScene], cfg: &EvalConfig, batch: usize, bar: &ProgressBar) -> Result<Vec<EvalReport>> {
+        let text = TargetEncoder::new()?.embed_categories(&cfg.targets)?;
+        let rt = tokio::runtime::Builder::new_current_thread().build()?;
+        let mut reports = Vec::new();
+        for (name, policy, samples) in &self.policies {
+            bar.set_message(name.clone());
+            let run = LearnedEvalConfig { samples: *samples, concurrent: batch.max(1) };
+            reports.push(rt.block_on(evaluate_learned(name, policy, &self.recon, scenes, &text, cfg, run, bar))?);
+        }
+        Ok(reports)
+    }
+}
+
+/// DDIM steps of in-process reconstructions (the worker's default).
+const CGM_STEPS: usize = 10;

@@ -7,6 +7,9 @@
 //! - `text`: the target text-embedding table.
 //! - `cgm`: CGM training, quality, pictures, and the diffusion-worker role.
 //! - `bench_recon`: reconstruction throughput.
+//! - `train`: the whole system on one machine, then the results table.
+//! - `plot`: ANT vs training episodes as PNG.
+//! - `roles`: the actor and learner processes.
 //! - `zenoh_args`: network flags shared by the role commands.
 //! - `source`: where scenes come from (`--world-*` or `--dota`), shared by the commands above.
 
@@ -15,6 +18,9 @@ mod bench_recon;
 mod cgm;
 mod eval;
 mod render;
+mod plot;
+mod roles;
+mod train;
 mod source;
 mod text;
 mod zenoh_args;
@@ -33,6 +39,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Train the planner: learner, diffusion workers and actors as processes over loopback
+    /// Zenoh, then evaluate on the test split.
+    Train(train::TrainArgs),
     /// Evaluate search policies: ANT with 95% CI per budget.
     Eval(eval::EvalArgs),
     /// Draw a scene with its grid and target cells as PNG.
@@ -49,8 +58,10 @@ enum Command {
     Reconstruct(cgm::ReconstructArgs),
     /// Serve batched reconstructions over Zenoh.
     DiffusionWorker(cgm::WorkerArgs),
-    /// The learner role (not built yet: says so).
-    Learner,
+    /// The learner role: PPO from the actors' trajectories, weights out, checkpoints.
+    Learner(roles::LearnerArgs),
+    /// The actor role: rolls out training episodes against the diffusion workers.
+    Actor(roles::ActorArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +71,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Render(a) => render::run(a),
         Command::Bench(a) => bench::run(a),
@@ -68,7 +80,8 @@ fn main() -> ExitCode {
         Command::EvalCgm(a) => cgm::eval(a),
         Command::Reconstruct(a) => cgm::reconstruct(a),
         Command::DiffusionWorker(a) => cgm::worker(a),
-        Command::Learner => Err(anyhow::anyhow!(diffvas_learner::NOT_YET)),
+        Command::Learner(a) => roles::learner(a),
+        Command::Actor(a) => roles::actor(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,7 +5,7 @@
 //! |---|---|
 //! | `diffvas/<run>/recon/<worker>` | a diffusion worker's reconstruction queryable |
 //! | `diffvas/<run>/traj/<actor>` | an actor's trajectories (pub/sub) |
-//! | `diffvas/<run>/weights` | the learner's policy weights (pub/sub) |
+//! | `diffvas/<run>/weights` | the learner's policy weights (pub/sub, and a queryable for the newest) |
 //! | `diffvas/<run>/stats/<role>/<id>` | a process's JSON stats queryable |
 //! | `diffvas/<run>/alive/<role>/<id>` | a process's liveliness token |
 
@@ -98,6 +98,11 @@ impl Keys {
         Ok(format!("{}/alive/{role}/{}", self.prefix, chunk("instance id", id)?))
     }
 
+    /// Liveliness tokens of every process of the run.
+    pub fn alive_any(&self) -> String {
+        format!("{}/alive/**", self.prefix)
+    }
+
     /// Liveliness tokens of every process of `role`.
     pub fn alive_role(&self, role: Role) -> String {
         format!("{}/alive/{role}/*", self.prefix)
@@ -120,6 +125,7 @@ mod tests {
         assert_eq!(k.stats_any(), "diffvas/exp-1/stats/**");
         assert_eq!(k.alive(Role::Actor, "actor-0").unwrap(), "diffvas/exp-1/alive/actor/actor-0");
         assert_eq!(k.alive_role(Role::DiffusionWorker), "diffvas/exp-1/alive/diffusion-worker/*");
+        assert_eq!(k.alive_any(), "diffvas/exp-1/alive/**");
         assert_ne!(Keys::new("a").unwrap().weights(), Keys::new("b").unwrap().weights());
     }
 

@@ -1,9 +1,11 @@
-//! The learner role: collects trajectories from actors, runs PPO updates of the
-//! target-conditioned planning module (TCPM) and publishes versioned weights.
+//! The learner role: PPO updates of the target-conditioned policy from the actors'
+//! trajectories, versioned weights out, checkpoints, val evaluations.
 //!
-//! Not built yet: the policy and the distributed trainer arrive with the planner issue. The
-//! crate exists so the workspace has the shape of the design card, and `diffvas learner` says
-//! so instead of pretending to train.
+//! # Layout
+//! - [`ppo`]: GAE and the clipped PPO update.
+//! - [`trainer`]: the thread that turns trajectories into updates and checkpoints.
+//! - [`service`]: the learner process over Zenoh.
 
-/// What `diffvas learner` answers until the learner exists.
-pub const NOT_YET: &str = "the learner (TCPM + PPO over Zenoh) is not built yet; `diffvas eval` runs the baselines";
+pub mod ppo;
+pub mod service;
+pub mod trainer;

@@ -1,0 +1,285 @@
+//! `diffvas train`: the whole system on this machine as separate processes over loopback
+//! Zenoh (peer mode, explicit endpoints, no multicast). The learner listens on a free port;
+//! workers and actors connect to it and listen on their own ports, which Zenoh's gossip
+//! passes around so that every pair meshes directly. A progress line comes from querying
+//! the learner's stats; at the end the trained policy is evaluated on the test split next to
+//! the baselines, and ANT vs training episodes is plotted.
+
+use std::{
+    fs::File,
+    net::{TcpListener, TcpStream},
+    path::{Path, PathBuf},
+    process::{Child, Command, Stdio},
+    time::{Duration, Instant},
+};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use diffvas_actor::eval::{EvalConfig, format_table};
+use diffvas_common::{
+    Category,
+    env::EnvOptions,
+    keys::{Keys, Role},
+    planner::checkpoint::read_meta,
+    policy::{PriorPolicy, RandomPolicy},
+    transport::{Endpoints, open},
+    world::{Split, World},
+};
+use diffvas_learner::trainer::LearnerStatus;
+use indicatif::{ProgressBar, ProgressStyle};
+use zenoh::query::ConsolidationMode;
+
+use crate::{
+    eval::{LearnedPolicies, write_json},
+    plot::plot_history,
+    roles::load_config,
+};
+
+/// Flags of `diffvas train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Actor processes.
+    #[arg(long, default_value_t = 2)]
+    actors: usize,
+    /// Diffusion-worker processes.
+    #[arg(long, default_value_t = 1)]
+    workers: usize,
+    /// Training configuration (TOML); see `diffvas train --print-config`.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The longer preset behind the README's results (ignored with --config).
+    #[arg(long)]
+    full: bool,
+    /// Train the no-CGM baseline: reconstruction features zeroed, active-search reward only.
+    #[arg(long)]
+    no_cgm: bool,
+    /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
+    #[arg(long, default_value = "runs/default")]
+    out: PathBuf,
+    /// Continue the checkpoint in <out>/policy.
+    #[arg(long)]
+    resume: bool,
+    /// CGM checkpoint the workers serve.
+    #[arg(long, default_value = "models/cgm")]
+    cgm: PathBuf,
+    /// Test episodes per category and budget of the final evaluation (0: skip it).
+    #[arg(long)]
+    eval_episodes: Option<usize>,
+    /// Budgets of the final evaluation.
+    #[arg(long, value_delimiter = ',', default_value = "5,7,10")]
+    budgets: Vec<u32>,
+    /// Print the resolved configuration and exit.
+    #[arg(long)]
+    print_config: bool,
+}
+
+/// The child processes of a run; dropping it stops them.
+struct Fleet {
+    children: Vec<(String, Child)>,
+}
+
+impl Fleet {
+    fn spawn(&mut self, id: &str, args: &[String], logs: &Path) -> Result<()> {
+        let log = logs.join(format!("{id}.log"));
+        let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let child = Command::new(std::env::current_exe()?)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out.try_clone()?)
+            .stderr(out)
+            .spawn()
+            .with_context(|| format!("starting {id}"))?;
+        self.children.push((id.to_string(), child));
+        Ok(())
+    }
+
+    /// SIGTERM to every child still running, then wait (SIGKILL after 10 s).
+    fn stop(&mut self) {
+        for (_, c) in &mut self.children {
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for (id, c) in &mut self.children {
+            while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            if matches!(c.try_wait(), Ok(None)) {
+                tracing::warn!(%id, "did not stop on SIGTERM; killing");
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn free_port() -> Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let mut cfg = match (&args.config, args.full) {
+        (Some(p), _) => load_config(Some(p))?,
+        (None, true) => diffvas_common::planner::TrainConfig::full(),
+        (None, false) => diffvas_common::planner::TrainConfig::default(),
+    };
+    if args.no_cgm {
+        cfg.model.use_cgm = false;
+    }
+    cfg.validate()?;
+    if args.print_config {
+        print!("{}", cfg.to_toml());
+        return Ok(());
+    }
+    anyhow::ensure!(args.actors > 0 && args.workers > 0, "need at least one actor and one worker");
+    diffvas_common::model::checkpoint::read_meta(&args.cgm)
+        .with_context(|| format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", args.cgm.display()))?;
+    let logs = args.out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let config_path = args.out.join("train.toml");
+    diffvas_common::fsutil::write_atomic(&config_path, cfg.to_toml().as_bytes())
+        .with_context(|| format!("writing {}", config_path.display()))?;
+    let policy_dir = args.out.join("policy");
+    let run_name = format!("train-{}", std::process::id());
+    let port = free_port()?;
+    let hub = format!("tcp/127.0.0.1:{port}");
+    let common = |role: &str, id: &str| -> Vec<String> {
+        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
+    };
+    let config_arg = config_path.display().to_string();
+    let started = Instant::now();
+
+    let mut fleet = Fleet { children: Vec::new() };
+    let mut learner = common("learner", "learner-0");
+    learner.extend(["--config", &config_arg, "--out", &policy_dir.display().to_string()].map(String::from));
+    learner.extend(["--cgm", &args.cgm.display().to_string(), "--listen", &hub].map(String::from));
+    if args.resume {
+        learner.push("--resume".into());
+    }
+    fleet.spawn("learner-0", &learner, &logs)?;
+    // The hub is up when its port accepts connections.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
+            bail!("the learner exited ({status}) before listening; see {}", logs.join("learner-0.log").display());
+        }
+        if Instant::now() > deadline {
+            bail!("the learner did not listen on {hub} within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let peer = ["--connect", &hub, "--listen", "tcp/127.0.0.1:0"].map(String::from);
+    for i in 0..args.workers {
+        let id = format!("diffusion-worker-{i}");
+        let mut a = common("diffusion-worker", &id);
+        a.extend(["--checkpoint", &args.cgm.display().to_string()].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, &logs)?;
+    }
+    for i in 0..args.actors {
+        let id = format!("actor-{i}");
+        let mut a = common("actor", &id);
+        a.extend(["--config", &config_arg, "--seed", &(1000 + i).to_string()].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, &logs)?;
+    }
+    tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
+
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let status = rt.block_on(monitor(&mut fleet, &run_name, &hub, cfg.schedule.total_episodes))?;
+    fleet.stop();
+    let minutes = started.elapsed().as_secs_f64() / 60.0;
+    println!(
+        "trained {} episodes ({} PPO updates) in {minutes:.1} min; checkpoint {}",
+        status.episodes,
+        status.version,
+        policy_dir.display()
+    );
+    let meta = read_meta(&policy_dir)?;
+    let cats: Vec<String> = cfg.schedule.eval_categories.clone();
+    if !meta.history.is_empty() {
+        let png = args.out.join("ant-vs-episodes.png");
+        plot_history(&meta.history, &cats, &png)?;
+        println!("val ANT (B = {}) vs episodes: {}", cfg.schedule.eval_budget, png.display());
+    }
+    let episodes = args.eval_episodes.unwrap_or(if args.full { 500 } else { 100 });
+    if episodes > 0 {
+        final_eval(&args, &cfg, &policy_dir, episodes)?;
+    }
+    Ok(())
+}
+
+/// Shows progress from the learner's stats until the learner process ends.
+async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<LearnerStatus> {
+    let session = open(&Endpoints::connecting_to(&[hub.to_string()])).await?;
+    let keys = Keys::new(run)?;
+    let key = keys.stats(Role::Learner, "learner-0")?;
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}").expect("valid template"),
+    );
+    let mut last = LearnerStatus::default();
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tick.tick().await;
+        if let Ok(replies) = session.get(&key).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
+            && let Ok(reply) = replies.recv_async().await
+            && let Ok(sample) = reply.result()
+            && let Ok(s) = serde_json::from_slice::<LearnerStatus>(&sample.payload().to_bytes())
+        {
+            let val = s.history.last().map(|p| format!("  val ANT {:?}", p.ant.iter().map(|a| (a * 100.0).round() / 100.0).collect::<Vec<_>>())).unwrap_or_default();
+            bar.set_position(s.episodes);
+            bar.set_message(format!("v{}  recent found {:.2}{val}", s.version, s.recent_found));
+            last = s;
+        }
+        for (id, child) in &mut fleet.children {
+            if let Ok(Some(code)) = child.try_wait() {
+                if id == "learner-0" {
+                    bar.finish_and_clear();
+                    session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
+                    anyhow::ensure!(code.success(), "the learner failed ({code}); see its log");
+                    return Ok(last);
+                }
+                bail!("{id} exited ({code}) during training; see its log");
+            }
+        }
+    }
+}
+
+/// The trained policy next to random and prior on the test split.
+fn final_eval(args: &TrainArgs, cfg: &diffvas_common::planner::TrainConfig, policy_dir: &Path, episodes: usize) -> Result<()> {
+    let world = World::new(cfg.world());
+    let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+    let fit: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], &args.cgm)?;
+    let mut all = Vec::new();
+    for cat in &cfg.schedule.eval_categories {
+        let targets = vec![Category::new(cat)];
+        let eval = EvalConfig {
+            targets: targets.clone(),
+            budgets: args.budgets.clone(),
+            episodes,
+            cost: cfg.episodes.cost,
+            options: EnvOptions::default(),
+            seed: 0,
+        };
+        let bar = ProgressBar::new((3 * args.budgets.len() * episodes) as u64);
+        bar.set_style(ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})").expect("valid template"));
+        let mut reports = vec![
+            diffvas_actor::eval::evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
+            diffvas_actor::eval::evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
+        ];
+        reports.extend(learned.evaluate(&scenes, &eval, 32, &bar)?);
+        bar.finish_and_clear();
+        print!("{}", format_table(&reports));
+        all.extend(reports);
+    }
+    write_json(&args.out.join("results.json"), &all)
+}

@@ -1,0 +1,183 @@
+//! PPO on finished trajectories (CleanRL's `ppo.py` loss, per-episode GAE).
+//!
+//! The ratio uses the behaviour log-probabilities the actor recorded, so data from a slightly
+//! older policy is corrected for; data older than `max_policy_lag` versions is dropped before
+//! it gets here.
+
+use burn::{
+    optim::{AdamConfig, GradientsParams, ModuleOptimizer, grad_clipping::GradientClippingConfig},
+    prelude::*,
+    tensor::{Bytes, activation::log_softmax},
+};
+use diffvas_common::{
+    model::{cgm::to_vec, tcpm::Tcpm},
+    msg::Trajectory,
+    planner::config::PpoConfig,
+};
+use rand::{SeedableRng, seq::SliceRandom};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Steps of a batch, flattened for the network.
+#[derive(Default)]
+pub struct Batch {
+    /// `[step][cell][feature]`.
+    inputs: Vec<f32>,
+    /// `[step][text_dim]`.
+    text: Vec<f32>,
+    /// `[step][cell]`, true where illegal.
+    illegal: Vec<bool>,
+    /// `[step][cell]`, 1 at the chosen cell.
+    action: Vec<f32>,
+    old_log_prob: Vec<f32>,
+    advantage: Vec<f32>,
+    returns: Vec<f32>,
+    /// Steps held.
+    pub len: usize,
+}
+
+impl Batch {
+    /// Appends one episode, computing its advantages (GAE) and returns.
+    pub fn push(&mut self, t: &Trajectory, gamma: f32, lambda: f32) {
+        let mut adv = vec![0f32; t.steps.len()];
+        let mut next_value = 0.0;
+        let mut next_adv = 0.0;
+        for (i, s) in t.steps.iter().enumerate().rev() {
+            let alive = if s.done { 0.0 } else { 1.0 };
+            let delta = s.reward + gamma * next_value * alive - s.value;
+            next_adv = delta + gamma * lambda * alive * next_adv;
+            adv[i] = next_adv;
+            next_value = s.value;
+        }
+        for (s, a) in t.steps.iter().zip(adv) {
+            let n = s.legal.len();
+            self.inputs.extend_from_slice(&s.inputs);
+            self.text.extend_from_slice(&t.target_embedding);
+            self.illegal.extend(s.legal.iter().map(|l| !l));
+            self.action.extend((0..n).map(|c| if c == s.action as usize { 1.0 } else { 0.0 }));
+            self.old_log_prob.push(s.log_prob);
+            self.advantage.push(a);
+            self.returns.push(a + s.value);
+            self.len += 1;
+        }
+    }
+}
+
+/// Losses of one update, averaged over its minibatches.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct UpdateStats {
+    /// Clipped policy-gradient loss.
+    pub policy_loss: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Mean entropy of the action distribution.
+    pub entropy: f64,
+    /// Approximate KL(old ‖ new) (CleanRL's `(ratio − 1) − log ratio`).
+    pub approx_kl: f64,
+    /// Fraction of steps whose ratio was clipped.
+    pub clip_fraction: f64,
+    /// Steps in the batch.
+    pub steps: usize,
+}
+
+/// The policy under training and its optimiser.
+pub struct Ppo {
+    /// The network (on an autodiff device).
+    pub model: Tcpm,
+    optim: ModuleOptimizer,
+    cfg: PpoConfig,
+    cells: usize,
+    features: usize,
+    text_dim: usize,
+    rng: ChaCha8Rng,
+    device: Device,
+}
+
+impl Ppo {
+    /// Trains `model` (on autodiff `device`), resuming the optimiser from `optimizer` bytes if given.
+    pub fn new(
+        model: Tcpm,
+        shape: (usize, usize, usize),
+        cfg: &PpoConfig,
+        optimizer: Option<Vec<u8>>,
+        device: &Device,
+    ) -> Result<Self, String> {
+        let clip = GradientClippingConfig::Norm(cfg.max_grad_norm);
+        let mut optim = AdamConfig::new().with_grad_clipping(Some(clip)).init();
+        if let Some(bytes) = optimizer {
+            optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("not an optimiser state: {e}"))?;
+        }
+        let (cells, features, text_dim) = shape;
+        Ok(Ppo { model, optim, cfg: cfg.clone(), cells, features, text_dim, rng: ChaCha8Rng::seed_from_u64(cfg.seed), device: device.clone() })
+    }
+
+    /// The optimiser state, for checkpoints.
+    pub fn optimizer_bytes(&self) -> Vec<u8> {
+        self.optim.into_bytes().expect("optimiser state serialises").to_vec()
+    }
+
+    /// Whether a trajectory fits this network (single target, right widths).
+    pub fn fits(&self, t: &Trajectory) -> bool {
+        t.target_embedding.len() == self.text_dim
+            && t.steps.iter().all(|s| s.legal.len() == self.cells && s.inputs.len() == self.cells * self.features)
+    }
+
+    /// `epochs` passes of minibatch updates over `batch`.
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let (n, f, td) = (self.cells, self.features, self.text_dim);
+        let mut order: Vec<usize> = (0..batch.len).collect();
+        // Advantages normalised over the whole batch.
+        let mean = batch.advantage.iter().sum::<f32>() / batch.len.max(1) as f32;
+        let std = (batch.advantage.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / batch.len.max(1) as f32).sqrt();
+        let mut stats = UpdateStats { steps: batch.len, ..UpdateStats::default() };
+        let mut minibatches = 0usize;
+        for _ in 0..self.cfg.epochs {
+            order.shuffle(&mut self.rng);
+            for idx in order.chunks(self.cfg.minibatch) {
+                let m = idx.len();
+                let rows = |v: &[f32], w: usize| -> Vec<f32> { idx.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect() };
+                let dev = &self.device;
+                let x = Tensor::<3>::from_data(TensorData::new(rows(&batch.inputs, n * f), [m, n, f]), dev);
+                let text = Tensor::<2>::from_data(TensorData::new(rows(&batch.text, td), [m, td]), dev);
+                let illegal: Vec<bool> = idx.iter().flat_map(|&i| batch.illegal[i * n..(i + 1) * n].iter().copied()).collect();
+                let illegal = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [m, n]), dev);
+                let action = Tensor::<2>::from_data(TensorData::new(rows(&batch.action, n), [m, n]), dev);
+                let old = Tensor::<1>::from_data(TensorData::new(rows(&batch.old_log_prob, 1), [m]), dev);
+                let adv: Vec<f32> = idx.iter().map(|&i| (batch.advantage[i] - mean) / (std + 1e-8)).collect();
+                let adv = Tensor::<1>::from_data(TensorData::new(adv, [m]), dev);
+                let ret = Tensor::<1>::from_data(TensorData::new(rows(&batch.returns, 1), [m]), dev);
+
+                let (logits, value) = self.model.forward(x, text, illegal);
+                let logp_all = log_softmax(logits, 1);
+                let logp = (logp_all.clone() * action).sum_dim(1).reshape([m]);
+                let log_ratio = logp - old;
+                let ratio = log_ratio.clone().exp();
+                let c = self.cfg.clip;
+                let pg = (ratio.clone() * adv.clone()).min_pair(ratio.clone().clamp(1.0 - c, 1.0 + c) * adv).neg().mean();
+                let v_loss = (value - ret).powi_scalar(2).mean().mul_scalar(0.5);
+                let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg().mean();
+                let loss = pg.clone() + v_loss.clone().mul_scalar(self.cfg.value_coef)
+                    - entropy.clone().mul_scalar(self.cfg.entropy_coef);
+
+                let r = to_vec(ratio.clone().detach());
+                let lr_ = to_vec(log_ratio.detach());
+                stats.approx_kl += r.iter().zip(&lr_).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>() / m as f64;
+                stats.clip_fraction += r.iter().filter(|r| (**r - 1.0).abs() > c).count() as f64 / m as f64;
+                stats.policy_loss += f64::from(pg.clone().detach().into_scalar::<f32>());
+                stats.value_loss += f64::from(v_loss.detach().into_scalar::<f32>());
+                stats.entropy += f64::from(entropy.detach().into_scalar::<f32>());
+                minibatches += 1;
+
+                let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                self.model = self.optim.step(self.cfg.lr, self.model.clone(), grads);
+            }
+        }
+        let k = minibatches.max(1) as f64;
+        stats.policy_loss /= k;
+        stats.value_loss /= k;
+        stats.entropy /= k;
+        stats.approx_kl /= k;
+        stats.clip_fraction /= k;
+        stats
+    }
+}
