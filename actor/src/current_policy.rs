@@ -4,6 +4,7 @@
 
 use std::sync::Arc;
 
+use burn::{module::Module, prelude::Device, store::ModuleRecord, tensor::Bytes};
 use diffvas_common::{
     model::{
         checkpoint::module_bytes,
@@ -11,7 +12,6 @@ use diffvas_common::{
     },
     msg::PolicyWeights,
 };
-use burn::{module::Module, prelude::Device, store::ModuleRecord, tensor::Bytes};
 use tokio::sync::watch;
 
 /// The newest weights seen, shared between the subscriber and the rollout.
@@ -90,7 +90,11 @@ impl CurrentPolicy {
 
 /// The message carrying `model` as version `version`.
 pub fn weights_message(version: u64, config: &TcpmConfig, model: &Tcpm) -> PolicyWeights {
-    PolicyWeights { version, model: serde_json::to_string(config).expect("config serialises"), record: module_bytes(model) }
+    PolicyWeights {
+        version,
+        model: serde_json::to_string(config).expect("config serialises"),
+        record: module_bytes(model),
+    }
 }
 
 /// Builds the network a weights message describes.

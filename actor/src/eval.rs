@@ -202,7 +202,13 @@ pub async fn evaluate_learned(
         let mut lockstep = Lockstep::new(scenes, text, lock_cfg);
         let mut queue = episodes.iter().enumerate();
         let mut next = || {
-            queue.next().map(|(id, &(scene, seed))| EpisodeSpec { id, scene, targets: cfg.targets.clone(), budget, seed })
+            queue.next().map(|(id, &(scene, seed))| EpisodeSpec {
+                id,
+                scene,
+                targets: cfg.targets.clone(),
+                budget,
+                seed,
+            })
         };
         let mut row = vec![0u32; episodes.len()];
         loop {

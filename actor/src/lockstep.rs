@@ -269,3 +269,68 @@ mod tests {
         assert_eq!(region_error(&scene, None, &[1]), 0.0);
     }
 }
+
+#[cfg(test)]
+mod rounds {
+    use diffvas_common::{
+        model::{autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device, tcpm::TcpmConfig},
+        planner::feature_width,
+        world::{World, WorldConfig},
+    };
+
+    use super::*;
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn episodes_run_to_their_budget_with_the_three_rewards() {
+        let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
+        let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
+        let grid = scenes[0].grid;
+        let dev = device::cpu();
+        let ae = PatchAutoencoderConfig::new().with_latent_dim(4).with_channels(8);
+        let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
+        let recon = Reconstructor::Local(Box::new(Cgm::untrained(grid, &ae, &dn, &dev)), 2);
+        let cfg = TcpmConfig::new(grid.cells(), feature_width(4)).with_text_dim(3).with_d_model(16);
+        let policy = CurrentPolicy::fixed(cfg.init(&dev), cfg, 7, &dev);
+        let cat = Category::new("ship");
+        let text = HashMap::from([(cat.clone(), vec![0.1, 0.2, 0.3])]);
+        let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
+        let lock_cfg = LockstepConfig {
+            mode: Mode::Sample,
+            reward,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            samples: 2,
+            concurrent: 3,
+            seed: 1,
+        };
+        let mut lock = Lockstep::new(&scenes, &text, lock_cfg);
+        let mut specs = (0..5).map(|i| EpisodeSpec {
+            id: i,
+            scene: i,
+            targets: vec![cat.clone()],
+            budget: 2 + i as u32,
+            seed: i as u64,
+        });
+        let mut next = || specs.next();
+        let mut done = Vec::new();
+        while done.len() < 5 {
+            done.extend(lock.round(&policy, &recon, &mut next).await.unwrap());
+        }
+        assert_eq!(lock.active(), 0);
+        for f in &done {
+            assert_eq!(f.steps.len() as u32, f.spec.budget, "episode {}", f.spec.id);
+            assert_eq!(f.policy_version, 7);
+            assert!(f.steps.last().unwrap().done && f.steps.iter().rev().skip(1).all(|s| !s.done));
+            let truth = scenes[f.spec.scene].targets(&cat);
+            for (s, &q) in f.steps.iter().zip(&f.queries) {
+                assert_eq!(s.action as usize, q);
+                assert!(s.legal[q] && s.log_prob <= 0.0);
+                assert_eq!(s.inputs.len(), grid.cells() * feature_width(4));
+                // R^AS plus R^LU (≥ 0) plus ±0.5 or 0 of R^GR.
+                let hit = f32::from(u8::from(truth[q]));
+                assert!(s.reward >= hit - 0.5 - 1e-6 && s.reward <= hit + 0.5 + 0.25 * 10.0, "reward {}", s.reward);
+            }
+            assert_eq!(f.found, f.queries.iter().filter(|&&q| truth[q]).count() as u32);
+        }
+    }
+}

@@ -40,7 +40,9 @@ impl Reconstructor {
                 let samples = requests.first().map_or(1, |r| r.samples as usize);
                 let inputs: Vec<ReconInput> = requests
                     .iter()
-                    .map(|r| ReconInput { observed: r.observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect() })
+                    .map(|r| ReconInput {
+                        observed: r.observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect(),
+                    })
                     .collect();
                 let outputs = cgm.reconstruct(&inputs, samples, *steps);
                 Ok(outputs

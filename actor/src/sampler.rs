@@ -22,12 +22,16 @@ impl EpisodeSampler {
     /// A sampler over `scenes`; `None` when no scene holds any configured category.
     pub fn new(scenes: &[GriddedScene], cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
         let categories: Vec<Category> = cfg.categories.iter().map(|c| Category::new(c)).collect();
-        let present: Vec<Vec<Category>> = scenes
-            .iter()
-            .map(|s| categories.iter().filter(|c| s.target_count(c) > 0).cloned().collect())
-            .collect();
+        let present: Vec<Vec<Category>> =
+            scenes.iter().map(|s| categories.iter().filter(|c| s.target_count(c) > 0).cloned().collect()).collect();
         let usable: Vec<usize> = (0..scenes.len()).filter(|&i| !present[i].is_empty()).collect();
-        (!usable.is_empty()).then(|| EpisodeSampler { present, usable, budgets: cfg.budget_min..=cfg.budget_max, rng, drawn: 0 })
+        (!usable.is_empty()).then(|| EpisodeSampler {
+            present,
+            usable,
+            budgets: cfg.budget_min..=cfg.budget_max,
+            rng,
+            drawn: 0,
+        })
     }
 
     /// The next episode.
@@ -56,7 +60,12 @@ mod tests {
     fn drawn_targets_are_present_and_budgets_in_range() {
         let world = World::new(WorldConfig { scenes: 200, ..WorldConfig::default() });
         let scenes: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
-        let cfg = EpisodeConfig { categories: vec!["ship".into(), "plane".into()], budget_min: 4, budget_max: 6, ..EpisodeConfig::default() };
+        let cfg = EpisodeConfig {
+            categories: vec!["ship".into(), "plane".into()],
+            budget_min: 4,
+            budget_max: 6,
+            ..EpisodeConfig::default()
+        };
         let mut s = EpisodeSampler::new(&scenes, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
         let mut budgets = std::collections::BTreeSet::new();
         let mut cats = std::collections::BTreeSet::new();
@@ -69,7 +78,8 @@ mod tests {
         assert_eq!(budgets.into_iter().collect::<Vec<_>>(), [4, 5, 6]);
         assert_eq!(cats.len(), 2);
         let none = EpisodeConfig { categories: vec!["helicopter".into()], ..EpisodeConfig::default() };
-        let few: Vec<_> = scenes.iter().filter(|s| s.target_count(&Category::new("helicopter")) == 0).take(3).cloned().collect();
+        let few: Vec<_> =
+            scenes.iter().filter(|s| s.target_count(&Category::new("helicopter")) == 0).take(3).cloned().collect();
         assert!(EpisodeSampler::new(&few, &none, ChaCha8Rng::seed_from_u64(1)).is_none());
     }
 }

@@ -92,7 +92,12 @@ impl Counters {
             ("policy_version".to_string(), self.policy_version as f64),
             ("charts/recent_found".to_string(), mean),
         ]);
-        RoleStats { role: Role::Actor.to_string(), id: id.to_string(), uptime_s: started.elapsed().as_secs_f64(), metrics }
+        RoleStats {
+            role: Role::Actor.to_string(),
+            id: id.to_string(),
+            uptime_s: started.elapsed().as_secs_f64(),
+            metrics,
+        }
     }
 }
 
@@ -131,11 +136,8 @@ fn offer_weights(tx: &watch::Sender<Option<Arc<PolicyWeights>>>, bytes: &[u8]) {
 /// subscription), so an actor that starts late or restarts picks up the newest policy.
 async fn fetch_weights(session: &Session, keys: &Keys, tx: &watch::Sender<Option<Arc<PolicyWeights>>>) {
     while tx.borrow().is_none() {
-        if let Ok(replies) = session
-            .get(keys.weights())
-            .consolidation(ConsolidationMode::None)
-            .timeout(Duration::from_secs(2))
-            .await
+        if let Ok(replies) =
+            session.get(keys.weights()).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
         {
             while let Ok(reply) = replies.recv_async().await {
                 if let Ok(sample) = reply.result() {
@@ -147,7 +149,11 @@ async fn fetch_weights(session: &Session, keys: &Keys, tx: &watch::Sender<Option
 }
 
 /// Rolls out episodes until `shutdown` resolves; returns the final counters.
-pub async fn run(session: Session, cfg: ActorConfig, shutdown: impl Future<Output = ()>) -> Result<RoleStats, ActorError> {
+pub async fn run(
+    session: Session,
+    cfg: ActorConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
     let world = World::new(cfg.train.world());
     let scenes: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();

@@ -132,7 +132,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
 /// Writes evaluation reports as JSON, atomically.
 pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
     let text = serde_json::to_string_pretty(reports)?;
-    diffvas_common::fsutil::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    diffvas_common::fsutil::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
     tracing::info!(path = %path.display(), "wrote JSON results");
     Ok(())
 }
@@ -163,7 +164,13 @@ impl LearnedPolicies {
     }
 
     /// One report per policy, on the same episodes as the baselines.
-    pub fn evaluate(&self, scenes: &[GriddedScene], cfg: &EvalConfig, batch: usize, bar: &ProgressBar) -> Result<Vec<EvalReport>> {
+    pub fn evaluate(
+        &self,
+        scenes: &[GriddedScene],
+        cfg: &EvalConfig,
+        batch: usize,
+        bar: &ProgressBar,
+    ) -> Result<Vec<EvalReport>> {
         let text = TargetEncoder::new()?.embed_categories(&cfg.targets)?;
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let mut reports = Vec::new();

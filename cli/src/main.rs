@@ -17,12 +17,12 @@ mod bench;
 mod bench_recon;
 mod cgm;
 mod eval;
-mod render;
 mod plot;
+mod render;
 mod roles;
-mod train;
 mod source;
 mod text;
+mod train;
 mod zenoh_args;
 
 use std::process::ExitCode;

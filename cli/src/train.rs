@@ -223,18 +223,26 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<
     let key = keys.stats(Role::Learner, "learner-0")?;
     let bar = ProgressBar::new(total);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}").expect("valid template"),
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}")
+            .expect("valid template"),
     );
     let mut last = LearnerStatus::default();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     loop {
         tick.tick().await;
-        if let Ok(replies) = session.get(&key).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
+        if let Ok(replies) =
+            session.get(&key).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
             && let Ok(reply) = replies.recv_async().await
             && let Ok(sample) = reply.result()
             && let Ok(s) = serde_json::from_slice::<LearnerStatus>(&sample.payload().to_bytes())
         {
-            let val = s.history.last().map(|p| format!("  val ANT {:?}", p.ant.iter().map(|a| (a * 100.0).round() / 100.0).collect::<Vec<_>>())).unwrap_or_default();
+            let val = s
+                .history
+                .last()
+                .map(|p| {
+                    format!("  val ANT {:?}", p.ant.iter().map(|a| (a * 100.0).round() / 100.0).collect::<Vec<_>>())
+                })
+                .unwrap_or_default();
             bar.set_position(s.episodes);
             bar.set_message(format!("v{}  recent found {:.2}{val}", s.version, s.recent_found));
             last = s;
@@ -254,7 +262,12 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<
 }
 
 /// The trained policy next to random and prior on the test split.
-fn final_eval(args: &TrainArgs, cfg: &diffvas_common::planner::TrainConfig, policy_dir: &Path, episodes: usize) -> Result<()> {
+fn final_eval(
+    args: &TrainArgs,
+    cfg: &diffvas_common::planner::TrainConfig,
+    policy_dir: &Path,
+    episodes: usize,
+) -> Result<()> {
     let world = World::new(cfg.world());
     let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
     let fit: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
@@ -271,7 +284,10 @@ fn final_eval(args: &TrainArgs, cfg: &diffvas_common::planner::TrainConfig, poli
             seed: 0,
         };
         let bar = ProgressBar::new((3 * args.budgets.len() * episodes) as u64);
-        bar.set_style(ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})").expect("valid template"));
+        bar.set_style(
+            ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})")
+                .expect("valid template"),
+        );
         let mut reports = vec![
             diffvas_actor::eval::evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
             diffvas_actor::eval::evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,

@@ -105,10 +105,20 @@ impl Ppo {
         let clip = GradientClippingConfig::Norm(cfg.max_grad_norm);
         let mut optim = AdamConfig::new().with_grad_clipping(Some(clip)).init();
         if let Some(bytes) = optimizer {
-            optim = optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("not an optimiser state: {e}"))?;
+            optim =
+                optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("not an optimiser state: {e}"))?;
         }
         let (cells, features, text_dim) = shape;
-        Ok(Ppo { model, optim, cfg: cfg.clone(), cells, features, text_dim, rng: ChaCha8Rng::seed_from_u64(cfg.seed), device: device.clone() })
+        Ok(Ppo {
+            model,
+            optim,
+            cfg: cfg.clone(),
+            cells,
+            features,
+            text_dim,
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            device: device.clone(),
+        })
     }
 
     /// The optimiser state, for checkpoints.
@@ -135,11 +145,14 @@ impl Ppo {
             order.shuffle(&mut self.rng);
             for idx in order.chunks(self.cfg.minibatch) {
                 let m = idx.len();
-                let rows = |v: &[f32], w: usize| -> Vec<f32> { idx.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect() };
+                let rows = |v: &[f32], w: usize| -> Vec<f32> {
+                    idx.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect()
+                };
                 let dev = &self.device;
                 let x = Tensor::<3>::from_data(TensorData::new(rows(&batch.inputs, n * f), [m, n, f]), dev);
                 let text = Tensor::<2>::from_data(TensorData::new(rows(&batch.text, td), [m, td]), dev);
-                let illegal: Vec<bool> = idx.iter().flat_map(|&i| batch.illegal[i * n..(i + 1) * n].iter().copied()).collect();
+                let illegal: Vec<bool> =
+                    idx.iter().flat_map(|&i| batch.illegal[i * n..(i + 1) * n].iter().copied()).collect();
                 let illegal = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [m, n]), dev);
                 let action = Tensor::<2>::from_data(TensorData::new(rows(&batch.action, n), [m, n]), dev);
                 let old = Tensor::<1>::from_data(TensorData::new(rows(&batch.old_log_prob, 1), [m]), dev);
@@ -153,7 +166,8 @@ impl Ppo {
                 let log_ratio = logp - old;
                 let ratio = log_ratio.clone().exp();
                 let c = self.cfg.clip;
-                let pg = (ratio.clone() * adv.clone()).min_pair(ratio.clone().clamp(1.0 - c, 1.0 + c) * adv).neg().mean();
+                let pg =
+                    (ratio.clone() * adv.clone()).min_pair(ratio.clone().clamp(1.0 - c, 1.0 + c) * adv).neg().mean();
                 let v_loss = (value - ret).powi_scalar(2).mean().mul_scalar(0.5);
                 let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg().mean();
                 let loss = pg.clone() + v_loss.clone().mul_scalar(self.cfg.value_coef)
@@ -179,5 +193,83 @@ impl Ppo {
         stats.approx_kl /= k;
         stats.clip_fraction /= k;
         stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::activation::softmax;
+    use diffvas_common::{
+        model::{device, tcpm::TcpmConfig},
+        msg::TrajectoryStep,
+    };
+
+    use super::*;
+
+    fn one_step(action: u16, reward: f32, log_prob: f32) -> Trajectory {
+        Trajectory {
+            actor: "actor-0".into(),
+            policy_version: 0,
+            targets: vec!["ship".into()],
+            target_embedding: vec![0.5; 8],
+            budget: 1,
+            found: reward as u32,
+            steps: vec![TrajectoryStep {
+                inputs: vec![0.1; 9 * 4],
+                legal: vec![true; 9],
+                action,
+                log_prob,
+                value: 0.0,
+                reward,
+                done: true,
+            }],
+        }
+    }
+
+    #[test]
+    fn an_update_moves_probability_towards_the_rewarded_cell() {
+        let dev = device::cpu_autodiff();
+        dev.seed(3);
+        let cfg = TcpmConfig::new(9, 4).with_text_dim(8).with_d_model(16);
+        let ppo_cfg = PpoConfig { lr: 1e-3, epochs: 8, minibatch: 2, ..PpoConfig::default() };
+        let mut ppo = Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
+        let probs = |ppo: &Ppo| {
+            let m = ppo.model.valid();
+            let d = device::cpu();
+            let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
+            let t = Tensor::<2>::full([1, 8], 0.5, &d);
+            let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
+            to_vec(softmax(m.forward(x, t, illegal).0, 1))
+        };
+        let before = probs(&ppo);
+        let mut batch = Batch::default();
+        batch.push(&one_step(3, 1.0, before[3].ln()), 0.99, 0.95);
+        batch.push(&one_step(5, 0.0, before[5].ln()), 0.99, 0.95);
+        assert!(ppo.fits(&one_step(3, 1.0, 0.0)));
+        let stats = ppo.update(&batch);
+        let after = probs(&ppo);
+        assert!(after[3] > before[3] * 1.05, "rewarded cell: {} -> {}", before[3], after[3]);
+        assert!(after[5] < before[5], "unrewarded cell: {} -> {}", before[5], after[5]);
+        assert!(stats.entropy > 0.0 && stats.steps == 2);
+        // The optimiser state survives a round trip.
+        let bytes = ppo.optimizer_bytes();
+        assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(bytes), &dev).is_ok());
+        assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
+    }
+
+    #[test]
+    fn gae_of_a_three_step_episode() {
+        let mut t = one_step(0, 1.0, 0.0);
+        let s = t.steps[0].clone();
+        t.steps = vec![
+            TrajectoryStep { reward: 0.0, value: 0.5, done: false, ..s.clone() },
+            TrajectoryStep { reward: 1.0, value: 0.5, done: false, ..s.clone() },
+            TrajectoryStep { reward: 1.0, value: 0.0, done: true, ..s },
+        ];
+        let mut b = Batch::default();
+        b.push(&t, 1.0, 1.0);
+        // λ = γ = 1: advantage = return-to-go − value.
+        assert_eq!(b.returns, vec![2.0, 2.0, 1.0]);
+        assert_eq!(b.advantage, vec![1.5, 1.5, 1.0]);
     }
 }

@@ -7,7 +7,11 @@ use std::{
     collections::HashMap,
     future::Future,
     path::PathBuf,
-    sync::{Arc, Mutex, atomic::Ordering, mpsc::sync_channel},
+    sync::{
+        Arc, Mutex,
+        atomic::Ordering,
+        mpsc::{TrySendError, sync_channel},
+    },
     time::Duration,
 };
 
@@ -32,7 +36,11 @@ use diffvas_common::{
 };
 use indicatif::ProgressBar;
 use tokio::sync::watch;
-use zenoh::{Session, Wait, qos::CongestionControl, sample::{Sample, SampleKind}};
+use zenoh::{
+    Session, Wait,
+    qos::CongestionControl,
+    sample::{Sample, SampleKind},
+};
 
 use crate::{
     ppo::Ppo,
@@ -126,7 +134,11 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
 }
 
 /// Trains until the configured episode count (or `shutdown`); returns the final status.
-pub async fn run(session: Session, cfg: LearnerConfig, shutdown: impl Future<Output = ()>) -> Result<LearnerStatus, LearnerError> {
+pub async fn run(
+    session: Session,
+    cfg: LearnerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<LearnerStatus, LearnerError> {
     let mut trainer = build_trainer(&cfg)?;
     let shared = Arc::new(Shared {
         status: Mutex::new(LearnerStatus {
@@ -152,7 +164,8 @@ pub async fn run(session: Session, cfg: LearnerConfig, shutdown: impl Future<Out
         session
             .declare_subscriber(cfg.keys.trajectories_any())
             .callback(move |s: Sample| {
-                if tx.try_send(s.payload().to_bytes().into_owned()).is_err() {
+                // After training ends the trainer is gone (Disconnected): nothing to count.
+                if let Err(TrySendError::Full(_)) = tx.try_send(s.payload().to_bytes().into_owned()) {
                     shared.status.lock().expect("status lock").dropped_full += 1;
                 }
             })
@@ -304,9 +317,17 @@ impl Evaluator {
                 options: Default::default(),
                 seed: 0,
             };
-            let report =
-                evaluate_learned("diffvas", &policy, &self.recon, &self.scenes, &self.text, &eval, run, &ProgressBar::hidden())
-                    .await;
+            let report = evaluate_learned(
+                "diffvas",
+                &policy,
+                &self.recon,
+                &self.scenes,
+                &self.text,
+                &eval,
+                run,
+                &ProgressBar::hidden(),
+            )
+            .await;
             match report {
                 Ok(r) => ant.push(r.rows[0].ant),
                 Err(e) => {

@@ -82,7 +82,10 @@ pub fn read_meta(dir: &Path) -> Result<LearnerMeta, CheckpointError> {
     let meta: LearnerMeta = serde_json::from_slice(&read(&path)?)
         .map_err(|e| CheckpointError::Corrupt { path: path.clone(), msg: format!("not a policy checkpoint: {e}") })?;
     if meta.format != FORMAT {
-        return Err(CheckpointError::Corrupt { path, msg: format!("format {} (this build reads {FORMAT})", meta.format) });
+        return Err(CheckpointError::Corrupt {
+            path,
+            msg: format!("format {} (this build reads {FORMAT})", meta.format),
+        });
     }
     Ok(meta)
 }

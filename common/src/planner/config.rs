@@ -249,7 +249,10 @@ impl TrainConfig {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         let e = &self.episodes;
         if e.budget_min == 0 || e.budget_min > e.budget_max {
-            return bad(format!("episodes: need 1 <= budget_min <= budget_max, got {}..={}", e.budget_min, e.budget_max));
+            return bad(format!(
+                "episodes: need 1 <= budget_min <= budget_max, got {}..={}",
+                e.budget_min, e.budget_max
+            ));
         }
         if e.categories.is_empty() {
             return bad("episodes.categories is empty".into());
@@ -257,7 +260,9 @@ impl TrainConfig {
         for name in e.categories.iter().chain(&self.schedule.eval_categories) {
             let c = Category::new(name);
             if !WORLD_CATEGORIES.contains(&c.as_str()) {
-                return bad(format!("category {name:?} is not drawn by the embedded world (it has {WORLD_CATEGORIES:?})"));
+                return bad(format!(
+                    "category {name:?} is not drawn by the embedded world (it has {WORLD_CATEGORIES:?})"
+                ));
             }
         }
         if !(1..=64).contains(&e.recon_samples) || e.concurrent == 0 {
@@ -268,7 +273,10 @@ impl TrainConfig {
             return bad("ppo: minibatch, epochs, steps_per_update and lr must be positive".into());
         }
         if self.model.d_model % self.model.heads.max(1) != 0 {
-            return bad(format!("model: d_model {} is not a multiple of heads {}", self.model.d_model, self.model.heads));
+            return bad(format!(
+                "model: d_model {} is not a multiple of heads {}",
+                self.model.d_model, self.model.heads
+            ));
         }
         Ok(())
     }

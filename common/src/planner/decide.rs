@@ -45,7 +45,13 @@ pub struct Decision {
 ///
 /// # Panics
 /// If an input has no legal cell or its rows do not match the model (bugs in the caller).
-pub fn decide(model: &Tcpm, inputs: &[PlannerInput], mode: Mode, rng: &mut dyn RngCore, device: &Device) -> Vec<Decision> {
+pub fn decide(
+    model: &Tcpm,
+    inputs: &[PlannerInput],
+    mode: Mode,
+    rng: &mut dyn RngCore,
+    device: &Device,
+) -> Vec<Decision> {
     if inputs.is_empty() {
         return Vec::new();
     }
@@ -83,9 +89,8 @@ pub fn decide(model: &Tcpm, inputs: &[PlannerInput], mode: Mode, rng: &mut dyn R
 /// Sum of per-category log-probabilities (`k × n`), renormalised over legal cells; illegal
 /// cells get −∞.
 fn combine(logp: &[f32], n: usize, legal: &[bool]) -> Vec<f32> {
-    let mut sum: Vec<f32> = (0..n)
-        .map(|c| if legal[c] { logp.chunks(n).map(|row| row[c]).sum() } else { f32::NEG_INFINITY })
-        .collect();
+    let mut sum: Vec<f32> =
+        (0..n).map(|c| if legal[c] { logp.chunks(n).map(|row| row[c]).sum() } else { f32::NEG_INFINITY }).collect();
     let max = sum.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     assert!(max.is_finite(), "decide() needs at least one legal cell");
     let lse = max + sum.iter().map(|v| (v - max).exp()).sum::<f32>().ln();

@@ -28,7 +28,13 @@ pub const fn feature_width(latent_dim: usize) -> usize {
 ///
 /// `use_cgm = false` zeroes the reconstruction of unrevealed cells and the uncertainty: the
 /// no-CGM baseline sees only what was revealed.
-pub fn cell_features(obs: &Observation<'_>, k: usize, legal: &[bool], recon: &Reconstruction, use_cgm: bool) -> Vec<f32> {
+pub fn cell_features(
+    obs: &Observation<'_>,
+    k: usize,
+    legal: &[bool],
+    recon: &Reconstruction,
+    use_cgm: bool,
+) -> Vec<f32> {
     let n = obs.grid.cells();
     let d = recon.latent_dim as usize;
     let budget = obs.budget.max(1) as f32;
@@ -63,12 +69,8 @@ mod tests {
     #[test]
     fn rows_hold_what_the_table_says() {
         let grid = GridSpec::new(1, 2);
-        let recon = Reconstruction {
-            latent_dim: 2,
-            latents: vec![1.0, 2.0, 3.0, 4.0],
-            uncertainty: vec![0.0, 0.7],
-            rgb: None,
-        };
+        let recon =
+            Reconstruction { latent_dim: 2, latents: vec![1.0, 2.0, 3.0, 4.0], uncertainty: vec![0.0, 0.7], rgb: None };
         let obs = Observation {
             grid,
             revealed: &[true, false],

@@ -1,0 +1,93 @@
+//! The whole system as processes: `diffvas train` with a tiny config starts the learner, one
+//! diffusion worker and two actors over loopback Zenoh; the policy version advances, both
+//! actors' trajectories arrive, and the checkpoint resumes at its version.
+
+use std::{path::Path, process::Command};
+
+use diffvas_common::planner::checkpoint::read_meta;
+
+fn cgm() -> String {
+    format!("{}/../models/cgm", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tiny_config(dir: &Path, total: u64) -> std::path::PathBuf {
+    let path = dir.join(format!("tiny-{total}.toml"));
+    let text = format!(
+        "[episodes]\nconcurrent = 4\nrecon_samples = 2\n\
+         [ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
+         [schedule]\ntotal_episodes = {total}\neval_every = 2\neval_episodes = 2\ncheckpoint_every = 1\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn train(out: &Path, config: &Path, resume: bool) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_diffvas"));
+    cmd.args(["train", "--actors", "2", "--workers", "1", "--eval-episodes", "0", "--cgm", &cgm()]);
+    cmd.arg("--config").arg(config).arg("--out").arg(out);
+    if resume {
+        cmd.arg("--resume");
+    }
+    let result = cmd.output().unwrap();
+    let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap_or_default();
+    assert!(
+        result.status.success(),
+        "diffvas train failed\nstderr:\n{}\nlearner log tail:\n{}",
+        String::from_utf8_lossy(&result.stderr),
+        log.lines().rev().take(20).collect::<Vec<_>>().join("\n")
+    );
+}
+
+/// The learner prints its final status as one JSON line.
+fn final_status(out: &Path) -> serde_json::Value {
+    let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap();
+    let line = log.lines().rev().find(|l| l.starts_with('{')).expect("a final status line");
+    serde_json::from_str(line).unwrap()
+}
+
+#[test]
+fn two_actor_processes_train_the_policy_and_the_checkpoint_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    train(&out, &tiny_config(dir.path(), 24), false);
+    let meta = read_meta(&out.join("policy")).unwrap();
+    assert!(meta.version >= 2, "policy version only reached {}", meta.version);
+    assert!(meta.episodes >= 24 && meta.steps >= 96, "{} episodes, {} steps", meta.episodes, meta.steps);
+    let status = final_status(&out);
+    for actor in ["actor-0", "actor-1"] {
+        assert!(status["per_actor"][actor].as_u64().unwrap_or(0) > 0, "no trajectories from {actor}: {status}");
+    }
+    assert_eq!(status["dropped_bad"], 0);
+    assert!(!meta.history.is_empty(), "a val evaluation ran");
+
+    // Same target: the resumed learner has nothing to do and keeps its version.
+    train(&out, &tiny_config(dir.path(), 24), true);
+    let again = read_meta(&out.join("policy")).unwrap();
+    assert_eq!((again.version, again.episodes), (meta.version, meta.episodes));
+
+    // A higher target: training continues from that version.
+    train(&out, &tiny_config(dir.path(), meta.episodes + 12), true);
+    let more = read_meta(&out.join("policy")).unwrap();
+    assert!(more.version > meta.version, "version {} after resuming from {}", more.version, meta.version);
+    assert!(more.episodes >= meta.episodes + 12);
+}
+
+#[test]
+fn a_fresh_run_refuses_to_overwrite_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    std::fs::create_dir_all(out.join("policy")).unwrap();
+    std::fs::write(out.join("policy/learner.json"), "{}").unwrap();
+    let result = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["train", "--eval-episodes", "0", "--cgm", &cgm()])
+        .arg("--config")
+        .arg(tiny_config(dir.path(), 8))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!result.status.success());
+    let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap();
+    assert!(log.contains("pass --resume"), "{log}");
+    assert_eq!(std::fs::read_to_string(out.join("policy/learner.json")).unwrap(), "{}", "nothing overwritten");
+}
