@@ -175,23 +175,22 @@ pub fn evaluate(
     Ok(report(policy.name(), scenes, cfg, plan, found))
 }
 
-/// Evaluates a learned policy: the same episodes as [`evaluate`], run [`Mode::Greedy`] in
-/// lockstep batches of `concurrent` over `recon`. `text` must embed every target category.
+/// Evaluates a learned policy: the same episodes as [`evaluate`], run in lockstep batches of
+/// `concurrent` over `recon`. `text` must embed every target category.
 pub async fn evaluate_learned(
-    name: &str,
     policy: &CurrentPolicy,
     recon: &Reconstructor,
     scenes: &[GriddedScene],
     text: &HashMap<Category, Vec<f32>>,
     cfg: &EvalConfig,
-    run: LearnedEvalConfig,
+    run: &LearnedEvalConfig,
     progress: &ProgressBar,
 ) -> Result<EvalReport, LearnedEvalError> {
     let plan = plan(scenes, cfg)?;
     let mut found = Vec::with_capacity(cfg.budgets.len());
     for (&budget, episodes) in cfg.budgets.iter().zip(&plan.episodes) {
         let lock_cfg = LockstepConfig {
-            mode: Mode::Greedy,
+            mode: run.mode,
             reward: RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 },
             cost: cfg.cost,
             options: cfg.options,
@@ -211,24 +210,28 @@ pub async fn evaluate_learned(
             })
         };
         let mut row = vec![0u32; episodes.len()];
-        loop {
+        // Count finished episodes: a whole batch can finish in one round with more queued.
+        let mut left = episodes.len();
+        while left > 0 {
             let done = lockstep.round(policy, recon, &mut next).await?;
             for f in &done {
                 row[f.spec.id] = f.found;
                 progress.inc(1);
             }
-            if lockstep.active() == 0 {
-                break;
-            }
+            left -= done.len();
         }
         found.push(row);
     }
-    Ok(report(name, scenes, cfg, plan, found))
+    Ok(report(&run.name, scenes, cfg, plan, found))
 }
 
 /// How a learned policy's evaluation runs.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct LearnedEvalConfig {
+    /// Name in the report.
+    pub name: String,
+    /// Most likely cell ([`Mode::Greedy`], the default) or a draw from the policy.
+    pub mode: Mode,
     /// Diffusion samples per reconstruction.
     pub samples: u8,
     /// Episodes in flight.
@@ -338,6 +341,37 @@ mod tests {
         assert!(oracle.rows[1].ant > oracle.rows[0].ant, "more budget finds more");
         assert_eq!(bar.position(), 800);
         assert!(format_table(&[oracle, random]).lines().count() == 6);
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_learned_policy_runs_every_planned_episode_in_small_batches() {
+        use diffvas_common::{
+            model::{
+                autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device, tcpm::TcpmConfig,
+            },
+            planner::feature_width,
+        };
+        let world = World::new(WorldConfig { scenes: 90, ..WorldConfig::default() });
+        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let grid = scenes[0].grid;
+        let dev = device::cpu();
+        let ae = PatchAutoencoderConfig::new().with_latent_dim(4).with_channels(8);
+        let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
+        let recon = Reconstructor::Local(Box::new(Cgm::untrained(grid, &ae, &dn, &dev)), 1);
+        let tc = TcpmConfig::new(grid.cells(), feature_width(4)).with_text_dim(2).with_d_model(16);
+        let policy = CurrentPolicy::fixed(tc.init(&dev), tc, 0, &dev);
+        let cfg = EvalConfig { episodes: 21, ..cfg(&["small-vehicle"], vec![3, 4]) };
+        let text = HashMap::from([(Category::new("small-vehicle"), vec![0.5, -0.5])]);
+        let run = LearnedEvalConfig { name: "tiny".into(), mode: Mode::Greedy, samples: 1, concurrent: 4 };
+        let bar = ProgressBar::hidden();
+        let learned = evaluate_learned(&policy, &recon, &scenes, &text, &cfg, &run, &bar).await.unwrap();
+        // Same-budget episodes finish together, batch after batch: every one must still run.
+        assert_eq!(bar.position(), 42);
+        let oracle = evaluate(&mut OraclePolicy, &scenes, &cfg, &ProgressBar::hidden()).unwrap();
+        for (l, o) in learned.rows.iter().zip(&oracle.rows) {
+            assert_eq!(l.episodes, 21);
+            assert!(l.ant > 0.0 && l.ant <= o.ant, "learned {} oracle {}", l.ant, o.ant);
+        }
     }
 
     #[test]

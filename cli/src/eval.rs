@@ -13,7 +13,7 @@ use diffvas_common::{
     Category,
     env::{CostModel, DetectorNoise, EnvOptions},
     model::{checkpoint::load_cgm, device},
-    planner::checkpoint::load_policy,
+    planner::{Mode, checkpoint::load_policy},
     policy::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
     scene::GriddedScene,
     text::TargetEncoder,
@@ -65,6 +65,9 @@ pub struct EvalArgs {
     /// Episodes a learned policy runs at once (one reconstruction batch).
     #[arg(long, default_value_t = 32)]
     batch: usize,
+    /// Learned policies draw their queries instead of taking the most likely cell.
+    #[arg(long)]
+    sample: bool,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -119,7 +122,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     }
     if !args.checkpoints.is_empty() {
         let learned = LearnedPolicies::load(&args.checkpoints, &args.cgm)?;
-        reports.extend(learned.evaluate(&scenes, &cfg, args.batch, &bar)?);
+        let mode = if args.sample { Mode::Sample } else { Mode::Greedy };
+        reports.extend(learned.evaluate(&scenes, &cfg, args.batch, mode, &bar)?);
     }
     bar.finish_and_clear();
     print!("{}", format_table(&reports));
@@ -169,6 +173,7 @@ impl LearnedPolicies {
         scenes: &[GriddedScene],
         cfg: &EvalConfig,
         batch: usize,
+        mode: Mode,
         bar: &ProgressBar,
     ) -> Result<Vec<EvalReport>> {
         let text = TargetEncoder::new()?.embed_categories(&cfg.targets)?;
@@ -176,8 +181,8 @@ impl LearnedPolicies {
         let mut reports = Vec::new();
         for (name, policy, samples) in &self.policies {
             bar.set_message(name.clone());
-            let run = LearnedEvalConfig { samples: *samples, concurrent: batch.max(1) };
-            reports.push(rt.block_on(evaluate_learned(name, policy, &self.recon, scenes, &text, cfg, run, bar))?);
+            let run = LearnedEvalConfig { name: name.clone(), mode, samples: *samples, concurrent: batch.max(1) };
+            reports.push(rt.block_on(evaluate_learned(policy, &self.recon, scenes, &text, cfg, &run, bar))?);
         }
         Ok(reports)
     }

@@ -50,7 +50,8 @@ pub struct TrainArgs {
     /// The longer preset behind the README's results (ignored with --config).
     #[arg(long)]
     full: bool,
-    /// Train the no-CGM baseline: reconstruction features zeroed, active-search reward only.
+    /// Train the no-CGM baseline: reconstruction features zeroed, active-search reward only
+    /// (workers still encode the revealed patches, with one sample).
     #[arg(long)]
     no_cgm: bool,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
@@ -132,6 +133,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     if args.no_cgm {
         cfg.model.use_cgm = false;
+        // Only the observed latents reach this policy, and those are exact with one sample.
+        cfg.episodes.recon_samples = 1;
     }
     cfg.validate()?;
     if args.print_config {
@@ -292,7 +295,7 @@ fn final_eval(
             diffvas_actor::eval::evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
             diffvas_actor::eval::evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
         ];
-        reports.extend(learned.evaluate(&scenes, &eval, 32, &bar)?);
+        reports.extend(learned.evaluate(&scenes, &eval, 32, diffvas_common::planner::Mode::Greedy, &bar)?);
         bar.finish_and_clear();
         print!("{}", format_table(&reports));
         all.extend(reports);

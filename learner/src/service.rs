@@ -26,7 +26,7 @@ use diffvas_common::{
     model::{checkpoint::CheckpointError, device},
     msg::{PolicyWeights, decode},
     planner::{
-        TrainConfig,
+        Mode, TrainConfig,
         checkpoint::{self, EvalPoint, FORMAT, LearnerMeta},
     },
     scene::GriddedScene,
@@ -306,7 +306,12 @@ impl Evaluator {
         let (config, model) = model_of(&w, &device::cpu()).ok()?;
         let policy = CurrentPolicy::fixed(model, config, w.version, &device::cpu());
         let s = &self.cfg.train.schedule;
-        let run = LearnedEvalConfig { samples: self.cfg.train.episodes.recon_samples, concurrent: 16 };
+        let run = LearnedEvalConfig {
+            name: "diffvas".into(),
+            mode: Mode::Greedy,
+            samples: self.cfg.train.episodes.recon_samples,
+            concurrent: 16,
+        };
         let mut ant = Vec::new();
         for c in &self.categories {
             let eval = EvalConfig {
@@ -317,17 +322,8 @@ impl Evaluator {
                 options: Default::default(),
                 seed: 0,
             };
-            let report = evaluate_learned(
-                "diffvas",
-                &policy,
-                &self.recon,
-                &self.scenes,
-                &self.text,
-                &eval,
-                run,
-                &ProgressBar::hidden(),
-            )
-            .await;
+            let hidden = ProgressBar::hidden();
+            let report = evaluate_learned(&policy, &self.recon, &self.scenes, &self.text, &eval, &run, &hidden).await;
             match report {
                 Ok(r) => ant.push(r.rows[0].ant),
                 Err(e) => {
