@@ -25,7 +25,7 @@ impl EpisodeSampler {
         let present: Vec<Vec<Category>> =
             scenes.iter().map(|s| categories.iter().filter(|c| s.target_count(c) > 0).cloned().collect()).collect();
         let usable: Vec<usize> = (0..scenes.len()).filter(|&i| !present[i].is_empty()).collect();
-        (!usable.is_empty()).then(|| EpisodeSampler {
+        (!usable.is_empty()).then_some(EpisodeSampler {
             present,
             usable,
             budgets: cfg.budget_min..=cfg.budget_max,

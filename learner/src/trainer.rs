@@ -166,7 +166,7 @@ impl Trainer {
                 st.steps = self.meta.steps;
                 st.last_update = stats;
             }
-            if s.checkpoint_every > 0 && self.meta.version % s.checkpoint_every == 0 {
+            if s.checkpoint_every > 0 && self.meta.version.is_multiple_of(s.checkpoint_every) {
                 self.checkpoint(&shared)?;
             }
         }

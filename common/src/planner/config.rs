@@ -275,10 +275,10 @@ impl TrainConfig {
             return bad("episodes: recon_samples must be 1..=64 and concurrent >= 1".into());
         }
         let p = &self.ppo;
-        if p.minibatch == 0 || p.epochs == 0 || p.steps_per_update == 0 || !(p.lr > 0.0) {
+        if p.minibatch == 0 || p.epochs == 0 || p.steps_per_update == 0 || p.lr.is_nan() || p.lr <= 0.0 {
             return bad("ppo: minibatch, epochs, steps_per_update and lr must be positive".into());
         }
-        if self.model.d_model % self.model.heads.max(1) != 0 {
+        if !self.model.d_model.is_multiple_of(self.model.heads.max(1)) {
             return bad(format!(
                 "model: d_model {} is not a multiple of heads {}",
                 self.model.d_model, self.model.heads

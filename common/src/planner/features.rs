@@ -39,7 +39,7 @@ pub fn cell_features(
     let d = recon.latent_dim as usize;
     let budget = obs.budget.max(1) as f32;
     let mut out = Vec::with_capacity(n * feature_width(d));
-    for c in 0..n {
+    for (c, &is_legal) in legal.iter().enumerate().take(n) {
         let latent = &recon.latents[c * d..(c + 1) * d];
         let revealed = obs.revealed[c];
         match (revealed, use_cgm) {
@@ -55,7 +55,7 @@ pub fn cell_features(
         out.push(f32::from(obs.outcomes[k * n + c]));
         out.push(f32::from(u8::from(obs.queried[c])));
         out.push(f32::from(u8::from(revealed)));
-        out.push(f32::from(u8::from(legal[c])));
+        out.push(f32::from(u8::from(is_legal)));
         out.push(obs.remaining as f32 / budget);
     }
     out
