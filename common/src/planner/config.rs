@@ -230,7 +230,7 @@ impl TrainConfig {
     /// The longer preset behind the README's results (`diffvas train --full`).
     pub fn full() -> Self {
         let mut c = TrainConfig::default();
-        c.schedule.total_episodes = 12_000;
+        c.schedule.total_episodes = 8_000;
         c.schedule.eval_every = 20;
         c
     }
