@@ -242,7 +242,15 @@ pub async fn run(
     tokio::pin!(shutdown);
     tokio::pin!(trainer_thread);
     let every = cfg.train.schedule.eval_every;
-    let mut next_eval = (shared.status.lock().expect("status lock").version / every.max(1) + 1) * every;
+    let version = shared.status.lock().expect("status lock").version;
+    // A fresh run also evaluates its initial weights, so the curve starts at 0 episodes.
+    let mut next_eval = if version == 0 { 0 } else { (version / every.max(1) + 1) * every };
+    if every > 0 && version == 0 {
+        let w = weights_rx.borrow().clone();
+        if let Some(point) = evaluator.maybe_eval(&w, &mut next_eval, every, &shared).await {
+            shared.status.lock().expect("status lock").history.push(point);
+        }
+    }
     let mut versions = weights_rx.clone();
     let trainer = loop {
         tokio::select! {
@@ -279,6 +287,7 @@ pub async fn run(
 
 /// Periodic ANT on the val split, through the run's diffusion workers.
 struct Evaluator {
+    client: Arc<ReconClient>,
     recon: Reconstructor,
     scenes: Vec<GriddedScene>,
     text: HashMap<Category, Vec<f32>>,
@@ -293,7 +302,9 @@ impl Evaluator {
         let categories: Vec<Category> = cfg.train.schedule.eval_categories.iter().map(|c| Category::new(c)).collect();
         let text = TargetEncoder::new()?.embed_categories(&categories)?;
         let client = ReconClient::new(session, &cfg.keys, Duration::from_secs(5)).await.map_err(zerr)?;
-        Ok(Evaluator { recon: Reconstructor::Remote(Arc::new(client)), scenes, text, categories, cfg: cfg.clone() })
+        let client = Arc::new(client);
+        let recon = Reconstructor::Remote(client.clone());
+        Ok(Evaluator { client, recon, scenes, text, categories, cfg: cfg.clone() })
     }
 
     /// Evaluates `weights` if its version reached `next` (then moves `next` on by `every`).
@@ -303,6 +314,10 @@ impl Evaluator {
             return None;
         }
         *next = (w.version / every + 1) * every;
+        if self.client.wait_for_workers(1, Duration::from_secs(60)).await == 0 {
+            tracing::warn!(version = w.version, "no diffusion worker for the val evaluation; skipped");
+            return None;
+        }
         let (config, model) = model_of(&w, &device::cpu()).ok()?;
         let policy = CurrentPolicy::fixed(model, config, w.version, &device::cpu());
         let s = &self.cfg.train.schedule;
