@@ -130,7 +130,7 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
     let optimizer_path = cfg.dir.join(&meta.optimizer_file);
     let ppo = Ppo::new(model, shape, &cfg.train.ppo, optimizer, &dev)
         .map_err(|msg| CheckpointError::Corrupt { path: optimizer_path, msg })?;
-    Ok(Trainer { ppo, model: model_cfg, train: cfg.train.clone(), dir: cfg.dir.clone(), meta })
+    Ok(Trainer { ppo, dir: cfg.dir.clone(), meta })
 }
 
 /// Trains until the configured episode count (or `shutdown`); returns the final status.

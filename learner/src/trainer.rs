@@ -15,12 +15,8 @@ use std::{
 use diffvas_actor::current_policy::weights_message;
 use diffvas_common::{
     model::checkpoint::CheckpointError,
-    model::tcpm::TcpmConfig,
     msg::{Trajectory, decode, encode},
-    planner::{
-        TrainConfig,
-        checkpoint::{self, EvalPoint, LearnerMeta},
-    },
+    planner::checkpoint::{self, EvalPoint, LearnerMeta},
 };
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
@@ -60,13 +56,10 @@ pub struct LearnerStatus {
 pub struct Trainer {
     /// PPO state.
     pub ppo: Ppo,
-    /// Network hyper-parameters.
-    pub model: TcpmConfig,
-    /// The run's configuration.
-    pub train: TrainConfig,
     /// Where checkpoints go.
     pub dir: PathBuf,
-    /// Progress restored from a checkpoint (or fresh).
+    /// Progress restored from a checkpoint (or fresh), with the network's hyper-parameters
+    /// and the run's configuration.
     pub meta: LearnerMeta,
 }
 
@@ -81,7 +74,7 @@ pub struct Shared {
 impl Trainer {
     /// Encoded weights of the current network.
     pub fn weights(&self) -> Vec<u8> {
-        encode(&weights_message(self.meta.version, &self.model, &self.ppo.model))
+        encode(&weights_message(self.meta.version, &self.meta.model, &self.ppo.model))
     }
 
     /// Writes a checkpoint of the current state (with the shared history).
@@ -98,8 +91,8 @@ impl Trainer {
         shared: Arc<Shared>,
         weights: watch::Sender<Arc<Vec<u8>>>,
     ) -> Result<Self, CheckpointError> {
-        let p = self.train.ppo.clone();
-        let s = self.train.schedule.clone();
+        let p = self.meta.train.ppo.clone();
+        let s = self.meta.train.schedule.clone();
         let mut batch = Batch::default();
         let mut batch_episodes = 0u64;
         let mut recent: VecDeque<f64> = VecDeque::new();
