@@ -208,7 +208,7 @@ pub async fn run(
         reward: cfg.train.effective_reward(),
         cost: e.cost,
         options: Default::default(),
-        samples: e.recon_samples,
+        samples: cfg.train.recon_samples(),
         concurrent: e.concurrent,
         seed: cfg.seed ^ 0x5eed,
     };

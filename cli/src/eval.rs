@@ -160,7 +160,7 @@ impl LearnedPolicies {
                 name = format!("{name}:{}", dir.display());
             }
             tracing::info!(%name, version = meta.version, episodes = meta.episodes, "loaded policy");
-            let samples = meta.train.episodes.recon_samples;
+            let samples = meta.train.recon_samples();
             policies.push((name, CurrentPolicy::fixed(model, meta.model, meta.version, &dev), samples));
         }
         let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;

@@ -117,7 +117,7 @@ fn learned_episode(
         reward: RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 },
         cost: CostModel::Uniform,
         options: EnvOptions::default(),
-        samples: meta.train.episodes.recon_samples,
+        samples: meta.train.recon_samples(),
         concurrent: 1,
         seed: 0,
     };

@@ -133,8 +133,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     if args.no_cgm {
         cfg.model.use_cgm = false;
-        // Only the observed latents reach this policy, and those are exact with one sample.
-        cfg.episodes.recon_samples = 1;
     }
     cfg.validate()?;
     if args.print_config {

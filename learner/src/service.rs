@@ -324,7 +324,7 @@ impl Evaluator {
         let run = LearnedEvalConfig {
             name: "diffvas".into(),
             mode: Mode::Greedy,
-            samples: self.cfg.train.episodes.recon_samples,
+            samples: self.cfg.train.recon_samples(),
             concurrent: 16,
         };
         let mut ant = Vec::new();

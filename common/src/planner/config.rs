@@ -304,6 +304,12 @@ impl TrainConfig {
             .with_use_cgm(m.use_cgm)
     }
 
+    /// Diffusion samples per reconstruction in force: without the CGM the policy uses only the
+    /// observed latents, which are exact with one sample.
+    pub fn recon_samples(&self) -> u8 {
+        if self.model.use_cgm { self.episodes.recon_samples } else { 1 }
+    }
+
     /// Reward weights in force: without the CGM only the active-search reward exists.
     pub fn effective_reward(&self) -> RewardWeights {
         if self.model.use_cgm { self.reward } else { RewardWeights { w_gr: 0.0, w_lu: 0.0, ..self.reward } }
@@ -335,6 +341,7 @@ mod tests {
         assert_eq!(cfg.reward.w_lu, 0.2);
         assert_eq!(cfg.reward.w_gr, RewardWeights::default().w_gr);
         assert_eq!(cfg.effective_reward().w_lu, 0.0, "no CGM, no uncertainty reward");
+        assert_eq!(cfg.recon_samples(), 1, "no CGM, one sample");
         std::fs::write(&path, cfg.to_toml()).unwrap();
         assert_eq!(TrainConfig::load(&path).unwrap(), cfg);
     }
