@@ -134,19 +134,22 @@ impl<'s> Lockstep<'s> {
 
         let mut finished = Vec::new();
         let mut deciding: Vec<(Slot<'s>, Reconstruction)> = Vec::new();
+        let mut inputs: Vec<PlannerInput> = Vec::new();
         for (mut slot, r) in std::mem::take(&mut self.slots).into_iter().zip(recons) {
             if let Some((cells, before)) = slot.pending_gr.take() {
                 let after = region_error(slot.env.scene(), r.rgb.as_deref(), &cells);
                 let gr = if cells.is_empty() { 0.0 } else { (before - after).signum() };
                 slot.steps.last_mut().expect("a pending reward follows a step").reward += self.cfg.reward.w_gr * gr;
             }
-            if slot.env.done() {
-                finished.push(self.finish(slot));
-            } else {
+            // One legal mask per step: it decides whether the episode is over and is the action mask.
+            let legal = slot.env.legal();
+            if legal.contains(&true) {
+                inputs.push(self.input(&slot, &r, legal, policy));
                 deciding.push((slot, r));
+            } else {
+                finished.push(self.finish(slot));
             }
         }
-        let inputs: Vec<PlannerInput> = deciding.iter().map(|(s, r)| self.input(s, r, policy)).collect();
         let decisions = decide(&policy.model, &inputs, self.cfg.mode, &mut self.rng, policy.device());
         for (((mut slot, r), input), d) in deciding.into_iter().zip(inputs).zip(decisions) {
             let step = slot.env.step(d.action).expect("the policy only picks legal cells");
@@ -192,9 +195,8 @@ impl<'s> Lockstep<'s> {
         }
     }
 
-    fn input(&self, slot: &Slot<'_>, r: &Reconstruction, policy: &CurrentPolicy) -> PlannerInput {
+    fn input(&self, slot: &Slot<'_>, r: &Reconstruction, legal: Vec<bool>, policy: &CurrentPolicy) -> PlannerInput {
         let obs = slot.env.observation();
-        let legal = slot.env.legal();
         let targets = slot.env.targets();
         PlannerInput {
             rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.use_cgm)).collect(),
