@@ -191,7 +191,7 @@ pub async fn evaluate_learned(
     for (&budget, episodes) in cfg.budgets.iter().zip(&plan.episodes) {
         let lock_cfg = LockstepConfig {
             mode: run.mode,
-            reward: RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 },
+            reward: RewardWeights::ACTIVE_SEARCH,
             cost: cfg.cost,
             options: cfg.options,
             samples: run.samples,

@@ -7,13 +7,14 @@ use clap::Args;
 use diffvas_actor::{
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
+    lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
     recon::Reconstructor,
 };
 use diffvas_common::{
     Category,
     env::{CostModel, DetectorNoise, EnvOptions},
     model::{checkpoint::load_cgm, device},
-    planner::{Mode, checkpoint::load_policy},
+    planner::{Mode, RewardWeights, checkpoint::load_policy},
     policy::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
     scene::GriddedScene,
     text::TargetEncoder,
@@ -185,6 +186,31 @@ impl LearnedPolicies {
             reports.push(rt.block_on(evaluate_learned(policy, &self.recon, scenes, &text, cfg, &run, bar))?);
         }
         Ok(reports)
+    }
+
+    /// One greedy episode of the first policy on `scene`: each query and whether it hit.
+    pub fn episode(&self, scene: &GriddedScene, targets: &[Category], budget: u32) -> Result<Vec<(usize, bool)>> {
+        let (_, policy, samples) = self.policies.first().context("no policy loaded")?;
+        let text = TargetEncoder::new()?.embed_categories(targets)?;
+        let cfg = LockstepConfig {
+            mode: Mode::Greedy,
+            reward: RewardWeights::ACTIVE_SEARCH,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            samples: *samples,
+            concurrent: 1,
+            seed: 0,
+        };
+        let mut lockstep = Lockstep::new(std::slice::from_ref(scene), &text, cfg);
+        let mut spec = Some(EpisodeSpec { id: 0, scene: 0, targets: targets.to_vec(), budget, seed: 0 });
+        let rt = tokio::runtime::Builder::new_current_thread().build()?;
+        let truth = scene.targets(&targets[0]);
+        loop {
+            let done = rt.block_on(lockstep.round(policy, &self.recon, &mut || spec.take()))?;
+            if let Some(f) = done.into_iter().next() {
+                return Ok(f.queries.iter().map(|&c| (c, truth[c])).collect());
+            }
+        }
     }
 }
 

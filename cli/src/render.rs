@@ -1,27 +1,13 @@
 //! `diffvas render`: a scene with its grid and target cells, as PNG; with `--checkpoint`, one
 //! greedy episode of a trained planner on it (revealed cells bright, hits green, misses red).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 use clap::Args;
-use diffvas_actor::{
-    current_policy::CurrentPolicy,
-    lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
-    recon::Reconstructor,
-};
-use diffvas_common::{
-    Category,
-    category::WORLD_CATEGORIES,
-    env::{CostModel, EnvOptions},
-    model::{checkpoint::load_cgm, device},
-    planner::{Mode, RewardWeights, checkpoint::load_policy},
-    scene::GriddedScene,
-    text::TargetEncoder,
-    viz,
-};
+use diffvas_common::{Category, category::WORLD_CATEGORIES, viz};
 
-use crate::source::SourceArgs;
+use crate::{eval::LearnedPolicies, source::SourceArgs};
 
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]
@@ -74,7 +60,11 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let picture = match &args.checkpoint {
         None => viz::draw_scene(&scene, &targets, args.zoom.max(1)),
         Some(dir) => {
-            let queries = learned_episode(&scene, &targets[..1], args.budget, dir, &args.cgm)?;
+            let queries = LearnedPolicies::load(std::slice::from_ref(dir), &args.cgm)?.episode(
+                &scene,
+                &targets[..1],
+                args.budget,
+            )?;
             println!("queries (cell, hit): {queries:?}");
             let mut revealed = vec![false; scene.grid.cells()];
             queries.iter().for_each(|&(c, _)| revealed[c] = true);
@@ -96,40 +86,4 @@ pub fn run(args: RenderArgs) -> Result<()> {
         println!("  also: {}", others.join(", "));
     }
     Ok(())
-}
-
-/// One greedy episode of the policy in `checkpoint` on `scene`: each query and whether it hit.
-fn learned_episode(
-    scene: &GriddedScene,
-    targets: &[Category],
-    budget: u32,
-    checkpoint: &Path,
-    cgm: &Path,
-) -> Result<Vec<(usize, bool)>> {
-    let dev = device::cpu();
-    let (model, meta) = load_policy(checkpoint, &dev)?;
-    let policy = CurrentPolicy::fixed(model, meta.model, meta.version, &dev);
-    let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;
-    let recon = Reconstructor::Local(Box::new(cgm), 10);
-    let text = TargetEncoder::new()?.embed_categories(targets)?;
-    let cfg = LockstepConfig {
-        mode: Mode::Greedy,
-        reward: RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 },
-        cost: CostModel::Uniform,
-        options: EnvOptions::default(),
-        samples: meta.train.recon_samples(),
-        concurrent: 1,
-        seed: 0,
-    };
-    let scenes = std::slice::from_ref(scene);
-    let mut lockstep = Lockstep::new(scenes, &text, cfg);
-    let mut spec = Some(EpisodeSpec { id: 0, scene: 0, targets: targets.to_vec(), budget, seed: 0 });
-    let rt = tokio::runtime::Builder::new_current_thread().build()?;
-    let truth = scene.targets(&targets[0]);
-    loop {
-        let done = rt.block_on(lockstep.round(&policy, &recon, &mut || spec.take()))?;
-        if let Some(f) = done.into_iter().next() {
-            return Ok(f.queries.iter().map(|&c| (c, truth[c])).collect());
-        }
-    }
 }

@@ -86,11 +86,14 @@ impl Default for RewardWeights {
     /// B = 5/7/10: 0.82/1.29/1.99 vs 0.83/1.24/1.67) and skips decoding images for R^GR.
     /// The ablations switch the other two on.
     fn default() -> Self {
-        RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 }
+        RewardWeights::ACTIVE_SEARCH
     }
 }
 
 impl RewardWeights {
+    /// Targets found, nothing else: what evaluations count.
+    pub const ACTIVE_SEARCH: RewardWeights = RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 };
+
     /// Whether the reconstruction reward needs decoded images from the workers.
     pub fn needs_images(&self) -> bool {
         self.w_gr != 0.0
