@@ -182,14 +182,7 @@ pub fn worker(args: WorkerArgs) -> Result<()> {
         steps: args.steps,
         checkpoint: meta.id,
     };
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    rt.block_on(async {
-        let session = diffvas_common::transport::open(&(&args.zenoh).into()).await?;
-        let stats = service::run(session.clone(), cfg, cgm, shutdown_signal()).await?;
-        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
-        println!("{}", serde_json::to_string_pretty(&stats)?);
-        Ok(())
-    })
+    crate::roles::run_role(&args.zenoh, |session| service::run(session, cfg, cgm, shutdown_signal()))
 }
 
 /// Resolves on SIGINT or SIGTERM.

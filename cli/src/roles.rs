@@ -1,13 +1,18 @@
 //! The actor and learner roles as commands (`diffvas actor`, `diffvas learner`), for runs
 //! spread over several machines; `diffvas train` starts them for one machine.
 
-use std::path::{Path, PathBuf};
+use std::{
+    future::Future,
+    path::{Path, PathBuf},
+};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_actor::service::{ActorConfig, run as run_actor};
 use diffvas_common::{keys::Keys, model::checkpoint::read_meta, planner::TrainConfig};
 use diffvas_learner::service::{LearnerConfig, run as run_learner};
+use serde::Serialize;
+use zenoh::Session;
 
 use crate::{cgm::shutdown_signal, zenoh_args::ZenohArgs};
 
@@ -57,8 +62,23 @@ pub fn load_config(path: Option<&Path>) -> Result<TrainConfig> {
     }
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread().enable_all().build()?)
+/// Runs one role process: joins the network as `zenoh` says, runs `role` with the session
+/// until it returns (roles stop on SIGINT/SIGTERM), leaves, and prints the final stats as
+/// one JSON line.
+pub fn run_role<T, E, Fut>(zenoh: &ZenohArgs, role: impl FnOnce(Session) -> Fut) -> Result<()>
+where
+    T: Serialize,
+    E: Into<anyhow::Error>,
+    Fut: Future<Output = Result<T, E>>,
+{
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    rt.block_on(async {
+        let session = diffvas_common::transport::open(&zenoh.into()).await?;
+        let stats = role(session.clone()).await.map_err(Into::into)?;
+        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
+        println!("{}", serde_json::to_string(&stats)?);
+        Ok(())
+    })
 }
 
 pub fn actor(args: ActorArgs) -> Result<()> {
@@ -68,13 +88,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         train: load_config(args.config.as_deref())?,
         seed: args.seed,
     };
-    runtime()?.block_on(async {
-        let session = diffvas_common::transport::open(&(&args.zenoh).into()).await?;
-        let stats = run_actor(session.clone(), cfg, shutdown_signal()).await?;
-        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
-        println!("{}", serde_json::to_string(&stats)?);
-        Ok(())
-    })
+    run_role(&args.zenoh, |session| run_actor(session, cfg, shutdown_signal()))
 }
 
 pub fn learner(args: LearnerArgs) -> Result<()> {
@@ -88,11 +102,5 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         latent_dim: meta.autoencoder.latent_dim,
         queue: 4096,
     };
-    runtime()?.block_on(async {
-        let session = diffvas_common::transport::open(&(&args.zenoh).into()).await?;
-        let status = run_learner(session.clone(), cfg, shutdown_signal()).await?;
-        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
-        println!("{}", serde_json::to_string(&status)?);
-        Ok(())
-    })
+    run_role(&args.zenoh, |session| run_learner(session, cfg, shutdown_signal()))
 }
