@@ -345,21 +345,12 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread")]
     async fn a_learned_policy_runs_every_planned_episode_in_small_batches() {
-        use diffvas_common::{
-            model::{
-                autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device, tcpm::TcpmConfig,
-            },
-            planner::feature_width,
-        };
+        use crate::test_support::{tiny_policy, tiny_recon};
         let world = World::new(WorldConfig { scenes: 90, ..WorldConfig::default() });
         let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
         let grid = scenes[0].grid;
-        let dev = device::cpu();
-        let ae = PatchAutoencoderConfig::new().with_latent_dim(4).with_channels(8);
-        let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
-        let recon = Reconstructor::Local(Box::new(Cgm::untrained(grid, &ae, &dn, &dev)), 1);
-        let tc = TcpmConfig::new(grid.cells(), feature_width(4)).with_text_dim(2).with_d_model(16);
-        let policy = CurrentPolicy::fixed(tc.init(&dev), tc, 0, &dev);
+        let recon = tiny_recon(grid, 1);
+        let policy = tiny_policy(grid, 2, 0);
         let cfg = EvalConfig { episodes: 21, ..cfg(&["small-vehicle"], vec![3, 4]) };
         let text = HashMap::from([(Category::new("small-vehicle"), vec![0.5, -0.5])]);
         let run = LearnedEvalConfig { name: "tiny".into(), mode: Mode::Greedy, samples: 1, concurrent: 4 };

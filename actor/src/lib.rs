@@ -16,3 +16,5 @@ pub mod recon;
 pub mod rollout;
 pub mod sampler;
 pub mod service;
+#[cfg(test)]
+mod test_support;

@@ -274,25 +274,18 @@ mod tests {
 
 #[cfg(test)]
 mod rounds {
-    use diffvas_common::{
-        model::{autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device, tcpm::TcpmConfig},
-        planner::feature_width,
-        world::{World, WorldConfig},
-    };
+    use diffvas_common::world::{World, WorldConfig};
 
     use super::*;
+    use crate::test_support::{FEATURES, tiny_policy, tiny_recon};
 
     #[tokio::test(flavor = "multi_thread")]
     async fn episodes_run_to_their_budget_with_the_three_rewards() {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
         let grid = scenes[0].grid;
-        let dev = device::cpu();
-        let ae = PatchAutoencoderConfig::new().with_latent_dim(4).with_channels(8);
-        let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
-        let recon = Reconstructor::Local(Box::new(Cgm::untrained(grid, &ae, &dn, &dev)), 2);
-        let cfg = TcpmConfig::new(grid.cells(), feature_width(4)).with_text_dim(3).with_d_model(16);
-        let policy = CurrentPolicy::fixed(cfg.init(&dev), cfg, 7, &dev);
+        let recon = tiny_recon(grid, 2);
+        let policy = tiny_policy(grid, 3, 7);
         let cat = Category::new("ship");
         let text = HashMap::from([(cat.clone(), vec![0.1, 0.2, 0.3])]);
         let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
@@ -327,7 +320,7 @@ mod rounds {
             for (s, &q) in f.steps.iter().zip(&f.queries) {
                 assert_eq!(s.action as usize, q);
                 assert!(s.legal[q] && s.log_prob <= 0.0);
-                assert_eq!(s.inputs.len(), grid.cells() * feature_width(4));
+                assert_eq!(s.inputs.len(), grid.cells() * FEATURES);
                 // R^AS plus R^LU (≥ 0) plus ±0.5 or 0 of R^GR.
                 let hit = f32::from(u8::from(truth[q]));
                 assert!(s.reward >= hit - 0.5 - 1e-6 && s.reward <= hit + 0.5 + 0.25 * 10.0, "reward {}", s.reward);
