@@ -98,18 +98,25 @@ pub fn load_module<M: Module>(m: M, bytes: Vec<u8>, path: &Path) -> Result<M, Ch
     m.try_load_record(record).map_err(|e| corrupt(format!("does not fit the configured model: {e}")))
 }
 
+/// Reads a checkpoint's JSON metadata at `path` (a `what` checkpoint), refusing any format
+/// other than `expected`.
+pub(crate) fn read_json_meta<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    what: &str,
+    format_of: impl Fn(&T) -> u32,
+    expected: u32,
+) -> Result<T, CheckpointError> {
+    let corrupt = |msg: String| CheckpointError::Corrupt { path: path.to_path_buf(), msg };
+    let meta: T = serde_json::from_slice(&read(path)?).map_err(|e| corrupt(format!("not a {what} checkpoint: {e}")))?;
+    match format_of(&meta) {
+        f if f == expected => Ok(meta),
+        f => Err(corrupt(format!("format {f} (this build reads {expected})"))),
+    }
+}
+
 /// Reads `cgm.json` of a checkpoint directory.
 pub fn read_meta(dir: &Path) -> Result<CgmMeta, CheckpointError> {
-    let path = dir.join("cgm.json");
-    let meta: CgmMeta = serde_json::from_slice(&read(&path)?)
-        .map_err(|e| CheckpointError::Corrupt { path: path.clone(), msg: format!("not a CGM checkpoint: {e}") })?;
-    if meta.format != FORMAT {
-        return Err(CheckpointError::Corrupt {
-            path,
-            msg: format!("format {} (this build reads {FORMAT})", meta.format),
-        });
-    }
-    Ok(meta)
+    read_json_meta(&dir.join("cgm.json"), "CGM", |m: &CgmMeta| m.format, FORMAT)
 }
 
 /// Writes a checkpoint: models and optimiser state first, `cgm.json` last.

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::TrainConfig;
 use crate::model::{
-    checkpoint::{CheckpointError, load_module, module_bytes, read, write},
+    checkpoint::{CheckpointError, load_module, module_bytes, read, read_json_meta, write},
     tcpm::{Tcpm, TcpmConfig},
 };
 
@@ -78,16 +78,7 @@ pub fn save(dir: &Path, meta: &LearnerMeta, model: &Tcpm, optimizer: &[u8]) -> R
 
 /// Reads `learner.json` of a checkpoint directory.
 pub fn read_meta(dir: &Path) -> Result<LearnerMeta, CheckpointError> {
-    let path = dir.join("learner.json");
-    let meta: LearnerMeta = serde_json::from_slice(&read(&path)?)
-        .map_err(|e| CheckpointError::Corrupt { path: path.clone(), msg: format!("not a policy checkpoint: {e}") })?;
-    if meta.format != FORMAT {
-        return Err(CheckpointError::Corrupt {
-            path,
-            msg: format!("format {} (this build reads {FORMAT})", meta.format),
-        });
-    }
-    Ok(meta)
+    read_json_meta(&meta_path(dir), "policy", |m: &LearnerMeta| m.format, FORMAT)
 }
 
 /// Loads the policy of a checkpoint onto `device`.
