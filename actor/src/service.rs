@@ -136,13 +136,22 @@ fn offer_weights(tx: &watch::Sender<Option<Arc<PolicyWeights>>>, bytes: &[u8]) {
 /// subscription), so an actor that starts late or restarts picks up the newest policy.
 async fn fetch_weights(session: &Session, keys: &Keys, tx: &watch::Sender<Option<Arc<PolicyWeights>>>) {
     while tx.borrow().is_none() {
-        if let Ok(replies) =
-            session.get(keys.weights()).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
+        // Each query waits up to 2 s for a reply; a failing session leaves it to the subscription.
+        let replies = match session
+            .get(keys.weights())
+            .consolidation(ConsolidationMode::None)
+            .timeout(Duration::from_secs(2))
+            .await
         {
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    offer_weights(tx, &sample.payload().to_bytes());
-                }
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot query the learner's weights; waiting for a publication");
+                return;
+            }
+        };
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                offer_weights(tx, &sample.payload().to_bytes());
             }
         }
     }

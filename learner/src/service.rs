@@ -266,14 +266,13 @@ pub async fn run(
         }
     };
     let mut trainer = trainer;
-    if every > 0 && !shared.stop.load(Ordering::Relaxed) {
+    // The final version gets an evaluation unless the periodic one already gave it one.
+    let evaluated = shared.status.lock().expect("status lock").history.last().map(|p| p.version);
+    if every > 0 && !shared.stop.load(Ordering::Relaxed) && evaluated != Some(trainer.meta.version) {
         let w = weights_rx.borrow().clone();
         let mut due = trainer.meta.version;
         if let Some(point) = evaluator.maybe_eval(&w, &mut due, 1, &shared).await {
-            let mut st = shared.status.lock().expect("status lock");
-            if st.history.last().is_none_or(|p| p.version != point.version) {
-                st.history.push(point);
-            }
+            shared.status.lock().expect("status lock").history.push(point);
         }
     }
     trainer.checkpoint(&shared)?;
