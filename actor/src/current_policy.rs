@@ -1,56 +1,85 @@
-//! The policy an actor acts with: fixed (evaluation) or following the learner's newest
-//! weights (training). Weights arrive as bytes; they are turned into a model here, on the
-//! rollout's own thread, never in a Zenoh callback.
+//! The policy an actor acts with: fixed (evaluation) or following the learner's weights
+//! (training). Each arrival is checked before it replaces the network in use: its version must
+//! be newer and inside the window of what this actor knows, its network must fit this actor's
+//! grid and text width (and, once one is adopted, be the same network), and its weights must
+//! be finite. A refused arrival is counted and logged; the actor carries on with what it had.
 
 use std::sync::Arc;
 
-use burn::{module::Module, prelude::Device, store::ModuleRecord, tensor::Bytes};
+use burn::prelude::Device;
 use diffvas_common::{
-    model::{
-        checkpoint::module_bytes,
-        tcpm::{Tcpm, TcpmConfig},
+    msg::{
+        PolicyWeights,
+        validate::{Refusal, weights_version},
+        weights::PolicyShape,
     },
-    msg::PolicyWeights,
+    nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
+    transport::Refusals,
 };
 use tokio::sync::watch;
 
-/// The newest weights seen, shared between the subscriber and the rollout.
+/// The newest weights that arrived (see `diffvas_common::transport::WeightsIn`).
 pub type WeightsFeed = watch::Receiver<Option<Arc<PolicyWeights>>>;
 
 /// A policy network and its version.
 pub struct CurrentPolicy {
     /// Version of the weights in use.
     pub version: u64,
+    /// Episodes the learner had learned from at that version.
+    pub episodes: u64,
+    /// Whether the learner said no newer version will follow.
+    pub last: bool,
     /// The network.
     pub model: Tcpm,
     /// Its hyper-parameters.
     pub config: TcpmConfig,
-    feed: Option<WeightsFeed>,
+    feed: Option<(WeightsFeed, PolicyShape)>,
+    /// Arrivals refused so far.
+    pub refusals: Arc<Refusals>,
     device: Device,
 }
 
 impl CurrentPolicy {
     /// A policy that never changes.
     pub fn fixed(model: Tcpm, config: TcpmConfig, version: u64, device: &Device) -> Self {
-        CurrentPolicy { version, model, config, feed: None, device: device.clone() }
+        CurrentPolicy {
+            version,
+            episodes: 0,
+            last: false,
+            model,
+            config,
+            feed: None,
+            refusals: Arc::default(),
+            device: device.clone(),
+        }
     }
 
-    /// Waits for the first weights on `feed`, then follows it.
-    pub async fn following(mut feed: WeightsFeed, device: &Device) -> Option<Self> {
+    /// Waits for the first weights on `feed` that fit `shape`, then follows it, counting
+    /// refused arrivals in `refusals`; `None` if the feed closes first.
+    pub async fn following(
+        mut feed: WeightsFeed,
+        shape: PolicyShape,
+        refusals: Arc<Refusals>,
+        device: &Device,
+    ) -> Option<Self> {
         loop {
-            let first = feed.borrow_and_update().clone();
-            if let Some(w) = first {
-                match model_of(&w, device) {
+            let arrival = feed.borrow_and_update().clone();
+            if let Some(w) = arrival {
+                match adopt(&w, None, &shape, device) {
                     Ok((config, model)) => {
+                        let shape = PolicyShape { adopted: Some(config.clone()), ..shape };
                         return Some(CurrentPolicy {
                             version: w.version,
+                            episodes: w.episodes,
+                            last: w.last,
                             model,
                             config,
-                            feed: Some(feed),
+                            feed: Some((feed, shape)),
+                            refusals,
                             device: device.clone(),
                         });
                     }
-                    Err(e) => tracing::warn!(version = w.version, error = %e, "dropped unusable policy weights"),
+                    Err(e) => refusals.refuse("weights", "PolicyWeights", &e),
                 }
             }
             feed.changed().await.ok()?;
@@ -62,46 +91,122 @@ impl CurrentPolicy {
         &self.device
     }
 
-    /// Switches to newer weights if some arrived; returns whether it did. Unusable weights are
-    /// logged and skipped.
+    /// The CGM latent width this network reads.
+    pub fn latent_dim(&self) -> usize {
+        latent_dim_of(self.config.features).expect("adopted networks have a latent width")
+    }
+
+    /// Switches to newer weights if some fitting ones arrived; returns whether it did.
     pub fn refresh(&mut self) -> bool {
-        let Some(feed) = &mut self.feed else { return false };
+        let Some((feed, shape)) = &mut self.feed else { return false };
         if !feed.has_changed().unwrap_or(false) {
             return false;
         }
         let Some(w) = feed.borrow_and_update().clone() else { return false };
+        if w.version == self.version && w.last && !self.last {
+            // The learner finished at the version in use: nothing to load, only the flag.
+            self.last = true;
+            return true;
+        }
         if w.version <= self.version {
             return false;
         }
-        match model_of(&w, &self.device) {
+        match adopt(&w, Some(self.version), shape, &self.device) {
             Ok((config, model)) => {
-                self.config = config;
-                self.model = model;
-                self.version = w.version;
+                (self.config, self.model) = (config, model);
+                (self.version, self.episodes, self.last) = (w.version, w.episodes, w.last);
                 true
             }
             Err(e) => {
-                tracing::warn!(version = w.version, error = %e, "dropped unusable policy weights");
+                self.refusals.refuse("weights", "PolicyWeights", &e);
                 false
             }
         }
     }
 }
 
-/// The message carrying `model` as version `version`.
-pub fn weights_message(version: u64, config: &TcpmConfig, model: &Tcpm) -> PolicyWeights {
-    PolicyWeights {
-        version,
-        model: serde_json::to_string(config).expect("config serialises"),
-        record: module_bytes(model),
-    }
+fn adopt(
+    w: &PolicyWeights,
+    newest: Option<u64>,
+    shape: &PolicyShape,
+    device: &Device,
+) -> Result<(TcpmConfig, Tcpm), Refusal> {
+    weights_version(w.version, newest)?;
+    w.to_model(shape, device)
 }
 
-/// Builds the network a weights message describes.
-pub fn model_of(w: &PolicyWeights, device: &Device) -> Result<(TcpmConfig, Tcpm), String> {
-    let config: TcpmConfig = serde_json::from_str(&w.model).map_err(|e| format!("model config: {e}"))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(w.record.clone()))
-        .map_err(|e| format!("not a burnpack record: {e}"))?;
-    let model = config.init(device).try_load_record(record).map_err(|e| format!("weights do not fit: {e}"))?;
-    Ok((config, model))
+#[cfg(test)]
+mod tests {
+    use burn::module::{Module, ModuleMapper, Param};
+    use burn::prelude::*;
+    use diffvas_common::{GridSpec, msg::validate::MAX_VERSION_JUMP, nn::device, record::module_bytes};
+
+    use super::*;
+    use crate::test_support::tiny_config;
+
+    const GRID: GridSpec = GridSpec::new(3, 3);
+
+    fn weights(version: u64, config: &TcpmConfig, seed: u64) -> (PolicyWeights, Tcpm) {
+        let dev = device::cpu();
+        dev.seed(seed);
+        let model = config.init(&dev);
+        (PolicyWeights::from_model(version, 10 * version, false, config, &model), model)
+    }
+
+    struct Nan;
+    impl ModuleMapper for Nan {
+        fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            p.map(|t| t.mul_scalar(f32::NAN))
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn newer_fitting_weights_are_adopted_and_everything_else_refused() {
+        let cfg = tiny_config(GRID, 3);
+        let shape = PolicyShape { cells: GRID.cells(), text_dim: 3, adopted: None };
+        let (tx, feed) = watch::channel(None::<Arc<PolicyWeights>>);
+        let send = |w: PolicyWeights| tx.send_replace(Some(Arc::new(w)));
+        let refusals = Arc::<Refusals>::default();
+
+        // Before anything fits, misfits are refused and the wait goes on.
+        send(weights(1, &tiny_config(GridSpec::new(2, 2), 3), 1).0);
+        let first = weights(2, &cfg, 2);
+        let (waiting_feed, waiting_refusals) = (feed.clone(), refusals.clone());
+        let waiting = tokio::spawn(async move {
+            CurrentPolicy::following(waiting_feed, shape, waiting_refusals, &device::cpu()).await
+        });
+        tokio::task::yield_now().await;
+        send(first.0.clone());
+        let mut policy =
+            tokio::time::timeout(std::time::Duration::from_secs(30), waiting).await.unwrap().unwrap().unwrap();
+        assert_eq!((policy.version, policy.episodes), (2, 20));
+        assert_eq!(module_bytes(&policy.model), module_bytes(&first.1), "the adopted network is the one sent");
+        assert!(refusals.total() <= 1, "the other grid's network, if it was seen, was refused");
+        let refused_before = refusals.total();
+
+        let mut refuse = |w: PolicyWeights, what: &str| {
+            send(w);
+            assert!(!policy.refresh(), "{what} was adopted");
+            assert_eq!(policy.version, 2, "{what} changed the version");
+        };
+        refuse(weights(1, &cfg, 3).0, "an older version");
+        refuse(weights(2, &cfg, 3).0, "the same version");
+        let (mut nan, model) = weights(3, &cfg, 4);
+        nan.record = module_bytes(&model.map(&mut Nan));
+        refuse(nan, "NaN weights");
+        refuse(weights(4, &cfg.clone().with_d_model(8), 5).0, "another network shape");
+        refuse(weights(5, &tiny_config(GRID, 4), 5).0, "another text width");
+        let (mut garbled, _) = weights(6, &cfg, 6);
+        garbled.record.truncate(garbled.record.len() / 2);
+        refuse(garbled, "a truncated record");
+        refuse(weights(3 + MAX_VERSION_JUMP, &cfg, 7).0, "a version far beyond any seen");
+        assert_eq!(policy.refusals.total() - refused_before, 5, "NaN, shape, text, truncation, version");
+
+        // The real learner's next version is still adopted, bit for bit.
+        let next = weights(3, &cfg, 8);
+        send(next.0);
+        assert!(policy.refresh());
+        assert_eq!(policy.version, 3);
+        assert_eq!(module_bytes(&policy.model), module_bytes(&next.1));
+    }
 }

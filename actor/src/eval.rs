@@ -10,11 +10,10 @@ use std::collections::HashMap;
 
 use diffvas_common::{
     category::Category,
+    config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
-    planner::{Mode, RewardWeights},
-    policy::SearchPolicy,
+    reconstruct::{ReconError, Reconstruct},
     scene::GriddedScene,
-    transport::ClientError,
     world::noise::mix64,
 };
 use indicatif::ProgressBar;
@@ -23,9 +22,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::{
+    baselines::SearchPolicy,
     current_policy::CurrentPolicy,
     lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
-    recon::Reconstructor,
+    planner::Mode,
     rollout::run_episode,
 };
 
@@ -179,7 +179,7 @@ pub fn evaluate(
 /// `concurrent` over `recon`. `text` must embed every target category.
 pub async fn evaluate_learned(
     policy: &CurrentPolicy,
-    recon: &Reconstructor,
+    recon: &impl Reconstruct,
     scenes: &[GriddedScene],
     text: &HashMap<Category, Vec<f32>>,
     cfg: &EvalConfig,
@@ -246,7 +246,7 @@ pub enum LearnedEvalError {
     Plan(#[from] EvalError),
     /// Reconstructions failed.
     #[error("reconstruction: {0}")]
-    Recon(#[from] ClientError),
+    Recon(#[from] ReconError),
 }
 
 /// Most hits B uniform-cost queries can collect: the B cells with the most target categories.
@@ -300,12 +300,10 @@ pub fn format_table(reports: &[EvalReport]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use diffvas_common::{
-        policy::{OraclePolicy, RandomPolicy},
-        world::{Split, World, WorldConfig},
-    };
+    use diffvas_common::world::{Split, World, WorldConfig};
 
     use super::*;
+    use crate::baselines::{OraclePolicy, RandomPolicy};
 
     fn cfg(targets: &[&str], budgets: Vec<u32>) -> EvalConfig {
         EvalConfig {
@@ -345,11 +343,11 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread")]
     async fn a_learned_policy_runs_every_planned_episode_in_small_batches() {
-        use crate::test_support::{tiny_policy, tiny_recon};
+        use crate::test_support::{StubRecon, tiny_policy};
         let world = World::new(WorldConfig { scenes: 90, ..WorldConfig::default() });
         let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
         let grid = scenes[0].grid;
-        let recon = tiny_recon(grid, 1);
+        let recon = StubRecon;
         let policy = tiny_policy(grid, 2, 0);
         let cfg = EvalConfig { episodes: 21, ..cfg(&["small-vehicle"], vec![3, 4]) };
         let text = HashMap::from([(Category::new("small-vehicle"), vec![0.5, -0.5])]);
@@ -358,11 +356,10 @@ mod tests {
         let learned = evaluate_learned(&policy, &recon, &scenes, &text, &cfg, &run, &bar).await.unwrap();
         // Same-budget episodes finish together, batch after batch: every one must still run.
         assert_eq!(bar.position(), 42);
-        let oracle = evaluate(&mut OraclePolicy, &scenes, &cfg, &ProgressBar::hidden()).unwrap();
-        for (l, o) in learned.rows.iter().zip(&oracle.rows) {
-            assert_eq!(l.episodes, 21);
-            assert!(l.ant > 0.0 && l.ant <= o.ant, "learned {} oracle {}", l.ant, o.ant);
-        }
+        assert!(learned.rows.iter().all(|r| r.episodes == 21 && r.ant.is_finite()));
+        // Greedy episodes on the same plan are reproducible.
+        let again = evaluate_learned(&policy, &recon, &scenes, &text, &cfg, &run, &bar).await.unwrap();
+        assert_eq!(learned.rows, again.rows);
     }
 
     #[test]

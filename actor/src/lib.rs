@@ -1,18 +1,23 @@
-//! The actor role: rolls out search episodes with a policy.
+//! The actor role: rolls out search episodes with a policy, for training (`diffvas actor`)
+//! and for evaluation (`diffvas evaluator`, `diffvas eval`). Reconstructions come through
+//! `diffvas_common::reconstruct::Reconstruct`, from workers or an in-process CGM.
 //!
 //! # Layout
-//! - [`rollout`]: one episode of a [`diffvas_common::policy::SearchPolicy`], start to finish.
+//! - [`service`]: the actor process over Zenoh — weights in, trajectories out.
+//! - [`evaluator`]: the evaluator process — val-split ANT of each policy version, published.
 //! - [`lockstep`]: many episodes of the learned planner stepped together, with the rewards.
-//! - [`recon`]: reconstructions from diffusion workers or an in-process CGM.
-//! - [`current_policy`]: the network in use, following the learner's weights.
+//! - [`planner`]: the policy's per-cell inputs and its (multi-target) decisions.
+//! - [`current_policy`]: the network in use, following the learner's weights after checks.
 //! - [`sampler`]: training episodes (scene, present category, budget).
-//! - [`service`]: the actor process over Zenoh.
-//! - [`eval`]: ANT and success ratio over many episodes, with 95% confidence intervals.
+//! - [`eval`], [`rollout`], [`baselines`]: ANT with 95% CIs; one episode; the baseline searchers.
+#![deny(missing_docs)]
 
+pub mod baselines;
 pub mod current_policy;
 pub mod eval;
+pub mod evaluator;
 pub mod lockstep;
-pub mod recon;
+pub mod planner;
 pub mod rollout;
 pub mod sampler;
 pub mod service;

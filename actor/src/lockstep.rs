@@ -13,16 +13,19 @@ use std::collections::HashMap;
 
 use diffvas_common::{
     category::Category,
+    config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
     msg::{ObservedPatch, ReconRequest, Reconstruction, TrajectoryStep},
-    planner::{Mode, PlannerInput, RewardWeights, cell_features, decide},
+    reconstruct::{ReconError, Reconstruct},
     scene::GriddedScene,
-    transport::ClientError,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::{current_policy::CurrentPolicy, recon::Reconstructor};
+use crate::{
+    current_policy::CurrentPolicy,
+    planner::{Mode, PlannerInput, cell_features, decide},
+};
 
 /// One episode to run.
 #[derive(Clone, Debug, PartialEq)]
@@ -114,9 +117,9 @@ impl<'s> Lockstep<'s> {
     pub async fn round(
         &mut self,
         policy: &CurrentPolicy,
-        recon: &Reconstructor,
-        next: &mut dyn FnMut() -> Option<EpisodeSpec>,
-    ) -> Result<Vec<Finished>, ClientError> {
+        recon: &impl Reconstruct,
+        next: &mut (dyn FnMut() -> Option<EpisodeSpec> + Send),
+    ) -> Result<Vec<Finished>, ReconError> {
         while self.slots.len() < self.cfg.concurrent {
             let Some(spec) = next() else { break };
             let scene = &self.scenes[spec.scene];
@@ -127,8 +130,13 @@ impl<'s> Lockstep<'s> {
             return Ok(Vec::new());
         }
         let decode = self.cfg.reward.needs_images();
-        let requests: Vec<ReconRequest> =
-            self.slots.iter().enumerate().map(|(i, s)| self.request(s, self.next_request + i as u64, decode)).collect();
+        let latent_dim = policy.latent_dim() as u16;
+        let requests: Vec<ReconRequest> = self
+            .slots
+            .iter()
+            .enumerate()
+            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim))
+            .collect();
         self.next_request += requests.len() as u64;
         let recons = recon.reconstruct_all(requests).await?;
 
@@ -179,7 +187,7 @@ impl<'s> Lockstep<'s> {
         Ok(finished)
     }
 
-    fn request(&self, slot: &Slot<'_>, request_id: u64, decode: bool) -> ReconRequest {
+    fn request(&self, slot: &Slot<'_>, request_id: u64, decode: bool, latent_dim: u16) -> ReconRequest {
         let obs = slot.env.observation();
         let scene = slot.env.scene();
         ReconRequest {
@@ -192,6 +200,7 @@ impl<'s> Lockstep<'s> {
                 .collect(),
             samples: self.cfg.samples,
             decode,
+            latent_dim,
         }
     }
 
@@ -277,18 +286,14 @@ mod rounds {
     use diffvas_common::world::{World, WorldConfig};
 
     use super::*;
-    use crate::test_support::{FEATURES, tiny_policy, tiny_recon};
+    use crate::test_support::{FEATURES, StubRecon, tiny_policy};
 
-    #[tokio::test(flavor = "multi_thread")]
-    async fn episodes_run_to_their_budget_with_the_three_rewards() {
+    async fn run_all(reward: RewardWeights, budgets: &[u32]) -> (Vec<GriddedScene>, Vec<Finished>) {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
-        let grid = scenes[0].grid;
-        let recon = tiny_recon(grid, 2);
-        let policy = tiny_policy(grid, 3, 7);
+        let policy = tiny_policy(scenes[0].grid, 3, 7);
         let cat = Category::new("ship");
         let text = HashMap::from([(cat.clone(), vec![0.1, 0.2, 0.3])]);
-        let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
         let lock_cfg = LockstepConfig {
             mode: Mode::Sample,
             reward,
@@ -299,33 +304,72 @@ mod rounds {
             seed: 1,
         };
         let mut lock = Lockstep::new(&scenes, &text, lock_cfg);
-        let mut specs = (0..5).map(|i| EpisodeSpec {
+        let mut specs = budgets.to_vec().into_iter().enumerate().map(|(i, budget)| EpisodeSpec {
             id: i,
             scene: i,
             targets: vec![cat.clone()],
-            budget: 2 + i as u32,
+            budget,
             seed: i as u64,
         });
-        let mut next = || specs.next();
+        let mut next = move || specs.next();
         let mut done = Vec::new();
-        while done.len() < 5 {
-            done.extend(lock.round(&policy, &recon, &mut next).await.unwrap());
+        while done.len() < budgets.len() {
+            let round =
+                tokio::time::timeout(std::time::Duration::from_secs(60), lock.round(&policy, &StubRecon, &mut next));
+            done.extend(round.await.expect("a round finishes").unwrap());
         }
         assert_eq!(lock.active(), 0);
+        drop(lock);
+        (scenes, done)
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn every_reward_is_exactly_as_search_plus_weighted_uncertainty_and_gain() {
+        let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
+        let (scenes, done) = run_all(reward, &[2, 3, 4, 5, 6]).await;
+        let cat = Category::new("ship");
+        let mut gains = [0usize; 3];
         for f in &done {
+            let scene = &scenes[f.spec.scene];
             assert_eq!(f.steps.len() as u32, f.spec.budget, "episode {}", f.spec.id);
             assert_eq!(f.policy_version, 7);
             assert!(f.steps.last().unwrap().done && f.steps.iter().rev().skip(1).all(|s| !s.done));
-            let truth = scenes[f.spec.scene].targets(&cat);
-            for (s, &q) in f.steps.iter().zip(&f.queries) {
+            let truth = scene.targets(&cat);
+            let px = scene.cell_px as usize;
+            let image = |k: usize| vec![StubRecon::grey(k); scene.grid.cells() * px * px * 3];
+            for (i, (s, &q)) in f.steps.iter().zip(&f.queries).enumerate() {
                 assert_eq!(s.action as usize, q);
                 assert!(s.legal[q] && s.log_prob <= 0.0);
-                assert_eq!(s.inputs.len(), grid.cells() * FEATURES);
-                // R^AS plus R^LU (≥ 0) plus ±0.5 or 0 of R^GR.
+                assert_eq!(s.inputs.len(), scene.grid.cells() * FEATURES);
+                // Before query i, i cells were revealed; after it, i + 1.
+                let left: Vec<usize> = (0..scene.grid.cells()).filter(|c| !f.queries[..=i].contains(c)).collect();
+                let before = region_error(scene, Some(&image(i)), &left);
+                let after = region_error(scene, Some(&image(i + 1)), &left);
+                let gr = if left.is_empty() { 0.0 } else { (before - after).signum() };
+                gains[(gr + 1.0) as usize] += 1;
                 let hit = f32::from(u8::from(truth[q]));
-                assert!(s.reward >= hit - 0.5 - 1e-6 && s.reward <= hit + 0.5 + 0.25 * 10.0, "reward {}", s.reward);
+                let expected = hit + 0.25 * StubRecon::uncertainty(q, i) + 0.5 * gr;
+                assert!(
+                    (s.reward - expected).abs() < 1e-6,
+                    "episode {} step {i}: {} vs {expected}",
+                    f.spec.id,
+                    s.reward
+                );
             }
             assert_eq!(f.found, f.queries.iter().filter(|&&q| truth[q]).count() as u32);
+        }
+        assert!(gains[0] + gains[2] > 0, "the gain term took a sign at least once: {gains:?}");
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn active_search_alone_rewards_hits_only() {
+        let (scenes, done) = run_all(RewardWeights::ACTIVE_SEARCH, &[4, 4, 4]).await;
+        let cat = Category::new("ship");
+        for f in &done {
+            let truth = scenes[f.spec.scene].targets(&cat);
+            for (s, &q) in f.steps.iter().zip(&f.queries) {
+                assert_eq!(s.reward, f32::from(u8::from(truth[q])));
+            }
         }
     }
 }

@@ -1,7 +1,9 @@
 //! One episode, start to finish.
 
-use diffvas_common::{env::SearchEnv, policy::SearchPolicy};
+use diffvas_common::env::SearchEnv;
 use rand::RngCore;
+
+use crate::baselines::SearchPolicy;
 
 /// What happened in one episode.
 #[derive(Clone, Debug, PartialEq)]

@@ -1,7 +1,7 @@
 //! Training episodes as the paper draws them: a scene from the train split, a target category
 //! present in it, and a budget uniform in `budget_min..=budget_max`.
 
-use diffvas_common::{category::Category, planner::config::EpisodeConfig, scene::GriddedScene};
+use diffvas_common::{category::Category, config::EpisodeConfig, scene::GriddedScene};
 use rand::{Rng, seq::IndexedRandom};
 use rand_chacha::ChaCha8Rng;
 

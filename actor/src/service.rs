@@ -1,12 +1,9 @@
 //! The actor process: follows the learner's weights, rolls out training episodes in lockstep
 //! against the diffusion workers, and publishes each finished episode as a [`Trajectory`].
-//!
-//! Zenoh callbacks here only decode and hand over (weights into a `watch`); the rollout runs
-//! on the async task, and trajectories go out with `CongestionControl::Block`, so a slow
-//! learner slows actors down instead of losing data.
+//! Everything on the network goes through `diffvas_common::transport`'s typed endpoints.
 
 use std::{
-    collections::{BTreeMap, HashMap, VecDeque},
+    collections::{HashMap, VecDeque},
     future::Future,
     sync::{Arc, Mutex},
     time::{Duration, Instant},
@@ -14,23 +11,21 @@ use std::{
 
 use diffvas_common::{
     category::Category,
+    config::TrainConfig,
     keys::{Keys, Role},
-    model::device,
-    msg::{PolicyWeights, RoleStats, Trajectory, decode, encode},
-    planner::{Mode, TrainConfig},
+    msg::{RoleStats, Trajectory, weights::PolicyShape},
+    nn::device,
     text::TargetEncoder,
-    transport::{ReconClient, announce},
+    transport::{ReconClient, Refusals, TrajectoriesOut, TransportError, WeightsIn, announce, serve_stats},
     world::{Split, World},
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tokio::sync::watch;
-use zenoh::{Session, Wait, qos::CongestionControl, query::ConsolidationMode, sample::Sample};
 
 use crate::{
-    current_policy::{CurrentPolicy, WeightsFeed},
+    current_policy::CurrentPolicy,
     lockstep::{Lockstep, LockstepConfig},
-    recon::Reconstructor,
+    planner::Mode,
     sampler::EpisodeSampler,
 };
 
@@ -47,25 +42,29 @@ pub struct ActorConfig {
     pub seed: u64,
 }
 
-/// Why an actor stopped with an error.
+/// Why an actor (or an evaluator) stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
-    /// Zenoh failed.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
+    /// The network failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
     /// A key could not be built.
     #[error(transparent)]
     Key(#[from] diffvas_common::keys::KeyError),
     /// A category has no text embedding.
     #[error(transparent)]
     Text(#[from] diffvas_common::text::TextError),
-    /// No train scene holds a configured category.
-    #[error("no train scene holds any of the categories {0:?}")]
-    NoScene(Vec<String>),
-}
-
-fn zerr(e: impl std::fmt::Display) -> ActorError {
-    ActorError::Zenoh(e.to_string())
+    /// No scene holds a configured category.
+    #[error("no {split} scene holds any of the categories {categories:?}")]
+    NoScene {
+        /// The split searched.
+        split: &'static str,
+        /// The categories.
+        categories: Vec<String>,
+    },
+    /// The weights feed closed before any weights fitted.
+    #[error("the weights feed closed before any usable weights arrived")]
+    NoWeights,
 }
 
 /// Counters served on the stats queryable.
@@ -81,85 +80,65 @@ struct Counters {
 
 const RECENT: usize = 100;
 
-impl Counters {
-    fn snapshot(&self, id: &str, started: Instant) -> RoleStats {
-        let mean = self.recent_found.iter().sum::<f64>() / self.recent_found.len().max(1) as f64;
-        let metrics = BTreeMap::from([
-            ("episodes".to_string(), self.episodes as f64),
-            ("steps".to_string(), self.steps as f64),
-            ("rounds".to_string(), self.rounds as f64),
-            ("recon_failures".to_string(), self.recon_failures as f64),
-            ("policy_version".to_string(), self.policy_version as f64),
-            ("charts/recent_found".to_string(), mean),
-        ]);
-        RoleStats {
-            role: Role::Actor.to_string(),
-            id: id.to_string(),
-            uptime_s: started.elapsed().as_secs_f64(),
-            metrics,
-        }
-    }
+/// What every actor-like process needs before its first episode: the policy's expected shape,
+/// the weights feed, the worker client, and the refusal counters.
+pub(crate) struct Follower {
+    pub weights: WeightsIn,
+    pub shape: PolicyShape,
+    pub refused_weights: Arc<Refusals>,
+    pub client: Arc<ReconClient>,
 }
 
-/// Subscribes to the run's policy weights: the callback decodes (a bad message is logged and
-/// dropped) and keeps the newest version in the returned feed.
-pub async fn subscribe_weights(
-    session: &Session,
-    keys: &Keys,
-) -> Result<(zenoh::pubsub::Subscriber<()>, watch::Sender<Option<Arc<PolicyWeights>>>, WeightsFeed), ActorError> {
-    let (tx, rx) = watch::channel(None::<Arc<PolicyWeights>>);
-    let sender = tx.clone();
-    let sub = session
-        .declare_subscriber(keys.weights())
-        .callback(move |s: Sample| offer_weights(&sender, &s.payload().to_bytes()))
-        .await
-        .map_err(zerr)?;
-    Ok((sub, tx, rx))
-}
-
-fn offer_weights(tx: &watch::Sender<Option<Arc<PolicyWeights>>>, bytes: &[u8]) {
-    match decode::<PolicyWeights>(bytes) {
-        Ok(w) => {
-            tx.send_if_modified(|cur| {
-                let newer = cur.as_ref().is_none_or(|c| w.version > c.version);
-                if newer {
-                    *cur = Some(Arc::new(w));
-                }
-                newer
-            });
-        }
-        Err(e) => tracing::warn!(error = %e, "dropped a bad weights message"),
-    }
-}
-
-/// Asks the learner for its current weights until some have arrived (by reply or by the
-/// subscription), so an actor that starts late or restarts picks up the newest policy.
-async fn fetch_weights(session: &Session, keys: &Keys, tx: &watch::Sender<Option<Arc<PolicyWeights>>>) {
-    while tx.borrow().is_none() {
-        // Each query waits up to 2 s for a reply; a failing session leaves it to the subscription.
-        let replies = match session
-            .get(keys.weights())
-            .consolidation(ConsolidationMode::None)
-            .timeout(Duration::from_secs(2))
-            .await
-        {
-            Ok(r) => r,
-            Err(e) => {
-                tracing::warn!(error = %e, "cannot query the learner's weights; waiting for a publication");
-                return;
-            }
+impl Follower {
+    pub async fn join(
+        session: &diffvas_common::transport::Session,
+        keys: &Keys,
+        train: &TrainConfig,
+    ) -> Result<Self, ActorError> {
+        let shape = PolicyShape {
+            cells: train.world().grid.cells(),
+            text_dim: TargetEncoder::table_only().dim(),
+            adopted: None,
         };
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                offer_weights(tx, &sample.payload().to_bytes());
-            }
+        Ok(Follower {
+            weights: WeightsIn::follow(session, keys, Duration::from_secs(2)).await?,
+            shape,
+            refused_weights: Arc::default(),
+            client: Arc::new(ReconClient::new(session, keys, Duration::from_secs(5)).await?),
+        })
+    }
+
+    /// Waits for a worker and the first fitting weights.
+    pub async fn ready(&self, id: &str) -> Option<CurrentPolicy> {
+        while self.client.wait_for_workers(1, Duration::from_secs(5)).await == 0 {
+            tracing::info!(%id, "no diffusion worker yet");
         }
+        let feed = self.weights.feed.clone();
+        CurrentPolicy::following(feed, self.shape.clone(), self.refused_weights.clone(), &device::cpu()).await
+    }
+
+    /// Refusal counts for the stats.
+    pub fn refusal_metrics(&self, s: RoleStats) -> RoleStats {
+        s.metric("weights/refused", (self.refused_weights.total() + self.weights.refusals.total()) as f64)
+            .metric("recon/refused", self.client.refusals.total() as f64)
     }
 }
 
-/// Rolls out episodes until `shutdown` resolves; returns the final counters.
+fn snapshot(c: &Counters, id: &str, started: Instant) -> RoleStats {
+    let mean = c.recent_found.iter().sum::<f64>() / c.recent_found.len().max(1) as f64;
+    let mut s = RoleStats::new(Role::Actor, id, started)
+        .metric("charts/episodes", c.episodes as f64)
+        .metric("charts/steps", c.steps as f64)
+        .metric("charts/recent_found", mean)
+        .metric("actor/rounds", c.rounds as f64)
+        .metric("recon/failures", c.recon_failures as f64);
+    s.version = c.policy_version;
+    s
+}
+
+/// Rolls out episodes until `shutdown` resolves; returns the final stats.
 pub async fn run(
-    session: Session,
+    session: diffvas_common::transport::Session,
     cfg: ActorConfig,
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, ActorError> {
@@ -167,47 +146,28 @@ pub async fn run(
     let world = World::new(cfg.train.world());
     let scenes: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
     let mut sampler = EpisodeSampler::new(&scenes, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
-        .ok_or_else(|| ActorError::NoScene(cfg.train.episodes.categories.clone()))?;
+        .ok_or_else(|| ActorError::NoScene { split: "train", categories: cfg.train.episodes.categories.clone() })?;
     let categories: Vec<Category> = cfg.train.episodes.categories.iter().map(|c| Category::new(c)).collect();
     let text: HashMap<Category, Vec<f32>> = TargetEncoder::new()?.embed_categories(&categories)?;
 
+    let follower = Arc::new(Follower::join(&session, &cfg.keys, &cfg.train).await?);
     let counters = Arc::new(Mutex::new(Counters::default()));
-    let stats = {
-        let (counters, id) = (counters.clone(), cfg.id.clone());
-        session
-            .declare_queryable(cfg.keys.stats(Role::Actor, &cfg.id)?)
-            .callback(move |q| {
-                let snap = counters.lock().expect("counters lock").snapshot(&id, started);
-                let json = serde_json::to_vec(&snap).expect("stats serialise");
-                if let Err(e) = q.reply(q.key_expr().clone(), json).wait() {
-                    tracing::warn!(error = %e, "stats reply failed");
-                }
-            })
-            .await
-            .map_err(zerr)?
+    let _stats = {
+        let (counters, id, follower) = (counters.clone(), cfg.id.clone(), follower.clone());
+        let key = cfg.keys.stats(Role::Actor, &cfg.id)?;
+        serve_stats(&session, key, move || {
+            follower.refusal_metrics(snapshot(&counters.lock().expect("counters lock"), &id, started))
+        })
+        .await?
     };
-    let publisher = session
-        .declare_publisher(cfg.keys.trajectories(&cfg.id)?)
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(zerr)?;
-    let client = Arc::new(ReconClient::new(&session, &cfg.keys, Duration::from_secs(5)).await.map_err(zerr)?);
-    let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await.map_err(zerr)?;
-    let (_weights_sub, weights_tx, feed) = subscribe_weights(&session, &cfg.keys).await?;
+    let publisher = TrajectoriesOut::declare(&session, &cfg.keys, &cfg.id).await?;
+    let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
     tracing::info!(id = %cfg.id, scenes = scenes.len(), "actor waiting for weights and a diffusion worker");
 
     tokio::pin!(shutdown);
-    let dev = device::cpu();
-    let ready = async {
-        fetch_weights(&session, &cfg.keys, &weights_tx).await;
-        while client.wait_for_workers(1, Duration::from_secs(5)).await == 0 {
-            tracing::info!(id = %cfg.id, "no diffusion worker yet");
-        }
-        CurrentPolicy::following(feed, &dev).await
-    };
     let mut policy = tokio::select! {
-        _ = &mut shutdown => return Ok(counters.lock().expect("counters lock").snapshot(&cfg.id, started)),
-        p = ready => p.ok_or_else(|| ActorError::Zenoh("the weights feed closed".into()))?,
+        _ = &mut shutdown => return Ok(final_stats(&counters, &follower, &cfg.id, started)),
+        p = follower.ready(&cfg.id) => p.ok_or(ActorError::NoWeights)?,
     };
     tracing::info!(id = %cfg.id, version = policy.version, "actor rolling out");
 
@@ -222,7 +182,7 @@ pub async fn run(
         seed: cfg.seed ^ 0x5eed,
     };
     let mut lockstep = Lockstep::new(&scenes, &text, lock_cfg);
-    let recon = Reconstructor::Remote(client);
+    let recon = follower.client.clone();
     let mut next = || Some(sampler.draw());
     loop {
         policy.refresh();
@@ -234,8 +194,14 @@ pub async fn run(
             Ok(f) => f,
             Err(err) => {
                 // Episodes in flight keep their state; the next round asks again.
-                tracing::warn!(id = %cfg.id, %err, "reconstructions failed this round");
-                counters.lock().expect("counters lock").recon_failures += 1;
+                let failures = {
+                    let mut c = counters.lock().expect("counters lock");
+                    c.recon_failures += 1;
+                    c.recon_failures
+                };
+                if failures.is_power_of_two() {
+                    tracing::warn!(id = %cfg.id, %err, failures, "reconstructions failed this round");
+                }
                 continue;
             }
         };
@@ -264,13 +230,16 @@ pub async fn run(
                 }
             }
             tokio::select! {
-                _ = &mut shutdown => return Ok(counters.lock().expect("counters lock").snapshot(&cfg.id, started)),
-                r = publisher.put(encode(&traj)) => r.map_err(zerr)?,
+                _ = &mut shutdown => return Ok(final_stats(&counters, &follower, &cfg.id, started)),
+                r = publisher.put(&traj) => r?,
             }
         }
     }
-    drop(stats);
-    let snap = counters.lock().expect("counters lock").snapshot(&cfg.id, started);
-    tracing::info!(id = %cfg.id, episodes = snap.metrics["episodes"], "actor stopped");
-    Ok(snap)
+    let stats = final_stats(&counters, &follower, &cfg.id, started);
+    tracing::info!(id = %cfg.id, episodes = stats.get("charts/episodes"), "actor stopped");
+    Ok(stats)
+}
+
+fn final_stats(counters: &Mutex<Counters>, follower: &Follower, id: &str, started: Instant) -> RoleStats {
+    follower.refusal_metrics(snapshot(&counters.lock().expect("counters lock"), id, started))
 }

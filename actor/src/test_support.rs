@@ -1,29 +1,75 @@
-//! Tiny untrained models for tests that run the learned planner end to end.
+//! Test doubles for the planner's tests: a deterministic stub reconstructor (no CGM in this
+//! crate) and a tiny untrained policy.
 
 use diffvas_common::{
     GridSpec,
-    model::{autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device, tcpm::TcpmConfig},
-    planner::feature_width,
+    msg::{ReconRequest, Reconstruction, validate},
+    nn::{
+        device,
+        tcpm::{TcpmConfig, feature_width},
+    },
+    reconstruct::{ReconError, Reconstruct},
 };
 
-use crate::{current_policy::CurrentPolicy, recon::Reconstructor};
+use crate::current_policy::CurrentPolicy;
 
-/// Latent width of the tiny CGM.
-const LATENT: usize = 4;
+/// Latent width of the stub and the tiny policy.
+pub const LATENT: usize = 4;
 
-/// An untrained tiny CGM for `grid`, sampled in process with `steps` DDIM steps.
-pub fn tiny_recon(grid: GridSpec, steps: usize) -> Reconstructor {
-    let ae = PatchAutoencoderConfig::new().with_latent_dim(LATENT).with_channels(8);
-    let dn = DenoiserConfig::new(grid.cells(), LATENT).with_d_model(16).with_layers(1).with_heads(2);
-    Reconstructor::Local(Box::new(Cgm::untrained(grid, &ae, &dn, &device::cpu())), steps)
+/// Features per cell the tiny policy reads.
+pub const FEATURES: usize = feature_width(LATENT);
+
+/// Reconstructions that depend only on what was observed, so tests can recompute them:
+/// with k cells observed, cell c's uncertainty is [`StubRecon::uncertainty`] and the decoded
+/// image is one grey level, [`StubRecon::grey`].
+pub struct StubRecon;
+
+impl StubRecon {
+    /// Uncertainty of cell `c` with `k` cells observed.
+    pub fn uncertainty(c: usize, k: usize) -> f32 {
+        0.01 * (c + 1) as f32 + 0.001 * k as f32
+    }
+
+    /// Grey level of the decoded image with `k` cells observed.
+    pub fn grey(k: usize) -> u8 {
+        (40 + 25 * k).min(255) as u8
+    }
+
+    fn one(req: &ReconRequest) -> Reconstruction {
+        let (n, d, k) = (req.grid.cells(), req.latent_dim as usize, req.observed.len());
+        let px = req.cell_px as usize;
+        Reconstruction {
+            latent_dim: req.latent_dim,
+            latents: (0..n * d).map(|i| ((i + k) % 7) as f32 / 7.0).collect(),
+            uncertainty: (0..n).map(|c| Self::uncertainty(c, k)).collect(),
+            rgb: req.decode.then(|| vec![Self::grey(k); n * px * px * 3]),
+        }
+    }
 }
 
-/// An untrained tiny policy for `grid` and text embeddings of width `text_dim`, as `version`.
+impl Reconstruct for StubRecon {
+    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
+        requests
+            .iter()
+            .map(|r| {
+                let rec = Self::one(r);
+                validate::reconstruction(r, &rec)?;
+                Ok(rec)
+            })
+            .collect()
+    }
+}
+
+/// An untrained tiny policy for `grid` and text embeddings of width `text_dim`, as `version`,
+/// with seeded weights.
 pub fn tiny_policy(grid: GridSpec, text_dim: usize, version: u64) -> CurrentPolicy {
     let dev = device::cpu();
-    let cfg = TcpmConfig::new(grid.cells(), feature_width(LATENT)).with_text_dim(text_dim).with_d_model(16);
+    dev.seed(11);
+    let cfg = tiny_config(grid, text_dim);
     CurrentPolicy::fixed(cfg.init(&dev), cfg, version, &dev)
 }
 
-/// Features per cell the tiny models use.
-pub const FEATURES: usize = feature_width(LATENT);
+/// The tiny policy's network.
+pub fn tiny_config(grid: GridSpec, text_dim: usize) -> TcpmConfig {
+    TcpmConfig::new(grid.cells(), FEATURES).with_text_dim(text_dim).with_d_model(16)
+}

@@ -9,16 +9,14 @@ use burn::prelude::*;
 use diffvas_common::{
     GridSpec,
     keys::Keys,
-    model::{
-        autoencoder::PatchAutoencoderConfig,
-        cgm::{Cgm, ReconInput},
-        denoiser::DenoiserConfig,
-        device,
-    },
     msg::{ObservedPatch, ReconRequest},
+    nn::device,
     transport::{Endpoints, ReconClient, listening_locators, open},
 };
-use diffvas_diffusion_worker::service::{WorkerConfig, run};
+use diffvas_diffusion_worker::{
+    cgm::{Cgm, ReconInput, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    service::{WorkerConfig, run},
+};
 
 const SAMPLES: usize = 4;
 const STEPS: usize = 10;
@@ -118,6 +116,7 @@ pub fn run_bench() -> Result<()> {
 /// Median round trip of one request through a worker (max_batch 1, no batching wait).
 fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let cgm_latent = cgm.latent_dim;
     rt.block_on(async move {
         let keys = Keys::new("bench")?;
         let worker_session = open(&Endpoints::loopback_listener()).await?;
@@ -149,6 +148,7 @@ fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
             observed: (0..3).map(|k| ObservedPatch { cell: (7 * k) as u16, rgb: vec![k as u8; px * px * 3] }).collect(),
             samples: SAMPLES as u8,
             decode: false,
+            latent_dim: cgm_latent as u16,
         };
         let mut times = Vec::new();
         for i in 0..22 {

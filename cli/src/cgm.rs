@@ -5,12 +5,13 @@ use std::{path::PathBuf, time::Duration};
 use anyhow::{Context, Result, ensure};
 use clap::Args;
 use diffvas_common::{
-    fsutil::write_atomic,
     keys::Keys,
-    model::{checkpoint::load_cgm, device},
+    nn::device,
+    record::write_atomic,
     world::{Split, World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
+    cgm::{CgmMeta, load_cgm},
     picture::reconstruction_panel,
     quality::{TerrainProbe, evaluate_quality, format_quality},
     service::{self, WorkerConfig},
@@ -85,7 +86,7 @@ pub struct EvalCgmArgs {
     json: Option<PathBuf>,
 }
 
-fn world_of(meta: &diffvas_common::model::checkpoint::CgmMeta) -> Result<World> {
+fn world_of(meta: &CgmMeta) -> Result<World> {
     let cfg: CgmTrainingConfig =
         serde_json::from_value(meta.training.clone()).context("checkpoint's training config")?;
     Ok(World::new(WorldConfig {

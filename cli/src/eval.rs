@@ -5,20 +5,22 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_actor::{
+    baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
     lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
-    recon::Reconstructor,
+    planner::Mode,
 };
 use diffvas_common::{
     Category,
+    config::RewardWeights,
     env::{CostModel, DetectorNoise, EnvOptions},
-    model::{checkpoint::load_cgm, device},
-    planner::{Mode, RewardWeights, checkpoint::load_policy},
-    policy::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
+    nn::device,
     scene::GriddedScene,
     text::TargetEncoder,
 };
+use diffvas_diffusion_worker::{cgm::load_cgm, local::LocalCgm};
+use diffvas_learner::checkpoint::load_policy;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::source::SourceArgs;
@@ -137,7 +139,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
 /// Writes evaluation reports as JSON, atomically.
 pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
     let text = serde_json::to_string_pretty(reports)?;
-    diffvas_common::fsutil::write_atomic(path, text.as_bytes())
+    diffvas_common::record::write_atomic(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     tracing::info!(path = %path.display(), "wrote JSON results");
     Ok(())
@@ -146,7 +148,7 @@ pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
 /// Trained policies and the CGM they plan with.
 pub struct LearnedPolicies {
     policies: Vec<(String, CurrentPolicy, u8)>,
-    recon: Reconstructor,
+    recon: LocalCgm,
 }
 
 impl LearnedPolicies {
@@ -165,7 +167,7 @@ impl LearnedPolicies {
             policies.push((name, CurrentPolicy::fixed(model, meta.model, meta.version, &dev), samples));
         }
         let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;
-        Ok(LearnedPolicies { policies, recon: Reconstructor::Local(Box::new(cgm), CGM_STEPS) })
+        Ok(LearnedPolicies { policies, recon: LocalCgm { cgm, steps: CGM_STEPS } })
     }
 
     /// One report per policy, on the same episodes as the baselines.

@@ -9,7 +9,8 @@
 //! - `bench_recon`: reconstruction throughput.
 //! - `train`: the whole system on one machine, then the results table.
 //! - `plot`: ANT vs training episodes as PNG.
-//! - `roles`: the actor and learner processes.
+//! - `roles`: the actor, evaluator and learner processes.
+//! - `viz`: PNG drawings of scenes and episodes.
 //! - `zenoh_args`: network flags shared by the role commands.
 //! - `source`: where scenes come from (`--world-*` or `--dota`), shared by the commands above.
 
@@ -23,6 +24,7 @@ mod roles;
 mod source;
 mod text;
 mod train;
+mod viz;
 mod zenoh_args;
 
 use std::process::ExitCode;
@@ -62,6 +64,8 @@ enum Command {
     Learner(roles::LearnerArgs),
     /// The actor role: rolls out training episodes against the diffusion workers.
     Actor(roles::ActorArgs),
+    /// The evaluator role: val-split ANT of each policy version, published for the learner.
+    Evaluator(roles::ActorArgs),
 }
 
 fn main() -> ExitCode {
@@ -82,6 +86,7 @@ fn main() -> ExitCode {
         Command::DiffusionWorker(a) => cgm::worker(a),
         Command::Learner(a) => roles::learner(a),
         Command::Actor(a) => roles::actor(a),
+        Command::Evaluator(a) => roles::evaluator(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

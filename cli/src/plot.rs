@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use diffvas_common::planner::checkpoint::EvalPoint;
+use diffvas_learner::checkpoint::EvalPoint;
 use image::{Rgb, RgbImage};
 
 const W: u32 = 640;
@@ -48,7 +48,7 @@ pub fn plot_history(history: &[EvalPoint], categories: &[String], path: &Path) -
     }
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
-    diffvas_common::fsutil::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
+    diffvas_common::record::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 fn put(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {

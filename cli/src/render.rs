@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 use clap::Args;
-use diffvas_common::{Category, category::WORLD_CATEGORIES, viz};
+use diffvas_common::{Category, category::WORLD_CATEGORIES};
 
-use crate::{eval::LearnedPolicies, source::SourceArgs};
+use crate::{eval::LearnedPolicies, source::SourceArgs, viz};
 
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]

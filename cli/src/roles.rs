@@ -1,27 +1,33 @@
-//! The actor and learner roles as commands (`diffvas actor`, `diffvas learner`), for runs
-//! spread over several machines; `diffvas train` starts them for one machine.
+//! The actor, evaluator and learner roles as commands (`diffvas actor`, `diffvas evaluator`,
+//! `diffvas learner`), for runs spread over several machines; `diffvas train` starts them for
+//! one machine.
 
 use std::{
     future::Future,
     path::{Path, PathBuf},
+    time::Duration,
 };
 
 use anyhow::{Context, Result};
 use clap::Args;
-use diffvas_actor::service::{ActorConfig, run as run_actor};
-use diffvas_common::{keys::Keys, model::checkpoint::read_meta, planner::TrainConfig};
+use diffvas_actor::{
+    evaluator,
+    service::{ActorConfig, run as run_actor},
+};
+use diffvas_common::transport::Session;
+use diffvas_common::{config::TrainConfig, keys::Keys};
+use diffvas_diffusion_worker::cgm::read_meta;
 use diffvas_learner::service::{LearnerConfig, run as run_learner};
 use serde::Serialize;
-use zenoh::Session;
 
 use crate::{cgm::shutdown_signal, zenoh_args::ZenohArgs};
 
-/// Flags of `diffvas actor`.
+/// Flags of `diffvas actor` and `diffvas evaluator`.
 #[derive(Args, Debug)]
 pub struct ActorArgs {
-    /// Instance id (unique per run).
-    #[arg(long, default_value = "actor-0")]
-    id: String,
+    /// Instance id (unique per run; `actor-N`, or `evaluator-N` for the evaluator).
+    #[arg(long)]
+    id: Option<String>,
     /// Training configuration (TOML); the run's defaults if absent.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -81,14 +87,23 @@ where
     })
 }
 
-pub fn actor(args: ActorArgs) -> Result<()> {
-    let cfg = ActorConfig {
-        id: args.id.clone(),
+fn actor_config(args: &ActorArgs, default_id: &str) -> Result<ActorConfig> {
+    Ok(ActorConfig {
+        id: args.id.clone().unwrap_or_else(|| default_id.to_string()),
         keys: Keys::new(&args.zenoh.run)?,
         train: load_config(args.config.as_deref())?,
         seed: args.seed,
-    };
+    })
+}
+
+pub fn actor(args: ActorArgs) -> Result<()> {
+    let cfg = actor_config(&args, "actor-0")?;
     run_role(&args.zenoh, |session| run_actor(session, cfg, shutdown_signal()))
+}
+
+pub fn evaluator(args: ActorArgs) -> Result<()> {
+    let cfg = actor_config(&args, "evaluator-0")?;
+    run_role(&args.zenoh, |session| evaluator::run(session, cfg, shutdown_signal()))
 }
 
 pub fn learner(args: LearnerArgs) -> Result<()> {
@@ -101,6 +116,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         resume: args.resume,
         latent_dim: meta.autoencoder.latent_dim,
         queue: 4096,
+        final_eval_timeout: Duration::from_secs(600),
     };
     run_role(&args.zenoh, |session| run_learner(session, cfg, shutdown_signal()))
 }

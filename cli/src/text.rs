@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use diffvas_common::{
     category::{DOTA_CATEGORIES, WORLD_CATEGORIES, XVIEW_CLASSES},
-    fsutil::write_atomic,
+    record::write_atomic,
     text::{EmbeddingTable, MINILM_DIM, MiniLm, TargetEncoder, text_key},
 };
 use indicatif::ProgressBar;

@@ -15,19 +15,21 @@ use std::{
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use diffvas_actor::eval::{EvalConfig, format_table};
+use diffvas_actor::{
+    baselines::{PriorPolicy, RandomPolicy},
+    eval::{EvalConfig, evaluate, format_table},
+    planner::Mode,
+};
 use diffvas_common::{
     Category,
+    config::TrainConfig,
     env::EnvOptions,
     keys::{Keys, Role},
-    planner::checkpoint::read_meta,
-    policy::{PriorPolicy, RandomPolicy},
-    transport::{Endpoints, open},
+    transport::{Endpoints, open, query_stats},
     world::{Split, World},
 };
-use diffvas_learner::trainer::LearnerStatus;
+use diffvas_learner::checkpoint::read_meta;
 use indicatif::{ProgressBar, ProgressStyle};
-use zenoh::query::ConsolidationMode;
 
 use crate::{
     eval::{LearnedPolicies, write_json},
@@ -128,8 +130,8 @@ fn free_port() -> Result<u16> {
 pub fn run(args: TrainArgs) -> Result<()> {
     let mut cfg = match (&args.config, args.full) {
         (Some(p), _) => load_config(Some(p))?,
-        (None, true) => diffvas_common::planner::TrainConfig::full(),
-        (None, false) => diffvas_common::planner::TrainConfig::default(),
+        (None, true) => TrainConfig::full(),
+        (None, false) => TrainConfig::default(),
     };
     if args.no_cgm {
         cfg.model.use_cgm = false;
@@ -140,70 +142,35 @@ pub fn run(args: TrainArgs) -> Result<()> {
         return Ok(());
     }
     anyhow::ensure!(args.actors > 0 && args.workers > 0, "need at least one actor and one worker");
-    diffvas_common::model::checkpoint::read_meta(&args.cgm)
+    diffvas_diffusion_worker::cgm::read_meta(&args.cgm)
         .with_context(|| format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", args.cgm.display()))?;
     let logs = args.out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = args.out.join("train.toml");
-    diffvas_common::fsutil::write_atomic(&config_path, cfg.to_toml().as_bytes())
+    diffvas_common::record::write_atomic(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("writing {}", config_path.display()))?;
     let policy_dir = args.out.join("policy");
-    let run_name = format!("train-{}", std::process::id());
-    let port = free_port()?;
-    let hub = format!("tcp/127.0.0.1:{port}");
-    let common = |role: &str, id: &str| -> Vec<String> {
-        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
-    };
     let config_arg = config_path.display().to_string();
     let started = Instant::now();
 
-    let mut fleet = Fleet { children: Vec::new() };
-    let mut learner = common("learner", "learner-0");
-    learner.extend(["--config", &config_arg, "--out", &policy_dir.display().to_string()].map(String::from));
-    learner.extend(["--cgm", &args.cgm.display().to_string(), "--listen", &hub].map(String::from));
-    if args.resume {
-        learner.push("--resume".into());
+    let done_already = args.resume && read_meta(&policy_dir).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes);
+    if done_already {
+        println!(
+            "{} has trained its {} episodes already: nothing to train",
+            policy_dir.display(),
+            cfg.schedule.total_episodes
+        );
+    } else {
+        train_fleet(&args, &cfg, &config_arg, &policy_dir, &logs)?;
     }
-    fleet.spawn("learner-0", &learner, &logs)?;
-    // The hub is up when its port accepts connections.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
-            bail!("the learner exited ({status}) before listening; see {}", logs.join("learner-0.log").display());
-        }
-        if Instant::now() > deadline {
-            bail!("the learner did not listen on {hub} within 120 s");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let peer = ["--connect", &hub, "--listen", "tcp/127.0.0.1:0"].map(String::from);
-    for i in 0..args.workers {
-        let id = format!("diffusion-worker-{i}");
-        let mut a = common("diffusion-worker", &id);
-        a.extend(["--checkpoint", &args.cgm.display().to_string()].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn(&id, &a, &logs)?;
-    }
-    for i in 0..args.actors {
-        let id = format!("actor-{i}");
-        let mut a = common("actor", &id);
-        a.extend(["--config", &config_arg, "--seed", &(1000 + i).to_string()].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn(&id, &a, &logs)?;
-    }
-    tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
-
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    let status = rt.block_on(monitor(&mut fleet, &run_name, &hub, cfg.schedule.total_episodes))?;
-    fleet.stop();
     let minutes = started.elapsed().as_secs_f64() / 60.0;
+    let meta = read_meta(&policy_dir)?;
     println!(
         "trained {} episodes ({} PPO updates) in {minutes:.1} min; checkpoint {}",
-        status.episodes,
-        status.version,
+        meta.episodes,
+        meta.version,
         policy_dir.display()
     );
-    let meta = read_meta(&policy_dir)?;
     let cats: Vec<String> = cfg.schedule.eval_categories.clone();
     if !meta.history.is_empty() {
         let png = args.out.join("ant-vs-episodes.png");
@@ -217,8 +184,71 @@ pub fn run(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// Starts the learner (the hub), the workers, the actors and the evaluator, and follows the
+/// learner's progress until it finishes.
+fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config_arg: &str, policy_dir: &Path, logs: &Path) -> Result<()> {
+    let run_name = format!("train-{}", std::process::id());
+    let port = free_port()?;
+    let hub = format!("tcp/127.0.0.1:{port}");
+    let common = |role: &str, id: &str| -> Vec<String> {
+        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
+    };
+    let mut fleet = Fleet { children: Vec::new() };
+    let mut learner = common("learner", "learner-0");
+    learner.extend(["--config", config_arg, "--out", &policy_dir.display().to_string()].map(String::from));
+    learner.extend(["--cgm", &args.cgm.display().to_string(), "--listen", &hub].map(String::from));
+    if args.resume {
+        learner.push("--resume".into());
+    }
+    fleet.spawn("learner-0", &learner, logs)?;
+    // The hub is up when its port accepts connections.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
+            anyhow::ensure!(
+                status.success(),
+                "the learner exited ({status}) before listening; see {}",
+                logs.join("learner-0.log").display()
+            );
+            return Ok(());
+        }
+        if Instant::now() > deadline {
+            bail!("the learner did not listen on {hub} within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let peer = ["--connect", &hub, "--listen", "tcp/127.0.0.1:0"].map(String::from);
+    for i in 0..args.workers {
+        let id = format!("diffusion-worker-{i}");
+        let mut a = common("diffusion-worker", &id);
+        a.extend(["--checkpoint", &args.cgm.display().to_string()].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, logs)?;
+    }
+    for i in 0..args.actors {
+        let id = format!("actor-{i}");
+        let mut a = common("actor", &id);
+        a.extend(["--config", config_arg, "--seed", &(1000 + i).to_string()].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, logs)?;
+    }
+    if cfg.schedule.eval_every > 0 {
+        let mut a = common("evaluator", "evaluator-0");
+        a.extend(["--config", config_arg].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn("evaluator-0", &a, logs)?;
+    }
+    tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
+
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let categories = cfg.schedule.eval_categories.clone();
+    rt.block_on(monitor(&mut fleet, &run_name, &hub, cfg.schedule.total_episodes, &categories))?;
+    fleet.stop();
+    Ok(())
+}
+
 /// Shows progress from the learner's stats until the learner process ends.
-async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<LearnerStatus> {
+async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories: &[String]) -> Result<()> {
     let session = open(&Endpoints::connecting_to(&[hub.to_string()])).await?;
     let keys = Keys::new(run)?;
     let key = keys.stats(Role::Learner, "learner-0")?;
@@ -227,26 +257,20 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}")
             .expect("valid template"),
     );
-    let mut last = LearnerStatus::default();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     loop {
         tick.tick().await;
-        if let Ok(replies) =
-            session.get(&key).consolidation(ConsolidationMode::None).timeout(Duration::from_secs(2)).await
-            && let Ok(reply) = replies.recv_async().await
-            && let Ok(sample) = reply.result()
-            && let Ok(s) = serde_json::from_slice::<LearnerStatus>(&sample.payload().to_bytes())
+        if let Ok(mut replies) = query_stats(&session, &key, Duration::from_secs(2)).await
+            && let Some(s) = replies.pop()
         {
-            let val = s
-                .history
-                .last()
-                .map(|p| {
-                    format!("  val ANT {:?}", p.ant.iter().map(|a| (a * 100.0).round() / 100.0).collect::<Vec<_>>())
-                })
-                .unwrap_or_default();
-            bar.set_position(s.episodes);
-            bar.set_message(format!("v{}  recent found {:.2}{val}", s.version, s.recent_found));
-            last = s;
+            let val: Vec<f64> = categories
+                .iter()
+                .filter_map(|c| s.metrics.get(&format!("eval/ant/{c}")))
+                .map(|a| (a * 100.0).round() / 100.0)
+                .collect();
+            let val = if val.is_empty() { String::new() } else { format!("  val ANT {val:?}") };
+            bar.set_position(s.get("charts/episodes") as u64);
+            bar.set_message(format!("v{}  recent found {:.2}{val}", s.version, s.get("charts/recent_found")));
         }
         for (id, child) in &mut fleet.children {
             if let Ok(Some(code)) = child.try_wait() {
@@ -254,7 +278,7 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<
                     bar.finish_and_clear();
                     session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
                     anyhow::ensure!(code.success(), "the learner failed ({code}); see its log");
-                    return Ok(last);
+                    return Ok(());
                 }
                 bail!("{id} exited ({code}) during training; see its log");
             }
@@ -263,12 +287,7 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64) -> Result<
 }
 
 /// The trained policy next to random and prior on the test split.
-fn final_eval(
-    args: &TrainArgs,
-    cfg: &diffvas_common::planner::TrainConfig,
-    policy_dir: &Path,
-    episodes: usize,
-) -> Result<()> {
+fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: usize) -> Result<()> {
     let world = World::new(cfg.world());
     let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
     let fit: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
@@ -290,10 +309,10 @@ fn final_eval(
                 .expect("valid template"),
         );
         let mut reports = vec![
-            diffvas_actor::eval::evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
-            diffvas_actor::eval::evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
+            evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
+            evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
         ];
-        reports.extend(learned.evaluate(&scenes, &eval, 32, diffvas_common::planner::Mode::Greedy, &bar)?);
+        reports.extend(learned.evaluate(&scenes, &eval, 32, Mode::Greedy, &bar)?);
         bar.finish_and_clear();
         print!("{}", format_table(&reports));
         all.extend(reports);

@@ -1,10 +1,32 @@
 //! The whole system as processes: `diffvas train` with a tiny config starts the learner, one
-//! diffusion worker and two actors over loopback Zenoh; the policy version advances, both
-//! actors' trajectories arrive, and the checkpoint resumes at its version.
+//! diffusion worker, two actors and an evaluator over loopback Zenoh; the policy version
+//! advances, both actors' trajectories arrive and both act with a trained version, the
+//! evaluations reach the checkpoint, and the checkpoint resumes at its version.
 
-use std::{path::Path, process::Command};
+use std::{
+    path::Path,
+    process::{Command, Output, Stdio},
+    time::{Duration, Instant},
+};
 
-use diffvas_common::planner::checkpoint::read_meta;
+use diffvas_learner::checkpoint::read_meta;
+
+/// Longest one `diffvas train` of these tests may take before it is killed and the test fails.
+const DEADLINE: Duration = Duration::from_secs(600);
+
+/// Runs `cmd` to completion, or kills it and panics after [`DEADLINE`].
+fn output_within_deadline(cmd: &mut Command) -> Output {
+    let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > DEADLINE {
+            let _ = child.kill();
+            panic!("diffvas train did not finish within {DEADLINE:?}");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    child.wait_with_output().unwrap()
+}
 
 fn cgm() -> String {
     format!("{}/../models/cgm", env!("CARGO_MANIFEST_DIR"))
@@ -28,7 +50,7 @@ fn train(out: &Path, config: &Path, resume: bool) {
     if resume {
         cmd.arg("--resume");
     }
-    let result = cmd.output().unwrap();
+    let result = output_within_deadline(&mut cmd);
     let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap_or_default();
     assert!(
         result.status.success(),
@@ -38,10 +60,10 @@ fn train(out: &Path, config: &Path, resume: bool) {
     );
 }
 
-/// The learner prints its final status as one JSON line.
-fn final_status(out: &Path) -> serde_json::Value {
-    let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap();
-    let line = log.lines().rev().find(|l| l.starts_with('{')).expect("a final status line");
+/// Each role prints its final stats as one JSON line.
+fn final_stats(out: &Path, id: &str) -> serde_json::Value {
+    let log = std::fs::read_to_string(out.join(format!("logs/{id}.log"))).unwrap();
+    let line = log.lines().rev().find(|l| l.starts_with('{')).unwrap_or_else(|| panic!("no final stats of {id}"));
     serde_json::from_str(line).unwrap()
 }
 
@@ -53,12 +75,21 @@ fn two_actor_processes_train_the_policy_and_the_checkpoint_resumes() {
     let meta = read_meta(&out.join("policy")).unwrap();
     assert!(meta.version >= 2, "policy version only reached {}", meta.version);
     assert!(meta.episodes >= 24 && meta.steps >= 96, "{} episodes, {} steps", meta.episodes, meta.steps);
-    let status = final_status(&out);
+    let learner = final_stats(&out, "learner-0");
+    let metrics = &learner["metrics"];
     for actor in ["actor-0", "actor-1"] {
-        assert!(status["per_actor"][actor].as_u64().unwrap_or(0) > 0, "no trajectories from {actor}: {status}");
+        let key = format!("intake/episodes/{actor}");
+        assert!(metrics[&key].as_f64().unwrap_or(0.0) > 0.0, "no trajectories from {actor}: {learner}");
+        // Each actor followed the learner: it ended on a trained version, not the initial one.
+        let stats = final_stats(&out, actor);
+        assert!(stats["version"].as_u64().unwrap() >= 1, "{actor} never adopted new weights: {stats}");
+        assert_eq!(stats["metrics"]["weights/refused"], 0.0);
     }
-    assert_eq!(status["dropped_bad"], 0);
-    assert!(!meta.history.is_empty(), "a val evaluation ran");
+    assert_eq!(metrics["intake/refused"], 0.0);
+    assert_eq!(learner["version"].as_u64(), Some(meta.version));
+    // The evaluator's results reached the checkpoint, the last version's among them.
+    let evaluated: Vec<u64> = meta.history.iter().map(|p| p.version).collect();
+    assert!(evaluated.last() == Some(&meta.version), "evaluated {evaluated:?}");
 
     // Same target: the resumed learner has nothing to do and keeps its version.
     train(&out, &tiny_config(dir.path(), 24), true);
@@ -78,14 +109,14 @@ fn a_fresh_run_refuses_to_overwrite_a_checkpoint() {
     let out = dir.path().join("run");
     std::fs::create_dir_all(out.join("policy")).unwrap();
     std::fs::write(out.join("policy/learner.json"), "{}").unwrap();
-    let result = Command::new(env!("CARGO_BIN_EXE_diffvas"))
-        .args(["train", "--eval-episodes", "0", "--cgm", &cgm()])
-        .arg("--config")
-        .arg(tiny_config(dir.path(), 8))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let result = output_within_deadline(
+        Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .args(["train", "--eval-episodes", "0", "--cgm", &cgm()])
+            .arg("--config")
+            .arg(tiny_config(dir.path(), 8))
+            .arg("--out")
+            .arg(&out),
+    );
     assert!(!result.status.success());
     let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap();
     assert!(log.contains("pass --resume"), "{log}");

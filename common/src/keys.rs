@@ -6,16 +6,19 @@
 //! | `diffvas/<run>/recon/<worker>` | a diffusion worker's reconstruction queryable |
 //! | `diffvas/<run>/traj/<actor>` | an actor's trajectories (pub/sub) |
 //! | `diffvas/<run>/weights` | the learner's policy weights (pub/sub, and a queryable for the newest) |
+//! | `diffvas/<run>/eval/<evaluator>` | an evaluator's val-split results (pub/sub) |
 //! | `diffvas/<run>/stats/<role>/<id>` | a process's JSON stats queryable |
 //! | `diffvas/<run>/alive/<role>/<id>` | a process's liveliness token |
 
 use std::fmt;
 
-/// The three roles of the system.
+/// The roles of the system.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Role {
     /// Rolls out episodes.
     Actor,
+    /// Evaluates policy versions on the val split.
+    Evaluator,
     /// Serves reconstructions.
     DiffusionWorker,
     /// Updates the policy.
@@ -26,10 +29,16 @@ impl fmt::Display for Role {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             Role::Actor => "actor",
+            Role::Evaluator => "evaluator",
             Role::DiffusionWorker => "diffusion-worker",
             Role::Learner => "learner",
         })
     }
+}
+
+/// The instance id a key of `prefix_any`'s form ends with (`…/traj/actor-3` → `actor-3`).
+pub fn last_chunk(key: &str) -> &str {
+    key.rsplit('/').next().unwrap_or_default()
 }
 
 /// A run name or instance id that cannot be one key chunk.
@@ -83,6 +92,16 @@ impl Keys {
         format!("{}/weights", self.prefix)
     }
 
+    /// Evaluations published by evaluator `id`.
+    pub fn evaluations(&self, id: &str) -> Result<String, KeyError> {
+        Ok(format!("{}/eval/{}", self.prefix, chunk("evaluator id", id)?))
+    }
+
+    /// Every evaluator's evaluations.
+    pub fn evaluations_any(&self) -> String {
+        format!("{}/eval/*", self.prefix)
+    }
+
     /// The stats queryable of one process.
     pub fn stats(&self, role: Role, id: &str) -> Result<String, KeyError> {
         Ok(format!("{}/stats/{role}/{}", self.prefix, chunk("instance id", id)?))
@@ -121,6 +140,9 @@ mod tests {
         assert_eq!(k.trajectories("actor-3").unwrap(), "diffvas/exp-1/traj/actor-3");
         assert_eq!(k.trajectories_any(), "diffvas/exp-1/traj/*");
         assert_eq!(k.weights(), "diffvas/exp-1/weights");
+        assert_eq!(k.evaluations("evaluator-0").unwrap(), "diffvas/exp-1/eval/evaluator-0");
+        assert_eq!(k.evaluations_any(), "diffvas/exp-1/eval/*");
+        assert_eq!(k.stats(Role::Evaluator, "evaluator-0").unwrap(), "diffvas/exp-1/stats/evaluator/evaluator-0");
         assert_eq!(k.stats(Role::Learner, "learner-0").unwrap(), "diffvas/exp-1/stats/learner/learner-0");
         assert_eq!(k.stats_any(), "diffvas/exp-1/stats/**");
         assert_eq!(k.alive(Role::Actor, "actor-0").unwrap(), "diffvas/exp-1/alive/actor/actor-0");

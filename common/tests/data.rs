@@ -1,5 +1,7 @@
-//! Dataset readers on real DOTA images (`../shared/data/dota-sample`) and on xView fixtures
-//! written here; bad input must come back as errors naming the file and line.
+//! Dataset readers on DOTA-format and xView fixtures written here, and on real DOTA images
+//! (`DIFFVAS_DOTA_SAMPLE` or `../shared/data/dota-sample`; those tests are `#[ignore]`d, since
+//! the images may not be redistributed, and `.ci/run` runs them); bad input must come back as
+//! errors naming the file and line.
 
 use std::{collections::BTreeMap, path::PathBuf};
 
@@ -11,12 +13,41 @@ use diffvas_common::{
 
 /// The six-image DOTA sample: `DIFFVAS_DOTA_SAMPLE`, or `shared/data/dota-sample` beside the repository.
 fn dota_sample() -> PathBuf {
-    std::env::var_os("DIFFVAS_DOTA_SAMPLE")
+    let dir = std::env::var_os("DIFFVAS_DOTA_SAMPLE")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"));
+    assert!(dir.is_dir(), "the DOTA sample is not at {} (set DIFFVAS_DOTA_SAMPLE)", dir.display());
+    dir
+}
+
+/// A DOTA-format folder as the devkit lays it out, with two generated images.
+#[test]
+fn a_dota_format_folder_loads_with_its_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    for (name, w, h) in [("P0001", 320u32, 240u32), ("P0002", 200, 200)] {
+        let img = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 90]));
+        img.save(dir.path().join(format!("images/{name}.png"))).unwrap();
+    }
+    let labels_1 = "imagesource:GoogleEarth\ngsd:0.5\n10 10 60 10 60 40 10 40 ship 0\n\
+                    200 100 260 100 260 150 200 150 harbor 1\n100 100 120 100 120 120 100 120 small vehicle 0\n";
+    std::fs::write(dir.path().join("labelTxt/P0001.txt"), labels_1).unwrap();
+    std::fs::write(dir.path().join("labelTxt/P0002.txt"), "5 5 40 5 40 40 5 40 plane 0\n").unwrap();
+    let scenes = load_dota_dir(dir.path()).unwrap();
+    let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["P0001", "P0002"]);
+    assert_eq!(scenes[0].objects.len(), 3);
+    assert_eq!(scenes[0].objects.iter().filter(|o| o.difficult).count(), 1);
+    assert_eq!(scenes[0].image.dimensions(), (320, 240));
+    let cats: Vec<String> = scenes[0].objects.iter().map(|o| o.category.to_string()).collect();
+    assert_eq!(cats, ["ship", "harbor", "small-vehicle"]);
+    let g = GriddedScene::new(&scenes[1], GridSpec::new(4, 4), 8);
+    assert_eq!(g.target_count(&Category::new("plane")), 1, "a 35-px plane in a 200-px image marks its corner cell");
 }
 
 #[test]
+#[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn dota_sample_loads_with_its_documented_counts() {
     let scenes = load_dota_dir(&dota_sample()).expect("the DOTA sample loads");
     let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
@@ -53,6 +84,7 @@ fn dota_sample_loads_with_its_documented_counts() {
 }
 
 #[test]
+#[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn tiling_keeps_every_object_somewhere() {
     let scenes = load_dota_dir(&dota_sample()).unwrap();
     let planes = &scenes[1]; // 2304 × 1792

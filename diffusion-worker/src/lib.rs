@@ -1,13 +1,19 @@
-//! The diffusion-worker role: serves reconstructions from the conditional generative module
-//! (CGM) to actors over Zenoh, merging concurrent requests into batches; and trains the CGM.
+//! The diffusion-worker role: owns the conditional generative module (CGM), serves its
+//! reconstructions to actors over Zenoh, merging concurrent requests into batches, and trains it.
 //!
 //! # Layout
-//! - [`service`]: the worker process — queryable, dynamic batcher, stats, liveliness, shutdown.
+//! - [`cgm`]: the model — autoencoder, denoiser, schedule, sampler, checkpoints.
+//! - [`serve`]: the one place a request becomes a reply (checked against the model).
+//! - [`service`]: the worker process — queryable, dynamic batcher, stats, liveliness.
+//! - [`local`]: the CGM in process behind the actor's `Reconstruct` trait.
 //! - [`training`]: `diffvas train-cgm` — autoencoder then denoiser, checkpoints, resume.
-//! - [`quality`]: reconstruction quality against simple references.
-//! - [`picture`]: `diffvas reconstruct` — observed | samples | uncertainty | truth.
+//! - [`quality`], [`picture`]: reconstruction quality against references; `diffvas reconstruct`.
+#![deny(missing_docs)]
 
+pub mod cgm;
+pub mod local;
 pub mod picture;
 pub mod quality;
+pub mod serve;
 pub mod service;
 pub mod training;

@@ -1,11 +1,10 @@
 //! `diffvas reconstruct`: one picture of a reconstruction — what was observed, each sample,
 //! the uncertainty map, and the truth, side by side.
 
-use diffvas_common::{
-    model::cgm::{Cgm, ReconInput},
-    scene::GriddedScene,
-};
+use diffvas_common::scene::GriddedScene;
 use image::{Rgb, RgbImage, imageops};
+
+use crate::cgm::{Cgm, ReconInput};
 
 /// Draws `observed | sample 1 … S | uncertainty | truth`, each panel enlarged `zoom` times.
 pub fn reconstruction_panel(

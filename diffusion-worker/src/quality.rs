@@ -7,14 +7,12 @@
 //! accuracy (a nearest-centroid classifier on latents, centroids = mean train latent of each
 //! dominant terrain class). Uncertainty is reported for observed and unobserved cells.
 
-use diffvas_common::{
-    model::cgm::{Cgm, ReconInput, to_vec},
-    scene::GriddedScene,
-    world::terrain::TERRAIN_CLASSES,
-};
+use diffvas_common::{record::to_vec, scene::GriddedScene, world::terrain::TERRAIN_CLASSES};
 use rand::{SeedableRng, seq::index::sample};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+
+use crate::cgm::{Cgm, ReconInput};
 
 /// Metrics of one method at one number of observed cells.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -266,11 +264,12 @@ pub fn format_quality(rows: &[QualityRow]) -> String {
 mod tests {
     use diffvas_common::{
         GridSpec,
-        model::{autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig, device},
+        nn::device,
         world::{World, WorldConfig},
     };
 
     use super::*;
+    use crate::cgm::{autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig};
 
     #[test]
     fn references_are_scored_as_defined() {

@@ -14,20 +14,22 @@ use burn::{
 };
 use diffvas_common::{
     GridSpec,
-    model::{
-        autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
-        cgm::{LatentNorm, to_vec},
-        checkpoint::{self, CgmMeta, CheckpointError, FORMAT, Phase},
-        denoiser::{Denoiser, DenoiserConfig},
-        device,
-        schedule::{TRAIN_STEPS, alpha_bar},
-    },
+    nn::device,
+    record::{CheckpointError, to_vec},
     world::{Split, World, WorldConfig},
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng, seq::index::sample};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+use crate::cgm::{
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
+    checkpoint::{self, CgmMeta, FORMAT, Phase},
+    denoiser::{Denoiser, DenoiserConfig},
+    sampler::LatentNorm,
+    schedule::{TRAIN_STEPS, alpha_bar},
+};
 
 /// Everything a CGM training run needs; saved inside every checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

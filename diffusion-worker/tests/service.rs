@@ -1,17 +1,21 @@
 //! The diffusion worker over loopback Zenoh (explicit endpoints, multicast scouting off):
 //! concurrent requests are merged, two workers share load, a dead worker's requests move to
-//! another, and bad requests get error replies.
+//! another, bad requests get error replies, and stats come one reply per process.
 
 use std::{sync::Arc, time::Duration};
 
 use diffvas_common::{
     GridSpec,
     keys::{Keys, Role},
-    model::{autoencoder::PatchAutoencoderConfig, cgm::Cgm, denoiser::DenoiserConfig, device},
-    msg::{ObservedPatch, ReconRequest},
-    transport::{ClientError, Endpoints, ReconClient, announce, listening_locators, open},
+    msg::{ObservedPatch, ReconRequest, RoleStats},
+    nn::device,
+    reconstruct::ReconError,
+    transport::{Endpoints, ReconClient, announce, listening_locators, open, query_stats},
 };
-use diffvas_diffusion_worker::service::{WorkerConfig, WorkerStats, run};
+use diffvas_diffusion_worker::{
+    cgm::{Cgm, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    service::{WorkerConfig, run},
+};
 use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
 use zenoh::{Session, query::ConsolidationMode};
 
@@ -21,15 +25,17 @@ const PX: usize = 8;
 const T: Duration = Duration::from_secs(60);
 
 fn tiny_cgm() -> Cgm {
+    let dev = device::cpu();
+    dev.seed(5);
     let ae = PatchAutoencoderConfig::new().with_patch_px(PX).with_latent_dim(4).with_channels(8);
     let dn = DenoiserConfig::new(GRID.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
-    Cgm::untrained(GRID, &ae, &dn, &device::cpu())
+    Cgm::untrained(GRID, &ae, &dn, &dev)
 }
 
 struct Worker {
     locators: Vec<String>,
     stop: oneshot::Sender<()>,
-    done: JoinHandle<WorkerStats>,
+    done: JoinHandle<RoleStats>,
 }
 
 async fn spawn_worker(id: &str, keys: &Keys, max_batch: usize, max_wait_ms: u64) -> Worker {
@@ -73,29 +79,18 @@ fn request(id: u64, observed: &[u16]) -> ReconRequest {
             .collect(),
         samples: 3,
         decode: id == 0,
+        latent_dim: 4,
     }
 }
 
-async fn stats_of(session: &Session, keys: &Keys, id: &str) -> WorkerStats {
-    let replies = session
-        .get(keys.stats(Role::DiffusionWorker, id).unwrap())
-        .consolidation(ConsolidationMode::None)
-        .timeout(Duration::from_secs(5))
-        .await
-        .unwrap();
-    let reply = timeout(T, replies.recv_async()).await.unwrap().unwrap();
-    let json: serde_json::Value = serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
-    WorkerStats {
-        requests_served: json["requests_served"].as_u64().unwrap(),
-        requests_rejected: json["requests_rejected"].as_u64().unwrap(),
-        batches: json["batches"].as_u64().unwrap(),
-        mean_batch_size: json["mean_batch_size"].as_f64().unwrap(),
-        checkpoint: json["checkpoint"].as_str().unwrap().into(),
-        ..WorkerStats::default()
-    }
+async fn stats_of(session: &Session, keys: &Keys, id: &str) -> RoleStats {
+    let key = keys.stats(Role::DiffusionWorker, id).unwrap();
+    let mut all = timeout(T, query_stats(session, &key, Duration::from_secs(5))).await.unwrap().unwrap();
+    assert_eq!(all.len(), 1, "one reply from {id}");
+    all.remove(0)
 }
 
-async fn stop(w: Worker) -> WorkerStats {
+async fn stop(w: Worker) -> RoleStats {
     w.stop.send(()).unwrap();
     timeout(T, w.done).await.unwrap().unwrap()
 }
@@ -123,11 +118,13 @@ async fn concurrent_requests_are_merged_into_batches() {
         assert_eq!(rec.rgb.as_ref().map(Vec::len), (i == 0).then_some(24 * 24 * 3));
     }
     let stats = stats_of(&session, &keys, "w0").await;
-    println!("16 concurrent requests: {} batches, mean batch {:.1}", stats.batches, stats.mean_batch_size);
-    assert_eq!(stats.requests_served, 16);
-    assert!(stats.mean_batch_size > 1.0, "requests were not merged: {stats:?}");
+    let (batches, mean) = (stats.get("recon/batches"), stats.get("recon/mean_batch"));
+    println!("16 concurrent requests: {batches} batches, mean batch {mean:.1}");
+    assert_eq!(stats.get("recon/served"), 16.0);
+    assert!(mean > 1.0, "requests were not merged: {stats:?}");
+    assert_eq!(stats.labels["checkpoint"], "test-w0");
     session.close().await.unwrap();
-    assert_eq!(stop(w).await.requests_served, 16);
+    assert_eq!(stop(w).await.get("recon/served"), 16.0);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -141,13 +138,13 @@ async fn two_workers_share_the_load() {
         timeout(T, client.reconstruct(&request(i, &[4]))).await.unwrap().unwrap();
     }
     let (sa, sb) = (stats_of(&session, &keys, "wa").await, stats_of(&session, &keys, "wb").await);
-    assert_eq!(sa.requests_served + sb.requests_served, 12);
-    assert!(
-        sa.requests_served >= 4 && sb.requests_served >= 4,
-        "unbalanced: {} / {}",
-        sa.requests_served,
-        sb.requests_served
-    );
+    let (a_served, b_served) = (sa.get("recon/served"), sb.get("recon/served"));
+    assert_eq!(a_served + b_served, 12.0);
+    assert!(a_served >= 4.0 && b_served >= 4.0, "unbalanced: {a_served} / {b_served}");
+    // A wildcard query gets one reply per process, each on its own key.
+    let all = timeout(T, query_stats(&session, &keys.stats_any(), Duration::from_secs(5))).await.unwrap().unwrap();
+    let ids: Vec<&str> = all.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(ids, ["wa", "wb"]);
     session.close().await.unwrap();
     stop(a).await;
     stop(b).await;
@@ -206,13 +203,23 @@ async fn bad_requests_get_error_replies() {
     twice.observed.push(twice.observed[0].clone());
     let mut off_grid = request(4, &[0]);
     off_grid.observed[0].cell = 9;
-    for (req, needle) in [(wrong_grid, "grid 5x5"), (short_patch, "10 bytes"), (twice, "twice"), (off_grid, "outside")]
-    {
+    let mut other_latent = request(6, &[0]);
+    other_latent.latent_dim = 8;
+    let cases = [
+        (wrong_grid, "grid 5x5"),
+        (short_patch, "10 bytes"),
+        (twice, "twice"),
+        (off_grid, "outside"),
+        (other_latent, "latent width 8 asked for"),
+    ];
+    for (req, needle) in cases {
         match timeout(T, client.reconstruct(&req)).await.unwrap() {
-            Err(ClientError::Rejected { reason, .. }) => assert!(reason.contains(needle), "{reason}"),
-            other => panic!("expected a rejection containing {needle:?}, got {other:?}"),
+            // A refusing worker is not asked twice for the same request.
+            Err(ReconError::Exhausted { attempts: 1, last, .. }) => assert!(last.contains(needle), "{last}"),
+            other => panic!("expected one refusal containing {needle:?}, got {other:?}"),
         }
     }
+    assert_eq!(client.refusals.total(), 5);
     // Raw garbage, straight to the queryable.
     let replies = session
         .get(keys.recon("w0").unwrap())
@@ -226,7 +233,7 @@ async fn bad_requests_get_error_replies() {
     // The worker survived all of it.
     timeout(T, client.reconstruct(&request(5, &[0]))).await.unwrap().unwrap();
     let stats = stats_of(&session, &keys, "w0").await;
-    assert_eq!((stats.requests_rejected, stats.requests_served), (5, 1));
+    assert_eq!((stats.get("recon/rejected"), stats.get("recon/served")), (6.0, 1.0));
     session.close().await.unwrap();
     stop(w).await;
 }

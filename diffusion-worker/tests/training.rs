@@ -1,11 +1,11 @@
 //! CGM training on a tiny config: losses fall, checkpoints are whole, resume continues, and a
 //! damaged checkpoint is an error naming the file.
 
-use diffvas_common::model::{
-    checkpoint::{Phase, load_cgm, read_meta},
-    device,
+use diffvas_common::nn::device;
+use diffvas_diffusion_worker::{
+    cgm::{checkpoint::Phase, load_cgm, read_meta},
+    training::{CgmTrainingConfig, train_cgm},
 };
-use diffvas_diffusion_worker::training::{CgmTrainingConfig, train_cgm};
 
 fn tiny() -> CgmTrainingConfig {
     CgmTrainingConfig {
@@ -37,6 +37,8 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     let (ae_first, ae_last) = report.ae_loss.unwrap();
     println!("autoencoder loss {ae_first:.4} → {ae_last:.4}; denoiser {:?}", report.dn_loss);
     assert!(ae_last < 0.8 * ae_first, "autoencoder loss did not fall: {ae_first} → {ae_last}");
+    let (dn_first, dn_last) = report.dn_loss.unwrap();
+    assert!(dn_last.is_finite() && dn_last < dn_first, "denoiser loss did not fall: {dn_first} → {dn_last}");
     let meta = read_meta(dir.path()).unwrap();
     assert_eq!((meta.phase, meta.autoencoder_steps, meta.denoiser_steps), (Phase::Done, 60, 20));
     assert_eq!(report.checkpoint, "cgm-a60-d20");

@@ -1,11 +1,15 @@
 //! The learner role: PPO updates of the target-conditioned policy from the actors'
-//! trajectories, versioned weights out, checkpoints, val evaluations.
+//! trajectories; versioned weights out; checkpoints. Validation episodes are the evaluator's
+//! (actor crate); the learner only records their results.
 //!
 //! # Layout
-//! - [`ppo`]: GAE and the clipped PPO update.
-//! - [`trainer`]: the thread that turns trajectories into updates and checkpoints.
-//! - [`service`]: the learner process over Zenoh.
+//! - [`service`]: the learner process over Zenoh — trajectories in, weights out.
+//! - [`trainer`]: the thread that checks trajectories and turns them into updates.
+//! - [`ppo`]: GAE and the clipped PPO update (CleanRL's `ppo.py`).
+//! - [`checkpoint`]: atomic policy checkpoints the learner resumes from and `eval` loads.
+#![deny(missing_docs)]
 
+pub mod checkpoint;
 pub mod ppo;
 pub mod service;
 pub mod trainer;

@@ -10,9 +10,10 @@ use burn::{
     tensor::{Bytes, activation::log_softmax},
 };
 use diffvas_common::{
-    model::{cgm::to_vec, tcpm::Tcpm},
-    msg::Trajectory,
-    planner::config::PpoConfig,
+    config::PpoConfig,
+    msg::{Trajectory, validate::TrajectoryShape},
+    nn::tcpm::Tcpm,
+    record::to_vec,
 };
 use rand::{SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
@@ -126,10 +127,9 @@ impl Ppo {
         self.optim.into_bytes().expect("optimiser state serialises").to_vec()
     }
 
-    /// Whether a trajectory fits this network (single target, right widths).
-    pub fn fits(&self, t: &Trajectory) -> bool {
-        t.target_embedding.len() == self.text_dim
-            && t.steps.iter().all(|s| s.legal.len() == self.cells && s.inputs.len() == self.cells * self.features)
+    /// The trajectories this network trains on (single target, its widths).
+    pub fn shape(&self) -> TrajectoryShape {
+        TrajectoryShape { cells: self.cells, features: self.features, text_dim: self.text_dim }
     }
 
     /// `epochs` passes of minibatch updates over `batch`.
@@ -200,8 +200,8 @@ impl Ppo {
 mod tests {
     use burn::tensor::activation::softmax;
     use diffvas_common::{
-        model::{device, tcpm::TcpmConfig},
-        msg::TrajectoryStep,
+        msg::{TrajectoryStep, validate},
+        nn::{device, tcpm::TcpmConfig},
     };
 
     use super::*;
@@ -245,7 +245,7 @@ mod tests {
         let mut batch = Batch::default();
         batch.push(&one_step(3, 1.0, before[3].ln()), 0.99, 0.95);
         batch.push(&one_step(5, 0.0, before[5].ln()), 0.99, 0.95);
-        assert!(ppo.fits(&one_step(3, 1.0, 0.0)));
+        assert_eq!(validate::trajectory(&one_step(3, 1.0, -0.1), &ppo.shape(), 0..=0), Ok(()));
         let stats = ppo.update(&batch);
         let after = probs(&ppo);
         assert!(after[3] > before[3] * 1.05, "rewarded cell: {} -> {}", before[3], after[3]);

@@ -1,8 +1,10 @@
-//! The trainer thread: turns incoming trajectory bytes into PPO updates. It owns the network
-//! and the optimiser; the async side only sees encoded weights and counters.
+//! The trainer thread: turns arriving trajectories into PPO updates. It owns the network and
+//! the optimiser; the async side only sees encoded weights and counters. Every trajectory is
+//! decoded with a bound and checked (`msg::validate::trajectory`) before it can reach a batch:
+//! a refused one is counted per sender and changes nothing.
 
 use std::{
-    collections::VecDeque,
+    collections::{BTreeMap, VecDeque},
     path::PathBuf,
     sync::{
         Arc, Mutex,
@@ -12,19 +14,20 @@ use std::{
     time::{Duration, Instant},
 };
 
-use diffvas_actor::current_policy::weights_message;
 use diffvas_common::{
-    model::checkpoint::CheckpointError,
-    msg::{Trajectory, decode, encode},
-    planner::checkpoint::{self, EvalPoint, LearnerMeta},
+    msg::{PolicyWeights, Trajectory, encode, validate},
+    record::CheckpointError,
+    transport::{Arrival, Refusals},
 };
-use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
-use crate::ppo::{Batch, Ppo, UpdateStats};
+use crate::{
+    checkpoint::{self, EvalPoint, LearnerMeta},
+    ppo::{Batch, Ppo, UpdateStats},
+};
 
-/// What the learner reports (served as JSON, shown by `diffvas train`).
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+/// What the learner reports (as `RoleStats` metrics) and keeps in its checkpoint.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LearnerStatus {
     /// Policy version (= updates done).
     pub version: u64,
@@ -36,17 +39,15 @@ pub struct LearnerStatus {
     pub total_episodes: u64,
     /// Trajectories dropped: older than `max_policy_lag` versions.
     pub dropped_stale: u64,
-    /// Trajectories dropped: undecodable or not fitting the network.
-    pub dropped_bad: u64,
-    /// Trajectories dropped because the intake queue was full.
-    pub dropped_full: u64,
+    /// Trajectories dropped because the intake queue was full, per sender.
+    pub dropped_full: BTreeMap<String, u64>,
     /// Mean targets found by the last 100 training episodes (sampled actions).
     pub recent_found: f64,
-    /// Episodes received per actor.
-    pub per_actor: std::collections::BTreeMap<String, u64>,
+    /// Episodes learned from, per actor.
+    pub per_actor: BTreeMap<String, u64>,
     /// Losses of the last update.
     pub last_update: UpdateStats,
-    /// Periodic val-split evaluations.
+    /// Val-split evaluations received.
     pub history: Vec<EvalPoint>,
     /// Whether training has finished.
     pub finished: bool,
@@ -67,14 +68,17 @@ pub struct Trainer {
 pub struct Shared {
     /// Counters and history.
     pub status: Mutex<LearnerStatus>,
+    /// Refused trajectories and evaluations, per sender.
+    pub refusals: Arc<Refusals>,
     /// Set to stop the trainer early.
     pub stop: AtomicBool,
 }
 
 impl Trainer {
-    /// Encoded weights of the current network.
-    pub fn weights(&self) -> Vec<u8> {
-        encode(&weights_message(self.meta.version, &self.meta.model, &self.ppo.model))
+    /// Encoded weights of the current network; `last` once training has finished.
+    pub fn weights(&self, last: bool) -> Vec<u8> {
+        let m = &self.meta;
+        encode(&PolicyWeights::from_model(m.version, m.episodes, last, &m.model, &self.ppo.model))
     }
 
     /// Writes a checkpoint of the current state (with the shared history).
@@ -83,11 +87,34 @@ impl Trainer {
         checkpoint::save(&self.dir, &self.meta, &self.ppo.model, &self.ppo.optimizer_bytes())
     }
 
-    /// Learns from `rx` until `total_episodes` or a stop; every new version's weights go to
+    /// The trajectory an arrival carries, if it decodes and fits; refusals are counted.
+    fn accept(&self, a: &Arrival, shared: &Shared) -> Option<Trajectory> {
+        let refuse = |why: &dyn std::fmt::Display| shared.refusals.refuse(&a.sender, "Trajectory", why);
+        let t = match a.decode() {
+            Ok(t) => t,
+            Err(e) => {
+                refuse(&e);
+                return None;
+            }
+        };
+        if t.actor != a.sender {
+            refuse(&format!("claims to be from {} on {}'s key", t.actor, a.sender));
+            return None;
+        }
+        match validate::trajectory(&t, &self.ppo.shape(), 0..=self.meta.version) {
+            Ok(()) => Some(t),
+            Err(e) => {
+                refuse(&e);
+                None
+            }
+        }
+    }
+
+    /// Learns from `queue` until `total_episodes` or a stop; every new version's weights go to
     /// `weights`. Returns the trainer for the final checkpoint.
     pub fn run(
         mut self,
-        rx: Receiver<Vec<u8>>,
+        queue: Receiver<Arrival>,
         shared: Arc<Shared>,
         weights: watch::Sender<Arc<Vec<u8>>>,
     ) -> Result<Self, CheckpointError> {
@@ -98,24 +125,12 @@ impl Trainer {
         let mut recent: VecDeque<f64> = VecDeque::new();
         let mut started = Instant::now();
         while self.meta.episodes < s.total_episodes && !shared.stop.load(Ordering::Relaxed) {
-            let bytes = match rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(b) => b,
+            let arrival = match queue.recv_timeout(Duration::from_millis(100)) {
+                Ok(a) => a,
                 Err(RecvTimeoutError::Timeout) => continue,
                 Err(RecvTimeoutError::Disconnected) => break,
             };
-            let t = match decode::<Trajectory>(&bytes) {
-                Ok(t) if self.ppo.fits(&t) => t,
-                Ok(t) => {
-                    tracing::warn!(actor = %t.actor, "dropped a trajectory that does not fit the network");
-                    shared.status.lock().expect("status lock").dropped_bad += 1;
-                    continue;
-                }
-                Err(e) => {
-                    tracing::warn!(error = %e, "dropped a bad trajectory message");
-                    shared.status.lock().expect("status lock").dropped_bad += 1;
-                    continue;
-                }
-            };
+            let Some(t) = self.accept(&arrival, &shared) else { continue };
             if self.meta.version.saturating_sub(t.policy_version) > p.max_policy_lag {
                 self.meta.dropped_stale += 1;
                 shared.status.lock().expect("status lock").dropped_stale += 1;
@@ -151,7 +166,8 @@ impl Trainer {
                 value_loss = format!("{:.3}", stats.value_loss),
                 "PPO update"
             );
-            weights.send_replace(Arc::new(self.weights()));
+            let finished = self.meta.episodes >= s.total_episodes;
+            weights.send_replace(Arc::new(self.weights(finished)));
             {
                 let mut st = shared.status.lock().expect("status lock");
                 st.version = self.meta.version;
@@ -165,5 +181,130 @@ impl Trainer {
         }
         self.meta.train_seconds += started.elapsed().as_secs_f64();
         Ok(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::mpsc::sync_channel;
+
+    use diffvas_common::{
+        config::TrainConfig,
+        msg::{PolicyWeights, TrajectoryStep, decode, weights::PolicyShape},
+        nn::{device, tcpm::TcpmConfig},
+    };
+
+    use super::*;
+    use crate::checkpoint::FORMAT;
+
+    const CELLS: usize = 4;
+    const FEATURES: usize = 8; // feature_width(1)
+    const TEXT: usize = 3;
+
+    fn trainer(dir: &std::path::Path, steps_per_update: usize, total: u64) -> Trainer {
+        let dev = device::cpu_autodiff();
+        dev.seed(4);
+        let model = TcpmConfig::new(CELLS, FEATURES).with_text_dim(TEXT).with_d_model(8).with_heads(2);
+        let mut train = TrainConfig::default();
+        train.ppo.steps_per_update = steps_per_update;
+        train.ppo.minibatch = 4;
+        train.ppo.epochs = 1;
+        train.ppo.max_policy_lag = 1;
+        train.schedule.total_episodes = total;
+        train.schedule.checkpoint_every = 0;
+        let ppo = Ppo::new(model.init(&dev), (CELLS, FEATURES, TEXT), &train.ppo, None, &dev).unwrap();
+        let meta = LearnerMeta {
+            format: FORMAT,
+            version: 0,
+            episodes: 0,
+            steps: 0,
+            dropped_stale: 0,
+            train_seconds: 0.0,
+            model,
+            train,
+            history: Vec::new(),
+            policy_file: String::new(),
+            optimizer_file: String::new(),
+        };
+        Trainer { ppo, dir: dir.to_path_buf(), meta }
+    }
+
+    fn episode(actor: &str, version: u64) -> Trajectory {
+        let step = |action: u16, done: bool| TrajectoryStep {
+            inputs: vec![0.25; CELLS * FEATURES],
+            legal: vec![true; CELLS],
+            action,
+            log_prob: -(CELLS as f32).ln(),
+            value: 0.0,
+            reward: f32::from(action == 1),
+            done,
+        };
+        Trajectory {
+            actor: actor.into(),
+            policy_version: version,
+            targets: vec!["ship".into()],
+            target_embedding: vec![0.5; TEXT],
+            budget: 2,
+            found: 1,
+            steps: vec![step(1, false), step(2, true)],
+        }
+    }
+
+    #[test]
+    fn the_contract_between_actors_and_the_learner() {
+        let dir = tempfile::tempdir().unwrap();
+        // Two steps per episode, four per update: every second fitting episode is a version.
+        let t = trainer(dir.path(), 4, 8);
+        let shared =
+            Arc::new(Shared { status: Mutex::default(), refusals: Arc::default(), stop: AtomicBool::new(false) });
+        let (tx, rx) = sync_channel(64);
+        let (weights_tx, mut weights_rx) = watch::channel(Arc::new(t.weights(false)));
+        let send = |t: &Trajectory| tx.send(Arrival::new(&t.actor, encode(t))).unwrap();
+        let mut wide = episode("actor-0", 0);
+        wide.steps[0].inputs.push(0.0);
+        let mut spoofed = episode("actor-0", 0);
+        spoofed.actor = "actor-9".into();
+        // Version 0: two fitting episodes and four that must be left out.
+        send(&episode("actor-0", 0));
+        send(&wide);
+        send(&episode("actor-1", 7)); // a version never published
+        tx.send(Arrival::new("actor-0", spoofed.steps.len().to_le_bytes().to_vec())).unwrap(); // garbage
+        tx.send(Arrival::new("actor-0", encode(&spoofed))).unwrap(); // another actor's name
+        send(&episode("actor-1", 0));
+        // Version 1: one lagging by two versions is impossible yet; fitting ones advance it.
+        send(&episode("actor-0", 1));
+        send(&episode("actor-1", 1));
+        // Version 2: data from version 0 now lags by 2 > max_policy_lag = 1.
+        send(&episode("actor-0", 0));
+        send(&episode("actor-0", 2));
+        send(&episode("actor-1", 2));
+        send(&episode("actor-0", 3));
+        send(&episode("actor-1", 3));
+        drop(tx);
+        let versions = std::thread::spawn(move || {
+            let mut seen = Vec::new();
+            let rt = tokio::runtime::Builder::new_current_thread().build().unwrap();
+            while rt.block_on(weights_rx.changed()).is_ok() {
+                let w: PolicyWeights = decode(&weights_rx.borrow_and_update()).unwrap();
+                seen.push(w);
+            }
+            seen
+        });
+        let t = t.run(rx, shared.clone(), weights_tx).unwrap();
+        let seen = versions.join().unwrap();
+
+        assert_eq!((t.meta.version, t.meta.episodes, t.meta.steps), (4, 8, 16));
+        let st = shared.status.lock().unwrap();
+        assert_eq!(st.dropped_stale, 1);
+        assert_eq!(shared.refusals.total(), 4, "{:?}", shared.refusals.per_peer());
+        assert_eq!(st.per_actor["actor-0"] + st.per_actor["actor-1"], 8);
+        // One version per update, in order, the last one flagged; each loads where an actor
+        // of this grid and text width would load it.
+        assert_eq!(seen.iter().map(|w| w.version).collect::<Vec<_>>(), [1, 2, 3, 4]);
+        assert_eq!(seen.iter().map(|w| w.last).collect::<Vec<_>>(), [false, false, false, true]);
+        let shape = PolicyShape { cells: CELLS, text_dim: TEXT, adopted: Some(t.meta.model.clone()) };
+        for w in &seen {
+            w.to_model(&shape, &device::cpu()).unwrap();
+        }
     }
 }

@@ -4,8 +4,16 @@
 //!
 //! Bump a message's `VERSION` whenever its fields change: peers running older code then drop
 //! it with a clear [`MsgError::Version`] instead of misreading it.
+//!
+//! Decoding only proves a message is well formed; [`validate`] checks it against what the
+//! receiver expects (shapes, finite numbers, versions) before anything uses it, and
+//! [`weights`] turns a [`PolicyWeights`] into a network and back.
 
 pub mod codec;
+pub mod validate;
+pub mod weights;
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
@@ -49,11 +57,13 @@ pub struct ReconRequest {
     pub samples: u8,
     /// Also return decoded RGB images of the mean reconstruction.
     pub decode: bool,
+    /// Latent width the requester's policy reads: a worker whose CGM has another refuses.
+    pub latent_dim: u16,
 }
 
 impl Message for ReconRequest {
     const KIND: u8 = 1;
-    const VERSION: u16 = 1;
+    const VERSION: u16 = 2;
     const MAX_BYTES: usize = 4 << 20;
     const NAME: &'static str = "ReconRequest";
 }
@@ -134,11 +144,15 @@ impl Message for Trajectory {
     const NAME: &'static str = "Trajectory";
 }
 
-/// Learner → actors: the newest policy.
+/// Learner → actors and evaluators: the newest policy (build it with [`weights`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolicyWeights {
-    /// Monotonic policy version.
+    /// Monotonic policy version (= PPO updates done).
     pub version: u64,
+    /// Episodes the learner had learned from when it made this version.
+    pub episodes: u64,
+    /// The learner has finished: no newer version will follow.
+    pub last: bool,
     /// The network's hyper-parameters (`TcpmConfig` as JSON), so a receiver can build it.
     pub model: String,
     /// Serialised model record (burnpack).
@@ -147,29 +161,92 @@ pub struct PolicyWeights {
 
 impl Message for PolicyWeights {
     const KIND: u8 = 4;
-    const VERSION: u16 = 2;
+    const VERSION: u16 = 3;
     const MAX_BYTES: usize = 64 << 20;
     const NAME: &'static str = "PolicyWeights";
 }
 
-/// Any role → monitors: a snapshot of a process's counters (also served as JSON).
+/// Evaluator → learner and monitors: greedy ANT of one policy version on the val split.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RoleStats {
-    /// `actor`, `learner` or `diffusion-worker`.
-    pub role: String,
-    /// Instance id, e.g. `actor-3`.
-    pub id: String,
-    /// Seconds since start.
-    pub uptime_s: f64,
-    /// Named counters and gauges (cleanrl-style names: `charts/episodic_return`).
-    pub metrics: std::collections::BTreeMap<String, f64>,
+pub struct Evaluation {
+    /// The evaluator, e.g. `evaluator-0`.
+    pub evaluator: String,
+    /// Policy version evaluated.
+    pub version: u64,
+    /// Episodes the learner had learned from at that version.
+    pub episodes: u64,
+    /// Budget of every episode.
+    pub budget: u32,
+    /// Episodes per category.
+    pub episodes_per_category: u32,
+    /// Categories, one per entry of `ant`.
+    pub categories: Vec<String>,
+    /// ANT per category.
+    pub ant: Vec<f64>,
+    /// Half-width of each ANT's 95% confidence interval.
+    pub ant_ci95: Vec<f64>,
 }
 
-impl Message for RoleStats {
+impl Message for Evaluation {
     const KIND: u8 = 5;
     const VERSION: u16 = 1;
     const MAX_BYTES: usize = 1 << 20;
-    const NAME: &'static str = "RoleStats";
+    const NAME: &'static str = "Evaluation";
+}
+
+/// Any process → monitors: one snapshot of its state, the same shape for every role, served
+/// as JSON on `diffvas/<run>/stats/<role>/<id>`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoleStats {
+    /// `actor`, `evaluator`, `learner` or `diffusion-worker`.
+    pub role: String,
+    /// Instance id, e.g. `actor-3`.
+    pub id: String,
+    /// Host name of the machine it runs on.
+    pub host: String,
+    /// Seconds since start.
+    pub uptime_s: f64,
+    /// Policy version it acts with (actors, evaluators) or has made (learner); 0 for workers.
+    pub version: u64,
+    /// Counters, gauges and latencies under namespaced names (`charts/episodes`,
+    /// `recon/latency_p99_ms`, `losses/approx_kl`, …), so monitors need no per-role parsing.
+    pub metrics: BTreeMap<String, f64>,
+    /// Text facts, e.g. the CGM checkpoint a worker serves.
+    pub labels: BTreeMap<String, String>,
+}
+
+impl RoleStats {
+    /// An empty snapshot of process `id` of `role`, started at `started`.
+    pub fn new(role: impl ToString, id: &str, started: std::time::Instant) -> Self {
+        RoleStats {
+            role: role.to_string(),
+            id: id.to_string(),
+            host: host_name(),
+            uptime_s: started.elapsed().as_secs_f64(),
+            ..RoleStats::default()
+        }
+    }
+
+    /// Adds a metric.
+    pub fn metric(mut self, name: &str, value: f64) -> Self {
+        self.metrics.insert(name.to_string(), value);
+        self
+    }
+
+    /// A metric, 0 when absent.
+    pub fn get(&self, name: &str) -> f64 {
+        self.metrics.get(name).copied().unwrap_or(0.0)
+    }
+}
+
+/// Largest JSON stats reply a reader accepts.
+pub const MAX_STATS_BYTES: usize = 1 << 20;
+
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_else(|_| "unknown".into())
 }
 
 #[cfg(test)]

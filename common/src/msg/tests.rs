@@ -8,6 +8,7 @@ fn request() -> ReconRequest {
         observed: vec![ObservedPatch { cell: 3, rgb: vec![7; 768] }, ObservedPatch { cell: 24, rgb: vec![9; 768] }],
         samples: 4,
         decode: false,
+        latent_dim: 8,
     }
 }
 
@@ -41,15 +42,19 @@ fn every_message_round_trips() {
         }],
     };
     assert_eq!(decode::<Trajectory>(&encode(&traj)).unwrap(), traj);
-    let w = PolicyWeights { version: 3, model: "{}".into(), record: vec![1, 2, 3] };
+    let w = PolicyWeights { version: 3, episodes: 40, last: true, model: "{}".into(), record: vec![1, 2, 3] };
     assert_eq!(decode::<PolicyWeights>(&encode(&w)).unwrap(), w);
-    let s = RoleStats {
-        role: "actor".into(),
-        id: "actor-1".into(),
-        uptime_s: 2.5,
-        metrics: [("perf/sps".to_string(), 10.0)].into(),
+    let e = Evaluation {
+        evaluator: "evaluator-0".into(),
+        version: 3,
+        episodes: 40,
+        budget: 5,
+        episodes_per_category: 200,
+        categories: vec!["ship".into(), "plane".into()],
+        ant: vec![1.25, 2.0],
+        ant_ci95: vec![0.1, 0.12],
     };
-    assert_eq!(decode::<RoleStats>(&encode(&s)).unwrap(), s);
+    assert_eq!(decode::<Evaluation>(&encode(&e)).unwrap(), e);
 }
 
 #[test]
@@ -60,7 +65,7 @@ fn malformed_frames_are_errors_not_panics() {
     assert!(matches!(decode::<ReconReply>(&bytes), Err(MsgError::Frame { .. })), "wrong kind");
     let mut stale = bytes.clone();
     stale[3] = 0;
-    assert_eq!(decode::<ReconRequest>(&stale), Err(MsgError::Version { name: "ReconRequest", found: 0, expected: 1 }));
+    assert_eq!(decode::<ReconRequest>(&stale), Err(MsgError::Version { name: "ReconRequest", found: 0, expected: 2 }));
     // Every truncation fails cleanly.
     for cut in 0..bytes.len() {
         assert!(decode::<ReconRequest>(&bytes[..cut]).is_err(), "truncated at {cut}");
@@ -75,9 +80,10 @@ fn oversized_and_hostile_lengths_are_refused() {
     let big = vec![0u8; ReconRequest::MAX_BYTES + 1];
     assert!(matches!(decode::<ReconRequest>(&big), Err(MsgError::TooLarge { .. })));
     // A frame whose vector claims 2^62 elements must fail without trying to allocate them.
-    let mut hostile = encode(&PolicyWeights { version: 1, model: String::new(), record: vec![] });
-    hostile.truncate(6); // header + version varint (1)
-    hostile.push(253); // bincode varint marker: a u64 length follows
+    let mut hostile =
+        encode(&PolicyWeights { version: 1, episodes: 0, last: false, model: String::new(), record: vec![] });
+    hostile.truncate(8); // header, then version, episodes and last (one byte each)
+    hostile.push(253); // bincode varint marker: a u64 length (of the model string) follows
     hostile.extend_from_slice(&(1u64 << 62).to_le_bytes());
     assert!(matches!(decode::<PolicyWeights>(&hostile), Err(MsgError::Decode { .. })));
     // Random garbage after a valid header never panics.

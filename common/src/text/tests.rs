@@ -70,11 +70,9 @@ fn malformed_tables_and_model_dirs_are_errors() {
 /// With the real model (`DIFFVAS_MINILM_DIR`, which `.ci/run` sets up): the Rust encoder
 /// reproduces the table and embeds new text at run time.
 #[test]
+#[ignore = "needs the MiniLM model (DIFFVAS_MINILM_DIR; tools/make_text_table.sh --fetch-only); .ci/run runs it"]
 fn rust_minilm_reproduces_the_table() {
-    let Some(dir) = std::env::var_os(MODEL_DIR_ENV) else {
-        eprintln!("skipped: {MODEL_DIR_ENV} is not set (tools/make_text_table.sh shows how)");
-        return;
-    };
+    let dir = std::env::var_os(MODEL_DIR_ENV).expect("DIFFVAS_MINILM_DIR names the model directory");
     let model = MiniLm::load(std::path::Path::new(&dir)).expect("model loads");
     let table = EmbeddingTable::embedded();
     for name in ["ship", "large vehicle", "truck w/box", "helicopter"] {

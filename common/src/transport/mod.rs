@@ -1,12 +1,43 @@
-//! The only code that touches Zenoh: opening sessions, and the reconstruction client.
-//! Role crates build on these; message bytes come from [`crate::msg`], keys from [`crate::keys`].
+//! The only code that touches Zenoh: one typed endpoint per flow, so role crates never see a
+//! key expression, a payload or a callback. Message bytes come from [`crate::msg`], keys from
+//! [`crate::keys`].
+//!
+//! Every endpoint checks a payload's size before copying it and decodes with a bound;
+//! callbacks only hand data off (into bounded channels) and never call back into Zenoh.
 //!
 //! # Layout
 //! - `session`: [`Endpoints`] and [`open`], the one way every process joins the network.
-//! - `recon_client`: [`ReconClient`], requests to diffusion workers with timeout and retry.
+//! - `error`: [`TransportError`], zenoh's error with what was being done.
+//! - `inbox`: [`Inbox`], a typed, bounded subscription (weights, evaluations).
+//! - `recon`: [`ReconClient`] (actors: timeout, retry, replies checked) and [`serve_recon`]
+//!   (workers: queries handed to the batcher).
+//! - `weights`: [`WeightsOut`] (learner: publish and serve the newest) and [`WeightsIn`]
+//!   (actors, evaluators: the newest arrival).
+//! - `trajectories`: [`TrajectoriesOut`] (actors) and [`trajectory_intake`] (learner).
+//! - `evaluations`: [`EvaluationsOut`] (evaluator).
+//! - `stats`: [`serve_stats`] (every process, replying on its own key) and [`query_stats`].
+//! - `presence`: liveliness tokens and who joined or left.
+//! - `refusals`: [`Refusals`], counts of refused messages with rate-limited logs.
 
-mod recon_client;
+mod error;
+mod evaluations;
+mod inbox;
+mod presence;
+mod recon;
+mod refusals;
 mod session;
+mod stats;
+mod trajectories;
+mod weights;
 
-pub use recon_client::{ClientError, ReconClient, announce};
-pub use session::{Endpoints, Mode, TransportError, listening_locators, open};
+pub use error::TransportError;
+pub use evaluations::EvaluationsOut;
+pub use inbox::Inbox;
+pub use presence::{Members, alive, announce, watch_members};
+pub use recon::{PendingRecon, ReconClient, serve_recon};
+pub use refusals::Refusals;
+pub use session::{Endpoints, Mode, listening_locators, open};
+pub use stats::{StatsServer, query_stats, serve_stats};
+pub use trajectories::{Arrival, TrajectoriesOut, TrajectoryIntake, trajectory_intake};
+pub use weights::{WeightsIn, WeightsOut};
+pub use zenoh::{Session, liveliness::LivelinessToken};

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::error::{TransportError, ctx};
+
 /// Zenoh's node kinds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -40,29 +42,24 @@ impl Endpoints {
     }
 }
 
-/// Why a session could not be opened.
-#[derive(Debug, thiserror::Error)]
-#[error("zenoh: {0}")]
-pub struct TransportError(pub String);
-
 fn json_list(items: &[String]) -> String {
     serde_json::to_string(items).expect("strings serialise")
 }
 
 /// Opens a session as `ep` says.
 pub async fn open(ep: &Endpoints) -> Result<zenoh::Session, TransportError> {
-    let err = |e: zenoh::Error| TransportError(e.to_string());
     let mut c = zenoh::Config::default();
     let mode = match ep.mode {
         Mode::Peer => "\"peer\"",
         Mode::Client => "\"client\"",
         Mode::Router => "\"router\"",
     };
-    c.insert_json5("mode", mode).map_err(err)?;
-    c.insert_json5("connect/endpoints", &json_list(&ep.connect)).map_err(err)?;
-    c.insert_json5("listen/endpoints", &json_list(&ep.listen)).map_err(err)?;
-    c.insert_json5("scouting/multicast/enabled", if ep.multicast_scouting { "true" } else { "false" }).map_err(err)?;
-    zenoh::open(c).await.map_err(err)
+    c.insert_json5("mode", mode).map_err(ctx("setting the mode"))?;
+    c.insert_json5("connect/endpoints", &json_list(&ep.connect)).map_err(ctx("setting connect endpoints"))?;
+    c.insert_json5("listen/endpoints", &json_list(&ep.listen)).map_err(ctx("setting listen endpoints"))?;
+    c.insert_json5("scouting/multicast/enabled", if ep.multicast_scouting { "true" } else { "false" })
+        .map_err(ctx("setting multicast scouting"))?;
+    zenoh::open(c).await.map_err(ctx("opening a session"))
 }
 
 /// The locators a session actually listens on (ports resolved), to hand to connectors.

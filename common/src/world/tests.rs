@@ -66,3 +66,42 @@ fn objects_are_placed_by_context() {
     }
     assert!(checked > 300, "only {checked} objects checked");
 }
+
+/// FNV-1a over a scene's pixels, its labelled cells and its terrain fractions.
+fn fingerprint(s: &crate::scene::GriddedScene) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h = (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    eat(s.image.as_raw());
+    for (cat, cells) in &s.labels {
+        eat(cat.as_str().as_bytes());
+        eat(&cells.iter().map(|&c| u8::from(c)).collect::<Vec<_>>());
+    }
+    if let Some(t) = &s.terrain {
+        eat(format!("{t:?}").as_bytes());
+    }
+    h
+}
+
+/// The golden world: every number the README reports comes from these scenes, and every process
+/// regenerates them, so a silent change of the generator must fail here first. Update the
+/// pinned values only together with the README's tables.
+#[test]
+fn the_default_world_is_the_one_the_readme_reports() {
+    let world = World::new(WorldConfig::default());
+    let pinned = [(0usize, GOLDEN[0]), (1, GOLDEN[1]), (1777, GOLDEN[2]), (2999, GOLDEN[3])];
+    let got: Vec<u64> = pinned.iter().map(|&(i, _)| fingerprint(&world.gridded(i))).collect();
+    assert_eq!(got, pinned.map(|(_, h)| h), "scene fingerprints changed");
+    let test: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+    let holding = |name: &str| test.iter().filter(|s| s.target_count(&Category::new(name)) > 0).count();
+    assert_eq!(
+        (test.len(), holding("ship"), holding("plane"), holding("large-vehicle")),
+        (990, 574, 269, 572),
+        "the README's per-split counts"
+    );
+}
+
+const GOLDEN: [u64; 4] = [9228693015328498959, 2704774810354385996, 5262070091447076628, 5374648631648923925];

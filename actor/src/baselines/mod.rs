@@ -1,0 +1,92 @@
+//! Search policies: the trait every searcher implements, and the baselines.
+//!
+//! | policy | reads | role |
+//! |---|---|---|
+//! | `random` | legal cells | lower reference |
+//! | `prior` | per-category cell frequencies of the train split | position prior |
+//! | `terrain` | the scene's terrain map (not its objects) + train-split terrain rates | shows the world has searchable structure |
+//! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
+//!
+//! Score-based baselines query the legal cell with the highest score (ties broken at random);
+//! with several targets, a cell's score is the sum over categories (expected hits).
+
+mod oracle;
+mod prior;
+mod random;
+mod terrain;
+
+use std::{fmt, str::FromStr};
+
+use rand::{RngCore, seq::IndexedRandom};
+
+pub use oracle::OraclePolicy;
+pub use prior::PriorPolicy;
+pub use random::RandomPolicy;
+pub use terrain::TerrainPolicy;
+
+use diffvas_common::env::SearchEnv;
+
+/// A searcher: picks the next cell to query.
+pub trait SearchPolicy {
+    /// Name for tables and logs.
+    fn name(&self) -> &str;
+
+    /// The next cell to query. Called only while `env` has a legal query; must return one.
+    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize;
+}
+
+/// The baselines, by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Baseline {
+    /// [`RandomPolicy`].
+    Random,
+    /// [`PriorPolicy`].
+    Prior,
+    /// [`TerrainPolicy`].
+    Terrain,
+    /// [`OraclePolicy`].
+    Oracle,
+}
+
+impl Baseline {
+    /// All baselines, weakest first.
+    pub const ALL: [Baseline; 4] = [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle];
+
+    /// Whether the baseline is fitted on the train split.
+    pub fn needs_fit(self) -> bool {
+        matches!(self, Baseline::Prior | Baseline::Terrain)
+    }
+}
+
+impl fmt::Display for Baseline {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Baseline::Random => "random",
+            Baseline::Prior => "prior",
+            Baseline::Terrain => "terrain",
+            Baseline::Oracle => "oracle",
+        })
+    }
+}
+
+impl FromStr for Baseline {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Baseline::ALL
+            .into_iter()
+            .find(|b| b.to_string() == s)
+            .ok_or_else(|| format!("policy {s:?} is not one of random, prior, terrain, oracle"))
+    }
+}
+
+/// The legal cell with the highest score, ties broken uniformly at random.
+/// `legal` must hold at least one `true`.
+pub(crate) fn best_legal(scores: &[f32], legal: &[bool], rng: &mut dyn RngCore) -> usize {
+    let best = scores.iter().zip(legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
+    let ties: Vec<usize> = (0..scores.len()).filter(|&c| legal[c] && scores[c] >= best - 1e-6).collect();
+    *ties.choose(rng).expect("best_legal needs a legal cell")
+}
+
+#[cfg(test)]
+mod tests;

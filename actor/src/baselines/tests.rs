@@ -1,0 +1,94 @@
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use diffvas_common::{
+    category::Category,
+    env::{CostModel, EnvOptions},
+    world::{Split, World, WorldConfig, terrain::Terrain},
+};
+
+fn run(policy: &mut dyn SearchPolicy, env: &mut SearchEnv<'_>, rng: &mut ChaCha8Rng) {
+    while !env.done() {
+        let c = policy.choose(env, rng);
+        env.step(c).expect("policies only pick legal cells");
+    }
+}
+
+#[test]
+fn oracle_finds_min_of_budget_and_targets() {
+    let world = World::new(WorldConfig::default());
+    let ship = vec![Category::new("ship")];
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    // Both sides of the minimum must occur, or the test would not tell them apart.
+    let (mut budget_bound, mut target_bound) = (0, 0);
+    for i in 0..60 {
+        let scene = world.gridded(i);
+        let n = scene.target_count(&ship[0]) as u32;
+        for budget in [1, 3, 7] {
+            let mut env = SearchEnv::new(&scene, &ship, budget, CostModel::Uniform, EnvOptions::default(), 0);
+            run(&mut OraclePolicy, &mut env, &mut rng);
+            assert_eq!(env.found(), n.min(budget), "scene {i}, budget {budget}");
+            if n > budget {
+                budget_bound += 1
+            } else if n > 0 {
+                target_bound += 1
+            }
+        }
+    }
+    assert!(budget_bound > 0 && target_bound > 0, "{budget_bound} budget-bound, {target_bound} target-bound");
+}
+
+#[test]
+fn every_baseline_stays_legal_under_manhattan_costs() {
+    let world = World::new(WorldConfig { scenes: 60, ..WorldConfig::default() });
+    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let cats = vec![Category::new("plane"), Category::new("ship")];
+    let mut policies: Vec<Box<dyn SearchPolicy>> = vec![
+        Box::new(RandomPolicy),
+        Box::new(PriorPolicy::fit(&train, &cats)),
+        Box::new(TerrainPolicy::fit(&train, &cats)),
+        Box::new(OraclePolicy),
+    ];
+    let scene = world.gridded(50);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    for p in &mut policies {
+        let mut env = SearchEnv::new(&scene, &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
+        run(p.as_mut(), &mut env, &mut rng);
+        assert!(!env.legal().contains(&true), "{} stopped with an affordable cell left", p.name());
+        assert_eq!(env.history().len(), env.history().iter().collect::<std::collections::BTreeSet<_>>().len());
+    }
+    // Random jumps cost more than one unit on average: fewer queries than the budget.
+    let mut env = SearchEnv::new(&scene, &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
+    run(&mut RandomPolicy, &mut env, &mut rng);
+    assert!(env.history().len() < 12, "{} queries under Manhattan cost", env.history().len());
+}
+
+#[test]
+fn fitted_rates_follow_the_world_context() {
+    let world = World::new(WorldConfig { scenes: 400, ..WorldConfig::default() });
+    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let (ship, plane) = (Category::new("ship"), Category::new("plane"));
+    let fitted = TerrainPolicy::fit(&train, &[ship.clone(), plane.clone()]);
+    let ship_rates = fitted.rates(&ship).unwrap();
+    let plane_rates = fitted.rates(&plane).unwrap();
+    println!(
+        "ship rates: water {:.3} forest {:.3}",
+        ship_rates[Terrain::Water as usize],
+        ship_rates[Terrain::Forest as usize]
+    );
+    assert!(ship_rates[Terrain::Water as usize] > 5.0 * ship_rates[Terrain::Forest as usize]);
+    assert!(plane_rates[Terrain::Apron as usize] > 5.0 * plane_rates[Terrain::Urban as usize]);
+    let prior = PriorPolicy::fit(&train, std::slice::from_ref(&ship));
+    let f = prior.frequencies(&ship).unwrap();
+    assert_eq!(f.len(), 25);
+    assert!(f.iter().all(|v| (0.0..=1.0).contains(v)) && f.iter().any(|&v| v > 0.0));
+}
+
+#[test]
+fn baseline_names_parse() {
+    for b in Baseline::ALL {
+        assert_eq!(b.to_string().parse::<Baseline>(), Ok(b));
+    }
+    assert!("greedy".parse::<Baseline>().is_err());
+}

@@ -1,0 +1,153 @@
+//! Choosing queries with the TCPM, for a batch of episodes at once.
+//!
+//! Multi-target search (the paper's Algorithm 1): the policy runs once per target category
+//! and the per-category distributions over cells are multiplied and renormalised over the
+//! legal cells, so a cell likely for every category wins. With one category this is just the
+//! policy's distribution.
+
+use burn::{prelude::*, tensor::activation::log_softmax};
+use rand::{Rng, RngCore};
+
+use diffvas_common::{nn::tcpm::Tcpm, record::to_vec};
+
+/// One episode's state, as the policy sees it.
+#[derive(Clone, Debug)]
+pub struct PlannerInput {
+    /// Per target category: the `[cell][feature]` rows, flattened.
+    pub rows: Vec<Vec<f32>>,
+    /// Per target category: its text embedding.
+    pub text: Vec<Vec<f32>>,
+    /// Cells that may be queried now.
+    pub legal: Vec<bool>,
+}
+
+/// How to pick from the distribution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Draw from it (training rollouts).
+    Sample,
+    /// Take its most likely cell (evaluation).
+    Greedy,
+}
+
+/// A chosen query.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    /// The cell.
+    pub action: usize,
+    /// Log-probability of the cell under the (combined) distribution.
+    pub log_prob: f32,
+    /// Critic value (mean over the categories).
+    pub value: f32,
+}
+
+/// Decides every episode of `inputs` with one forward pass of `model`.
+///
+/// # Panics
+/// If an input has no legal cell or its rows do not match the model (bugs in the caller).
+pub fn decide(
+    model: &Tcpm,
+    inputs: &[PlannerInput],
+    mode: Mode,
+    rng: &mut dyn RngCore,
+    device: &Device,
+) -> Vec<Decision> {
+    if inputs.is_empty() {
+        return Vec::new();
+    }
+    let n = inputs[0].legal.len();
+    let rows: Vec<f32> = inputs.iter().flat_map(|i| i.rows.iter().flatten().copied()).collect();
+    let text: Vec<f32> = inputs.iter().flat_map(|i| i.text.iter().flatten().copied()).collect();
+    let illegal: Vec<bool> =
+        inputs.iter().flat_map(|i| std::iter::repeat_n(i.legal.iter().map(|l| !l), i.rows.len()).flatten()).collect();
+    let b = illegal.len() / n;
+    let f = rows.len() / (b * n);
+    let td = text.len() / b;
+    let x = Tensor::<3>::from_data(TensorData::new(rows, [b, n, f]), device);
+    let t = Tensor::<2>::from_data(TensorData::new(text, [b, td]), device);
+    let m = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [b, n]), device);
+    let (logits, values) = model.forward(x, t, m);
+    let logp = to_vec(log_softmax(logits, 1));
+    let values = to_vec(values);
+    let mut row = 0;
+    inputs
+        .iter()
+        .map(|input| {
+            let k = input.rows.len();
+            let combined = combine(&logp[row * n..(row + k) * n], n, &input.legal);
+            let value = values[row..row + k].iter().sum::<f32>() / k as f32;
+            row += k;
+            let action = match mode {
+                Mode::Greedy => argmax(&combined),
+                Mode::Sample => sample(&combined, rng),
+            };
+            Decision { action, log_prob: combined[action], value }
+        })
+        .collect()
+}
+
+/// Sum of per-category log-probabilities (`k × n`), renormalised over legal cells; illegal
+/// cells get −∞.
+fn combine(logp: &[f32], n: usize, legal: &[bool]) -> Vec<f32> {
+    let mut sum: Vec<f32> =
+        (0..n).map(|c| if legal[c] { logp.chunks(n).map(|row| row[c]).sum() } else { f32::NEG_INFINITY }).collect();
+    let max = sum.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    assert!(max.is_finite(), "decide() needs at least one legal cell");
+    let lse = max + sum.iter().map(|v| (v - max).exp()).sum::<f32>().ln();
+    sum.iter_mut().for_each(|v| *v -= lse);
+    sum
+}
+
+fn argmax(logp: &[f32]) -> usize {
+    (0..logp.len()).max_by(|&a, &b| logp[a].total_cmp(&logp[b]).then(b.cmp(&a))).expect("non-empty")
+}
+
+fn sample(logp: &[f32], rng: &mut dyn RngCore) -> usize {
+    let u: f32 = rng.random();
+    let mut acc = 0.0;
+    let mut last = 0;
+    for (c, v) in logp.iter().enumerate() {
+        if v.is_finite() {
+            acc += v.exp();
+            last = c;
+            if u < acc {
+                return c;
+            }
+        }
+    }
+    last
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+
+    #[test]
+    fn product_of_two_categories_favours_the_cell_both_like() {
+        // Category A likes cells 0 and 1, category B likes cells 1 and 2; cell 3 is illegal.
+        let ln = |p: [f32; 4]| p.map(f32::ln);
+        let logp: Vec<f32> = [ln([0.45, 0.45, 0.05, 0.05]), ln([0.05, 0.45, 0.45, 0.05])].concat();
+        let c = combine(&logp, 4, &[true, true, true, false]);
+        let p: Vec<f32> = c.iter().map(|v| v.exp()).collect();
+        assert_eq!(argmax(&c), 1);
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert_eq!(p[3], 0.0);
+        // 0.45² / (0.45·0.05 + 0.45² + 0.05·0.45)
+        assert!((p[1] - 0.2025 / 0.2475).abs() < 1e-5, "{}", p[1]);
+    }
+
+    #[test]
+    fn sampling_follows_the_distribution_and_skips_illegal_cells() {
+        let logp = [0.7f32.ln(), f32::NEG_INFINITY, 0.3f32.ln()];
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut counts = [0usize; 3];
+        for _ in 0..10_000 {
+            counts[sample(&logp, &mut rng)] += 1;
+        }
+        assert_eq!(counts[1], 0);
+        assert!((counts[0] as f64 / 10_000.0 - 0.7).abs() < 0.02, "{counts:?}");
+    }
+}

@@ -1,0 +1,13 @@
+//! The planner's side of an episode: what the policy sees and how it decides. The network
+//! itself is `diffvas_common::nn::tcpm`, shared with the learner.
+//!
+//! # Layout
+//! - `features`: per-cell policy inputs from an observation and a reconstruction.
+//! - `decide`: batched action choice, with the product of per-category distributions for
+//!   multi-target search (the paper's Algorithm 1).
+
+pub mod decide;
+pub mod features;
+
+pub use decide::{Decision, Mode, PlannerInput, decide};
+pub use features::cell_features;

@@ -1,0 +1,269 @@
+//! The whole system in one process (Sample Factory's serial mode, SEED RL's local mode): the
+//! same role code as `diffvas train` starts, each role on its own Zenoh session over loopback
+//! (explicit endpoints, multicast off), driven as tokio tasks. Tiny models, seconds per test.
+//!
+//! - a run trains: the version rises, every actor contributes and adopts trained weights,
+//!   evaluations reach the checkpoint; hostile trajectories published into the run are refused
+//!   and counted, and the checkpoint stays finite;
+//! - an actor served by a worker whose CGM has another latent width keeps running and reports
+//!   the refusals.
+
+use std::{future::Future, path::Path, time::Duration};
+
+use diffvas_actor::{
+    evaluator,
+    service::{self as actor, ActorConfig},
+};
+use diffvas_common::{
+    GridSpec,
+    config::TrainConfig,
+    keys::{Keys, Role},
+    msg::{RoleStats, Trajectory, TrajectoryStep, encode},
+    nn::device,
+    transport::{Endpoints, Session, listening_locators, open, query_stats},
+};
+use diffvas_diffusion_worker::{
+    cgm::{Cgm, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    service::{self as worker, WorkerConfig},
+};
+use diffvas_learner::{
+    checkpoint::load_policy,
+    service::{self as learner, LearnerConfig},
+};
+use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
+
+/// Bound on every await.
+const T: Duration = Duration::from_secs(300);
+
+fn tiny_train(total: u64) -> TrainConfig {
+    let mut c = TrainConfig::default();
+    c.episodes.world_scenes = 80;
+    c.episodes.concurrent = 4;
+    c.episodes.recon_samples = 2;
+    c.episodes.budget_min = 2;
+    c.episodes.budget_max = 4;
+    c.ppo.steps_per_update = 24;
+    c.ppo.minibatch = 12;
+    c.ppo.epochs = 1;
+    c.model.d_model = 16;
+    c.model.layers = 1;
+    c.model.heads = 2;
+    c.schedule.total_episodes = total;
+    c.schedule.eval_every = 2;
+    c.schedule.eval_episodes = 2;
+    c.schedule.checkpoint_every = 1;
+    c.validate().unwrap();
+    c
+}
+
+fn tiny_cgm(latent_dim: usize) -> Cgm {
+    let dev = device::cpu();
+    dev.seed(3);
+    let grid = GridSpec::new(5, 5);
+    let ae = PatchAutoencoderConfig::new().with_latent_dim(latent_dim).with_channels(8);
+    let dn = DenoiserConfig::new(grid.cells(), latent_dim).with_d_model(16).with_layers(1).with_heads(2);
+    Cgm::untrained(grid, &ae, &dn, &dev)
+}
+
+/// A role running as a task on its own session, stopped through `stop`.
+struct Running {
+    stop: Option<oneshot::Sender<()>>,
+    done: JoinHandle<RoleStats>,
+}
+
+impl Running {
+    async fn stop(mut self) -> RoleStats {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        timeout(T, self.done).await.expect("the role stops").expect("the role task ends")
+    }
+}
+
+fn spawn<F, E>(session: Session, role: impl FnOnce(Session, oneshot::Receiver<()>) -> F) -> Running
+where
+    F: Future<Output = Result<RoleStats, E>> + Send + 'static,
+    E: std::fmt::Debug,
+{
+    let (stop, stopped) = oneshot::channel();
+    let fut = role(session.clone(), stopped);
+    let done = tokio::spawn(async move {
+        let stats = fut.await.expect("the role runs without error");
+        session.close().await.expect("the session closes");
+        stats
+    });
+    Running { stop: Some(stop), done }
+}
+
+async fn peer(hub: &[String]) -> Session {
+    let ep = Endpoints { listen: vec!["tcp/127.0.0.1:0".into()], ..Endpoints::connecting_to(hub) };
+    timeout(T, open(&ep)).await.unwrap().unwrap()
+}
+
+fn learner_config(keys: &Keys, train: &TrainConfig, dir: &Path, latent_dim: usize) -> LearnerConfig {
+    LearnerConfig {
+        id: "learner-0".into(),
+        keys: keys.clone(),
+        train: train.clone(),
+        dir: dir.to_path_buf(),
+        resume: false,
+        latent_dim,
+        queue: 1024,
+        final_eval_timeout: T,
+    }
+}
+
+fn worker_config(keys: &Keys, id: &str) -> WorkerConfig {
+    WorkerConfig {
+        id: id.into(),
+        keys: keys.clone(),
+        max_batch: 16,
+        max_wait: Duration::from_millis(2),
+        queue: 256,
+        steps: 1,
+        checkpoint: format!("tiny-{id}"),
+    }
+}
+
+fn actor_config(keys: &Keys, train: &TrainConfig, id: &str, seed: u64) -> ActorConfig {
+    ActorConfig { id: id.into(), keys: keys.clone(), train: train.clone(), seed }
+}
+
+/// Trajectories no learner may train on, each from the rogue's own key.
+fn hostile_trajectories() -> Vec<Trajectory> {
+    let step = TrajectoryStep {
+        inputs: vec![0.0; 25 * 22], // 5×5 cells × feature_width(8)
+        legal: vec![true; 25],
+        action: 3,
+        log_prob: -1.0,
+        value: 0.0,
+        reward: 1.0,
+        done: true,
+    };
+    let good = Trajectory {
+        actor: "rogue".into(),
+        policy_version: 0,
+        targets: vec!["ship".into()],
+        target_embedding: vec![0.1; 384],
+        budget: 3,
+        found: 1,
+        steps: vec![step.clone()],
+    };
+    vec![
+        Trajectory { steps: vec![], ..good.clone() },
+        Trajectory { steps: vec![TrajectoryStep { reward: f32::NAN, ..step.clone() }], ..good.clone() },
+        Trajectory { policy_version: 1 << 40, ..good.clone() },
+        Trajectory { steps: vec![TrajectoryStep { inputs: vec![0.0; 7], ..step.clone() }], ..good.clone() },
+        Trajectory { actor: "actor-0".into(), ..good },
+    ]
+}
+
+async fn publish_when_matched(session: &Session, key: String, payloads: Vec<Vec<u8>>) {
+    let publisher =
+        session.declare_publisher(key).congestion_control(zenoh::qos::CongestionControl::Block).await.unwrap();
+    timeout(T, async {
+        while !publisher.matching_status().await.unwrap().matching() {
+            tokio::task::yield_now().await;
+        }
+    })
+    .await
+    .expect("the learner subscribes");
+    for p in payloads {
+        publisher.put(p).await.unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = Keys::new("in-process").unwrap();
+    let train = tiny_train(40);
+    // The learner's session is the hub the others connect to.
+    let hub_session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
+    let hub = listening_locators(&hub_session).await;
+    let lcfg = learner_config(&keys, &train, dir.path(), 8);
+    let learner = spawn(hub_session, |s, stop| learner::run(s, lcfg, async move { drop(stop.await) }));
+
+    // Hostile trajectories first, so that the learner is still training when they arrive.
+    let rogue = peer(&hub).await;
+    let mut payloads: Vec<Vec<u8>> = hostile_trajectories().iter().map(encode).collect();
+    payloads.push(b"not a frame".to_vec());
+    publish_when_matched(&rogue, keys.trajectories("rogue").unwrap(), payloads).await;
+
+    let wcfg = worker_config(&keys, "diffusion-worker-0");
+    let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(8), async move { drop(stop.await) }));
+    let mut actors = Vec::new();
+    for i in 0..2 {
+        let acfg = actor_config(&keys, &train, &format!("actor-{i}"), i);
+        actors.push(spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) })));
+    }
+    let ecfg = actor_config(&keys, &train, "evaluator-0", 9);
+    let eval = spawn(peer(&hub).await, |s, stop| evaluator::run(s, ecfg, async move { drop(stop.await) }));
+
+    let stats = timeout(T, learner.done).await.expect("training finishes").unwrap();
+    let meta = diffvas_learner::checkpoint::read_meta(dir.path()).unwrap();
+    assert!(meta.episodes >= 40 && meta.version >= 2, "{} episodes, version {}", meta.episodes, meta.version);
+    assert_eq!(stats.version, meta.version);
+    assert_eq!(stats.get("intake/refused"), 6.0, "five misfits and one undecodable frame: {stats:?}");
+    for i in 0..2 {
+        assert!(stats.get(&format!("intake/episodes/actor-{i}")) > 0.0, "actor-{i} contributed: {stats:?}");
+    }
+    let evaluated: Vec<u64> = meta.history.iter().map(|p| p.version).collect();
+    assert!(evaluated.len() >= 2 && evaluated.last() == Some(&meta.version), "evaluated {evaluated:?}");
+    // Nothing hostile reached the weights.
+    let (model, _) = load_policy(dir.path(), &device::cpu()).unwrap();
+    assert_eq!(diffvas_common::record::first_non_finite(&model), None);
+
+    let listing = timeout(T, query_stats(&rogue, &keys.stats_any(), Duration::from_secs(5))).await.unwrap().unwrap();
+    let roles: Vec<&str> = listing.iter().map(|s| s.role.as_str()).collect();
+    assert!(
+        roles.contains(&"actor") && roles.contains(&"diffusion-worker") && roles.contains(&"evaluator"),
+        "{roles:?}"
+    );
+    for a in actors {
+        let s = a.stop().await;
+        assert!(s.version >= 1, "{} ended on version {}", s.id, s.version);
+        assert_eq!(s.get("weights/refused"), 0.0);
+    }
+    assert_eq!(eval.stop().await.version, meta.version);
+    assert!(worker.stop().await.get("recon/served") > 0.0);
+    rogue.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = Keys::new("foreign-cgm").unwrap();
+    let train = tiny_train(1_000_000);
+    let hub_session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
+    let hub = listening_locators(&hub_session).await;
+    let lcfg = learner_config(&keys, &train, dir.path(), 8);
+    let learner = spawn(hub_session, |s, stop| learner::run(s, lcfg, async move { drop(stop.await) }));
+    // This worker's CGM has latents of width 4; the policy reads width 8.
+    let wcfg = worker_config(&keys, "diffusion-worker-0");
+    let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(4), async move { drop(stop.await) }));
+    let acfg = actor_config(&keys, &train, "actor-0", 0);
+    let actor = spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) }));
+    let watcher = peer(&hub).await;
+    let key = keys.stats(Role::Actor, "actor-0").unwrap();
+    let refused = timeout(T, async {
+        loop {
+            let s = query_stats(&watcher, &key, Duration::from_secs(2)).await.unwrap();
+            if let Some(s) = s.first()
+                && s.get("recon/refused") >= 2.0
+            {
+                return s.clone();
+            }
+            tokio::task::yield_now().await;
+        }
+    })
+    .await
+    .expect("the actor reports the refusals");
+    assert!(refused.get("recon/failures") >= 1.0 && refused.get("charts/episodes") == 0.0, "{refused:?}");
+    assert!(!actor.done.is_finished(), "the actor keeps running");
+    let a = actor.stop().await;
+    assert_eq!(a.get("charts/episodes"), 0.0);
+    assert!(worker.stop().await.get("recon/rejected") >= 2.0);
+    learner.stop().await;
+    watcher.close().await.unwrap();
+}

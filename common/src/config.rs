@@ -1,0 +1,348 @@
+//! The training configuration: one TOML file (`diffvas train --config train.toml`), every
+//! section optional, unknown keys refused (a typo must not silently train the default).
+//! The launcher hands the resolved file to every process, so actors and learner agree.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    category::{Category, WORLD_CATEGORIES},
+    env::CostModel,
+    nn::tcpm::{TcpmConfig, feature_width},
+    world::WorldConfig,
+};
+
+/// Everything a training run needs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// What episodes the actors roll out.
+    pub episodes: EpisodeConfig,
+    /// Reward weights (the paper's ablations are runs with some set to 0).
+    pub reward: RewardWeights,
+    /// PPO hyper-parameters.
+    pub ppo: PpoConfig,
+    /// Policy network.
+    pub model: ModelConfig,
+    /// How long to train, and when to evaluate and checkpoint.
+    pub schedule: ScheduleConfig,
+}
+
+/// Training episodes: a train-split scene, a target category present in it, a random budget.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Embedded-world seed (must match the CGM's world for its reconstructions to fit).
+    pub world_seed: u64,
+    /// Scenes in the world (the train split is half).
+    pub world_scenes: usize,
+    /// Categories trained on; leave some out to test zero-shot search on them.
+    pub categories: Vec<String>,
+    /// Smallest budget drawn.
+    pub budget_min: u32,
+    /// Largest budget drawn.
+    pub budget_max: u32,
+    /// Query cost model.
+    pub cost: CostModel,
+    /// Diffusion samples per reconstruction (their spread is the uncertainty).
+    pub recon_samples: u8,
+    /// Episodes each actor keeps in flight, so that its reconstruction requests batch.
+    pub concurrent: usize,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        let world = WorldConfig::default();
+        EpisodeConfig {
+            world_seed: world.seed,
+            world_scenes: world.scenes,
+            categories: WORLD_CATEGORIES.iter().map(|c| c.to_string()).collect(),
+            budget_min: 3,
+            budget_max: 10,
+            cost: CostModel::Uniform,
+            recon_samples: 4,
+            concurrent: 8,
+        }
+    }
+}
+
+/// Reward = `w_as`·R^AS + `w_gr`·R^GR + `w_lu`·R^LU.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardWeights {
+    /// Active-search reward: target categories the queried cell holds.
+    pub w_as: f32,
+    /// Global reconstruction reward: sign of the drop in the reconstruction error of the still
+    /// unobserved area after the query.
+    pub w_gr: f32,
+    /// Local uncertainty reward: the CGM's uncertainty at the queried cell before the query.
+    pub w_lu: f32,
+}
+
+impl Default for RewardWeights {
+    /// Active search only: after 3000 episodes it matched w_gr = w_lu = 0.1 (ship, test, ANT at
+    /// B = 5/7/10: 0.82/1.29/1.99 vs 0.83/1.24/1.67) and skips decoding images for R^GR.
+    /// The ablations switch the other two on.
+    fn default() -> Self {
+        RewardWeights::ACTIVE_SEARCH
+    }
+}
+
+impl RewardWeights {
+    /// Targets found, nothing else: what evaluations count.
+    pub const ACTIVE_SEARCH: RewardWeights = RewardWeights { w_as: 1.0, w_gr: 0.0, w_lu: 0.0 };
+
+    /// Whether the reconstruction reward needs decoded images from the workers.
+    pub fn needs_images(&self) -> bool {
+        self.w_gr != 0.0
+    }
+}
+
+/// PPO (CleanRL's names and defaults where they fit).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Discount.
+    pub gamma: f32,
+    /// GAE λ.
+    pub gae_lambda: f32,
+    /// Ratio clip ε.
+    pub clip: f32,
+    /// Passes over each batch.
+    pub epochs: usize,
+    /// Steps per minibatch.
+    pub minibatch: usize,
+    /// Steps collected per update.
+    pub steps_per_update: usize,
+    /// Entropy bonus coefficient.
+    pub entropy_coef: f32,
+    /// Value loss coefficient.
+    pub value_coef: f32,
+    /// Gradient clipping (L2 norm, applied per parameter tensor as burn does).
+    pub max_grad_norm: f32,
+    /// Trajectories from policies more than this many versions old are dropped.
+    pub max_policy_lag: u64,
+    /// Seed of initial weights and minibatch order.
+    pub seed: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            // Measured per update of 512 steps: 4 epochs of 256-step minibatches moved the
+            // policy by KL ≈ 0.003 (too slow for a 15 min run); lr 1e-3 with 8 epochs of 64
+            // gave KL ≈ 0.3 and 77% of ratios clipped (unstable).
+            lr: 3e-4,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            epochs: 4,
+            minibatch: 64,
+            steps_per_update: 512,
+            entropy_coef: 0.01,
+            value_coef: 0.5,
+            max_grad_norm: 0.5,
+            max_policy_lag: 4,
+            seed: 0,
+        }
+    }
+}
+
+/// The policy network's size, and whether it consumes the CGM.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Token width.
+    pub d_model: usize,
+    /// Transformer blocks.
+    pub layers: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Target tokens.
+    pub text_tokens: usize,
+    /// false: the no-CGM baseline (reconstruction features zeroed, no GR/LU rewards).
+    pub use_cgm: bool,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig { d_model: 64, layers: 2, heads: 4, text_tokens: 4, use_cgm: true }
+    }
+}
+
+/// Run length and periodic work.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// Training stops after this many episodes have been learned from.
+    pub total_episodes: u64,
+    /// Evaluate on the val split every this many updates (0: never).
+    pub eval_every: u64,
+    /// Episodes per category of each evaluation.
+    pub eval_episodes: usize,
+    /// Categories evaluated.
+    pub eval_categories: Vec<String>,
+    /// Budget of the evaluation episodes.
+    pub eval_budget: u32,
+    /// Checkpoint every this many updates (and at the end).
+    pub checkpoint_every: u64,
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        ScheduleConfig {
+            total_episodes: 3000,
+            eval_every: 10,
+            eval_episodes: 40,
+            eval_categories: ["ship", "plane", "large-vehicle"].map(String::from).to_vec(),
+            eval_budget: 5,
+            checkpoint_every: 5,
+        }
+    }
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this schema.
+    #[error("{path}: {msg}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with line and column.
+        msg: String,
+    },
+    /// A value is out of range.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl TrainConfig {
+    /// The longer preset behind the README's results (`diffvas train --full`).
+    pub fn full() -> Self {
+        let mut c = TrainConfig::default();
+        c.schedule.total_episodes = 8_000;
+        c.schedule.eval_every = 20;
+        c
+    }
+
+    /// Reads and checks a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let cfg: TrainConfig =
+            toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), msg: e.to_string() })?;
+        cfg.validate().map_err(|e| ConfigError::Parse { path: path.to_path_buf(), msg: e.to_string() })?;
+        Ok(cfg)
+    }
+
+    /// The TOML text of this configuration.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("the configuration serialises")
+    }
+
+    /// Checks ranges and category names.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        let e = &self.episodes;
+        if e.budget_min == 0 || e.budget_min > e.budget_max {
+            return bad(format!(
+                "episodes: need 1 <= budget_min <= budget_max, got {}..={}",
+                e.budget_min, e.budget_max
+            ));
+        }
+        if e.categories.is_empty() {
+            return bad("episodes.categories is empty".into());
+        }
+        for name in e.categories.iter().chain(&self.schedule.eval_categories) {
+            let c = Category::new(name);
+            if !WORLD_CATEGORIES.contains(&c.as_str()) {
+                return bad(format!(
+                    "category {name:?} is not drawn by the embedded world (it has {WORLD_CATEGORIES:?})"
+                ));
+            }
+        }
+        if !(1..=64).contains(&e.recon_samples) || e.concurrent == 0 {
+            return bad("episodes: recon_samples must be 1..=64 and concurrent >= 1".into());
+        }
+        let p = &self.ppo;
+        if p.minibatch == 0 || p.epochs == 0 || p.steps_per_update == 0 || p.lr.is_nan() || p.lr <= 0.0 {
+            return bad("ppo: minibatch, epochs, steps_per_update and lr must be positive".into());
+        }
+        // Any grid and latent width will do: the check is about the network's own sizes.
+        if let Err(why) = self.tcpm(1, 1, 1).check() {
+            return bad(format!("model: {why}"));
+        }
+        Ok(())
+    }
+
+    /// The world the episodes come from.
+    pub fn world(&self) -> WorldConfig {
+        WorldConfig { seed: self.episodes.world_seed, scenes: self.episodes.world_scenes, ..WorldConfig::default() }
+    }
+
+    /// The policy network for `cells` cells with latents of width `latent_dim`.
+    pub fn tcpm(&self, cells: usize, latent_dim: usize, text_dim: usize) -> TcpmConfig {
+        let m = &self.model;
+        TcpmConfig::new(cells, feature_width(latent_dim))
+            .with_text_dim(text_dim)
+            .with_d_model(m.d_model)
+            .with_layers(m.layers)
+            .with_heads(m.heads)
+            .with_text_tokens(m.text_tokens)
+            .with_use_cgm(m.use_cgm)
+    }
+
+    /// Diffusion samples per reconstruction in force: without the CGM the policy uses only the
+    /// observed latents, which are exact with one sample.
+    pub fn recon_samples(&self) -> u8 {
+        if self.model.use_cgm { self.episodes.recon_samples } else { 1 }
+    }
+
+    /// Reward weights in force: without the CGM only the active-search reward exists.
+    pub fn effective_reward(&self) -> RewardWeights {
+        if self.model.use_cgm { self.reward } else { RewardWeights { w_gr: 0.0, w_lu: 0.0, ..self.reward } }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_typo_is_an_error_naming_the_file_and_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.toml");
+        std::fs::write(&path, "[ppo]\nlearning_rate = 0.1\n").unwrap();
+        let msg = TrainConfig::load(&path).unwrap_err().to_string();
+        assert!(msg.contains("train.toml") && msg.contains("learning_rate"), "{msg}");
+        std::fs::write(&path, "[episodes]\ncategories = [\"zebra\"]\n").unwrap();
+        let msg = TrainConfig::load(&path).unwrap_err().to_string();
+        assert!(msg.contains("zebra"), "{msg}");
+    }
+
+    #[test]
+    fn partial_files_fill_in_defaults_and_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.toml");
+        std::fs::write(&path, "[reward]\nw_lu = 0.2\n[model]\nuse_cgm = false\n").unwrap();
+        let cfg = TrainConfig::load(&path).unwrap();
+        assert_eq!(cfg.reward.w_lu, 0.2);
+        assert_eq!(cfg.reward.w_gr, RewardWeights::default().w_gr);
+        assert_eq!(cfg.effective_reward().w_lu, 0.0, "no CGM, no uncertainty reward");
+        assert_eq!(cfg.recon_samples(), 1, "no CGM, one sample");
+        std::fs::write(&path, cfg.to_toml()).unwrap();
+        assert_eq!(TrainConfig::load(&path).unwrap(), cfg);
+    }
+}

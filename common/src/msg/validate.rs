@@ -1,0 +1,219 @@
+//! Checks of decoded messages against what the receiver expects. A decoded message is only
+//! well formed; these say whether it *fits*: shapes, finite numbers, legal actions, versions
+//! inside a window of what the receiver knows. Each check returns a [`Refusal`] naming what
+//! did not match, which the receiver logs, counts and survives.
+
+use std::ops::RangeInclusive;
+
+use super::{Evaluation, ReconRequest, Reconstruction, Trajectory};
+use crate::grid::GridSpec;
+
+/// Furthest a policy version may jump past the newest one a receiver knows (or past 0 when it
+/// knows none): a learner makes one version per update, so a bigger jump is not a learner's.
+pub const MAX_VERSION_JUMP: u64 = 1_000_000;
+
+/// Largest absolute reward a step may carry (R^AS counts categories, R^LU and R^GR are ≤ 1).
+const MAX_REWARD: f32 = 1e3;
+
+/// Why a well-formed message was refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {why}")]
+pub struct Refusal {
+    /// The message type.
+    pub what: &'static str,
+    /// What did not match.
+    pub why: String,
+}
+
+fn refuse(what: &'static str, why: impl Into<String>) -> Refusal {
+    Refusal { what, why: why.into() }
+}
+
+fn finite(xs: &[f32]) -> bool {
+    xs.iter().all(|v| v.is_finite())
+}
+
+/// What a diffusion worker serves: its grid, patch size and latent width.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReconShape {
+    /// The grid its CGM models.
+    pub grid: GridSpec,
+    /// Pixels per cell side.
+    pub cell_px: usize,
+    /// Latent width.
+    pub latent_dim: usize,
+}
+
+/// Most diffusion samples one request may ask for.
+pub const MAX_SAMPLES: u8 = 64;
+
+/// A reconstruction request against the worker's model.
+pub fn recon_request(r: &ReconRequest, shape: &ReconShape) -> Result<(), Refusal> {
+    let what = "ReconRequest";
+    let n = shape.grid.cells();
+    let patch_bytes = shape.cell_px * shape.cell_px * 3;
+    if r.grid != shape.grid {
+        return Err(refuse(what, format!("grid {} but this worker's CGM models {}", r.grid, shape.grid)));
+    }
+    if r.cell_px as usize != shape.cell_px {
+        return Err(refuse(what, format!("cell_px {} but this worker's CGM uses {}", r.cell_px, shape.cell_px)));
+    }
+    if r.latent_dim as usize != shape.latent_dim {
+        return Err(refuse(
+            what,
+            format!("latent width {} asked for, this worker's CGM has {}", r.latent_dim, shape.latent_dim),
+        ));
+    }
+    if !(1..=MAX_SAMPLES).contains(&r.samples) {
+        return Err(refuse(what, format!("samples {} outside 1..={MAX_SAMPLES}", r.samples)));
+    }
+    let mut seen = vec![false; n];
+    for o in &r.observed {
+        let c = o.cell as usize;
+        if c >= n {
+            return Err(refuse(what, format!("observed cell {c} outside the {} grid", r.grid)));
+        }
+        if std::mem::replace(&mut seen[c], true) {
+            return Err(refuse(what, format!("cell {c} observed twice")));
+        }
+        if o.rgb.len() != patch_bytes {
+            return Err(refuse(what, format!("cell {c}: patch of {} bytes, expected {patch_bytes}", o.rgb.len())));
+        }
+    }
+    Ok(())
+}
+
+/// A reconstruction against the request it answers.
+pub fn reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), Refusal> {
+    let what = "Reconstruction";
+    let (n, d) = (req.grid.cells(), req.latent_dim as usize);
+    if rec.latent_dim != req.latent_dim {
+        return Err(refuse(what, format!("latent width {}, the request expects {d}", rec.latent_dim)));
+    }
+    if rec.latents.len() != n * d || rec.uncertainty.len() != n {
+        return Err(refuse(
+            what,
+            format!(
+                "{} latents and {} uncertainties for a {} grid of width {d} (expected {} and {n})",
+                rec.latents.len(),
+                rec.uncertainty.len(),
+                req.grid,
+                n * d
+            ),
+        ));
+    }
+    if !finite(&rec.latents) || !rec.uncertainty.iter().all(|u| u.is_finite() && *u >= 0.0) {
+        return Err(refuse(what, "non-finite latents or uncertainties"));
+    }
+    let image_bytes = n * (req.cell_px as usize).pow(2) * 3;
+    match (&rec.rgb, req.decode) {
+        (None, false) => Ok(()),
+        (Some(rgb), true) if rgb.len() == image_bytes => Ok(()),
+        (Some(rgb), true) => Err(refuse(what, format!("image of {} bytes, expected {image_bytes}", rgb.len()))),
+        (None, true) => Err(refuse(what, "no image although one was asked for")),
+        (Some(_), false) => Err(refuse(what, "an image nobody asked for")),
+    }
+}
+
+/// The shapes a learner trains on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TrajectoryShape {
+    /// Cells per scene.
+    pub cells: usize,
+    /// Input features per cell.
+    pub features: usize,
+    /// Width of the (single) target's text embedding.
+    pub text_dim: usize,
+}
+
+/// A trajectory against the learner's network and the versions it has published.
+pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclusive<u64>) -> Result<(), Refusal> {
+    let what = "Trajectory";
+    if !published.contains(&t.policy_version) {
+        return Err(refuse(
+            what,
+            format!("policy version {} was never published (known {published:?})", t.policy_version),
+        ));
+    }
+    if t.steps.is_empty() {
+        return Err(refuse(what, "no steps"));
+    }
+    let most = (t.budget as usize).min(shape.cells);
+    if t.steps.len() > most {
+        return Err(refuse(
+            what,
+            format!("{} steps, budget {} and {} cells allow {most}", t.steps.len(), t.budget, shape.cells),
+        ));
+    }
+    if t.targets.len() != 1 || t.target_embedding.len() != shape.text_dim || !finite(&t.target_embedding) {
+        return Err(refuse(
+            what,
+            format!(
+                "{} targets with a {}-wide embedding; training takes one target of width {}, finite",
+                t.targets.len(),
+                t.target_embedding.len(),
+                shape.text_dim
+            ),
+        ));
+    }
+    if t.found as usize > t.steps.len() {
+        return Err(refuse(what, format!("{} hits in {} steps", t.found, t.steps.len())));
+    }
+    let mut queried = vec![false; shape.cells];
+    let last = t.steps.len() - 1;
+    for (i, s) in t.steps.iter().enumerate() {
+        let at = |why: String| refuse(what, format!("step {i}: {why}"));
+        if s.inputs.len() != shape.cells * shape.features || s.legal.len() != shape.cells {
+            return Err(at(format!(
+                "{} inputs and {} legal flags, expected {} and {}",
+                s.inputs.len(),
+                s.legal.len(),
+                shape.cells * shape.features,
+                shape.cells
+            )));
+        }
+        let a = s.action as usize;
+        if a >= shape.cells || !s.legal[a] || std::mem::replace(&mut queried[a], true) {
+            return Err(at(format!("action {a} is not a legal, new cell")));
+        }
+        if !(s.log_prob.is_finite() && s.log_prob <= 1e-4) {
+            return Err(at(format!("log-probability {} is not one of a probability", s.log_prob)));
+        }
+        if !(s.value.is_finite() && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD) || !finite(&s.inputs) {
+            return Err(at(format!("non-finite or absurd numbers (reward {}, value {})", s.reward, s.value)));
+        }
+        if s.done != (i == last) {
+            return Err(at("only the last step may end the episode, and it must".into()));
+        }
+    }
+    Ok(())
+}
+
+/// A weights version against the newest one the receiver holds (`None`: none yet).
+pub fn weights_version(version: u64, newest: Option<u64>) -> Result<(), Refusal> {
+    let base = newest.unwrap_or(0);
+    if version > base.saturating_add(MAX_VERSION_JUMP) {
+        return Err(refuse("PolicyWeights", format!("version {version} is far beyond {base}, the newest known")));
+    }
+    Ok(())
+}
+
+/// An evaluation against the learner's published versions.
+pub fn evaluation(e: &Evaluation, published: RangeInclusive<u64>) -> Result<(), Refusal> {
+    let what = "Evaluation";
+    if !published.contains(&e.version) {
+        return Err(refuse(what, format!("version {} was never published (known {published:?})", e.version)));
+    }
+    let n = e.categories.len();
+    if n == 0 || e.ant.len() != n || e.ant_ci95.len() != n {
+        return Err(refuse(what, format!("{n} categories, {} ANTs, {} intervals", e.ant.len(), e.ant_ci95.len())));
+    }
+    let most = f64::from(e.budget);
+    if !e.ant.iter().all(|a| a.is_finite() && (0.0..=most).contains(a)) {
+        return Err(refuse(what, format!("ANT {:?} outside 0..={most}", e.ant)));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

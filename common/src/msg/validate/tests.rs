@@ -1,0 +1,147 @@
+use super::*;
+use crate::msg::{ObservedPatch, TrajectoryStep};
+
+const SHAPE: TrajectoryShape = TrajectoryShape { cells: 4, features: 2, text_dim: 3 };
+
+fn step(action: u16, done: bool) -> TrajectoryStep {
+    TrajectoryStep { inputs: vec![0.5; 8], legal: vec![true; 4], action, log_prob: -1.2, value: 0.1, reward: 1.0, done }
+}
+
+fn sample() -> Trajectory {
+    Trajectory {
+        actor: "actor-0".into(),
+        policy_version: 3,
+        targets: vec!["ship".into()],
+        target_embedding: vec![0.1, 0.2, 0.3],
+        budget: 3,
+        found: 2,
+        steps: vec![step(0, false), step(2, true)],
+    }
+}
+
+fn refused(t: &Trajectory) -> String {
+    trajectory_check(t).expect_err("must be refused").why
+}
+
+fn trajectory_check(t: &Trajectory) -> Result<(), Refusal> {
+    trajectory(t, &SHAPE, 0..=5)
+}
+
+#[test]
+fn a_fitting_trajectory_passes_and_each_misfit_is_named() {
+    assert_eq!(trajectory_check(&sample()), Ok(()));
+    let mut t = sample();
+    t.steps.clear();
+    assert_eq!(refused(&t), "no steps");
+    let mut t = sample();
+    t.policy_version = 6;
+    assert!(refused(&t).contains("never published"));
+    let mut t = sample();
+    t.budget = 1;
+    assert!(refused(&t).contains("budget 1"));
+    let mut t = sample();
+    t.steps[0].reward = f32::NAN;
+    assert!(refused(&t).contains("step 0: non-finite"));
+    let mut t = sample();
+    t.steps[1].inputs[3] = f32::INFINITY;
+    assert!(refused(&t).contains("step 1: non-finite"));
+    let mut t = sample();
+    t.steps[1].action = 0;
+    assert!(refused(&t).contains("step 1: action 0"), "a cell queried twice");
+    let mut t = sample();
+    t.steps[0].legal[0] = false;
+    assert!(refused(&t).contains("step 0: action 0"), "an illegal cell");
+    let mut t = sample();
+    t.steps[0].action = 9;
+    assert!(refused(&t).contains("action 9"));
+    let mut t = sample();
+    t.steps[0].log_prob = 0.7;
+    assert!(refused(&t).contains("log-probability"));
+    let mut t = sample();
+    t.steps[0].done = true;
+    assert!(refused(&t).contains("last step"));
+    let mut t = sample();
+    t.steps[1].done = false;
+    assert!(refused(&t).contains("last step"));
+    let mut t = sample();
+    t.target_embedding.push(0.0);
+    assert!(refused(&t).contains("4-wide"));
+    let mut t = sample();
+    t.steps[0].inputs.pop();
+    assert!(refused(&t).contains("7 inputs"));
+    let mut t = sample();
+    t.found = 3;
+    assert!(refused(&t).contains("3 hits in 2 steps"));
+}
+
+fn request() -> ReconRequest {
+    ReconRequest {
+        request_id: 1,
+        grid: GridSpec::new(2, 2),
+        cell_px: 2,
+        observed: vec![ObservedPatch { cell: 1, rgb: vec![0; 12] }],
+        samples: 2,
+        decode: false,
+        latent_dim: 3,
+    }
+}
+
+#[test]
+fn requests_are_checked_against_the_workers_model() {
+    let shape = ReconShape { grid: GridSpec::new(2, 2), cell_px: 2, latent_dim: 3 };
+    assert_eq!(recon_request(&request(), &shape), Ok(()));
+    let other = ReconShape { latent_dim: 8, ..shape };
+    assert!(recon_request(&request(), &other).unwrap_err().why.contains("latent width 3 asked for"));
+    let other = ReconShape { grid: GridSpec::new(3, 3), ..shape };
+    assert!(recon_request(&request(), &other).unwrap_err().why.contains("grid 2x2"));
+    let mut r = request();
+    r.observed.push(ObservedPatch { cell: 1, rgb: vec![0; 12] });
+    assert!(recon_request(&r, &shape).unwrap_err().why.contains("twice"));
+    let mut r = request();
+    r.observed[0].cell = 4;
+    assert!(recon_request(&r, &shape).unwrap_err().why.contains("outside"));
+    let mut r = request();
+    r.samples = 0;
+    assert!(recon_request(&r, &shape).is_err());
+}
+
+#[test]
+fn replies_must_fit_their_request() {
+    let req = request();
+    let good = Reconstruction { latent_dim: 3, latents: vec![0.0; 12], uncertainty: vec![0.1; 4], rgb: None };
+    assert_eq!(reconstruction(&req, &good), Ok(()));
+    let wider = Reconstruction { latent_dim: 8, latents: vec![0.0; 32], ..good.clone() };
+    assert!(reconstruction(&req, &wider).unwrap_err().why.contains("latent width 8"));
+    let short = Reconstruction { latents: vec![0.0; 11], ..good.clone() };
+    assert!(reconstruction(&req, &short).unwrap_err().why.contains("11 latents"));
+    let nan = Reconstruction { uncertainty: vec![0.1, f32::NAN, 0.1, 0.1], ..good.clone() };
+    assert!(reconstruction(&req, &nan).unwrap_err().why.contains("non-finite"));
+    let decode = ReconRequest { decode: true, ..req.clone() };
+    assert!(reconstruction(&decode, &good).unwrap_err().why.contains("no image"));
+    let with_image = Reconstruction { rgb: Some(vec![0; 48]), ..good };
+    assert_eq!(reconstruction(&decode, &with_image), Ok(()));
+    assert!(reconstruction(&req, &with_image).is_err());
+}
+
+#[test]
+fn versions_far_beyond_the_known_are_refused() {
+    assert_eq!(weights_version(7, None), Ok(()));
+    assert_eq!(weights_version(12 + MAX_VERSION_JUMP, Some(12)), Ok(()));
+    assert!(weights_version(13 + MAX_VERSION_JUMP, Some(12)).is_err());
+    assert!(weights_version(u64::MAX, None).is_err());
+    let e = Evaluation {
+        evaluator: "evaluator-0".into(),
+        version: 2,
+        episodes: 40,
+        budget: 5,
+        episodes_per_category: 10,
+        categories: vec!["ship".into()],
+        ant: vec![1.5],
+        ant_ci95: vec![0.2],
+    };
+    assert_eq!(evaluation(&e, 0..=2), Ok(()));
+    assert!(evaluation(&e, 0..=1).is_err());
+    assert!(evaluation(&Evaluation { ant: vec![f64::NAN], ..e.clone() }, 0..=2).is_err());
+    assert!(evaluation(&Evaluation { ant: vec![6.0], ..e.clone() }, 0..=2).is_err());
+    assert!(evaluation(&Evaluation { categories: vec![], ant: vec![], ant_ci95: vec![], ..e }, 0..=2).is_err());
+}

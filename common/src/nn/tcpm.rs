@@ -1,0 +1,198 @@
+//! The target-conditioned planning module (TCPM): one token per cell, a transformer over the
+//! cells, cross-attention from the cells to the target's text embedding, AdaIN modulation by
+//! the target, then an actor head (one logit per cell) and a critic head.
+//!
+//! The text embedding is projected to a few *target tokens* so that cross-attention has
+//! several keys to weigh (with one key its softmax would be constant 1).
+
+use burn::{
+    nn::{
+        Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
+        attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig},
+    },
+    prelude::*,
+    tensor::activation::relu,
+};
+
+use super::block::Block;
+
+/// Logit given to cells that may not be queried.
+pub const MASKED_LOGIT: f32 = -1e9;
+
+/// Per-cell inputs beyond the two latents (the actor's `planner::features` fills them).
+pub const EXTRA_FEATURES: usize = 6;
+
+/// Input features per cell for CGM latents of width `latent_dim`: the reconstructed and the
+/// observed latent, then [`EXTRA_FEATURES`].
+pub const fn feature_width(latent_dim: usize) -> usize {
+    2 * latent_dim + EXTRA_FEATURES
+}
+
+/// The latent width a network with `features` inputs per cell expects, if it is one.
+pub fn latent_dim_of(features: usize) -> Option<usize> {
+    let rest = features.checked_sub(EXTRA_FEATURES)?;
+    (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
+}
+
+/// Hyper-parameters of [`Tcpm`].
+#[derive(Config, Debug, PartialEq)]
+pub struct TcpmConfig {
+    /// Cells (tokens) per scene.
+    pub cells: usize,
+    /// Input features per cell ([`feature_width`]).
+    pub features: usize,
+    /// Width of the target text embedding.
+    #[config(default = 384)]
+    pub text_dim: usize,
+    /// Token width.
+    #[config(default = 64)]
+    pub d_model: usize,
+    /// Transformer blocks over the cells.
+    #[config(default = 2)]
+    pub layers: usize,
+    /// Attention heads.
+    #[config(default = 4)]
+    pub heads: usize,
+    /// Target tokens the text embedding is projected to.
+    #[config(default = 4)]
+    pub text_tokens: usize,
+    /// Whether the inputs carry the CGM's reconstruction (false: the no-CGM baseline, whose
+    /// reconstruction features are zero).
+    #[config(default = true)]
+    pub use_cgm: bool,
+}
+
+/// The policy and value network.
+#[derive(Module, Debug)]
+pub struct Tcpm {
+    input: Linear,
+    position: Embedding,
+    blocks: Vec<Block>,
+    text_tokens: Linear,
+    text_norm: LayerNorm,
+    cross_norm: LayerNorm,
+    cross: MultiHeadAttention,
+    adain: Linear,
+    mlp_in: Linear,
+    mlp_out: Linear,
+    actor_hidden: Linear,
+    actor_out: Linear,
+    critic_hidden: Linear,
+    critic_out: Linear,
+    d_model: usize,
+    tokens: usize,
+}
+
+impl TcpmConfig {
+    /// Refuses hyper-parameters no network can be built with, or beyond any sane run, so that
+    /// a message or a file cannot make a receiver panic in [`Self::init`] or allocate without
+    /// bound. The error names the field and its allowed range.
+    pub fn check(&self) -> Result<(), String> {
+        let within = |name: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) { Ok(()) } else { Err(format!("{name} = {v} outside {lo}..={hi}")) }
+        };
+        within("cells", self.cells, 1, 4096)?;
+        within("features", self.features, 1, 4096)?;
+        within("text_dim", self.text_dim, 1, 4096)?;
+        within("d_model", self.d_model, 1, 1024)?;
+        within("layers", self.layers, 0, 32)?;
+        within("heads", self.heads, 1, 64)?;
+        within("text_tokens", self.text_tokens, 1, 64)?;
+        if !self.d_model.is_multiple_of(self.heads) {
+            return Err(format!("d_model = {} is not a multiple of heads = {}", self.d_model, self.heads));
+        }
+        Ok(())
+    }
+
+    /// Builds the model on `device`.
+    pub fn init(&self, device: &Device) -> Tcpm {
+        let d = self.d_model;
+        Tcpm {
+            input: LinearConfig::new(self.features, d).init(device),
+            position: EmbeddingConfig::new(self.cells, d).init(device),
+            blocks: (0..self.layers).map(|_| Block::new(d, self.heads, device)).collect(),
+            text_tokens: LinearConfig::new(self.text_dim, self.text_tokens * d).init(device),
+            text_norm: LayerNormConfig::new(d).init(device),
+            cross_norm: LayerNormConfig::new(d).init(device),
+            cross: MultiHeadAttentionConfig::new(d, self.heads).with_dropout(0.0).init(device),
+            adain: LinearConfig::new(self.text_dim, 2 * d).init(device),
+            mlp_in: LinearConfig::new(d, 2 * d).init(device),
+            mlp_out: LinearConfig::new(2 * d, d).init(device),
+            actor_hidden: LinearConfig::new(d, d).init(device),
+            actor_out: LinearConfig::new(d, 1).init(device),
+            critic_hidden: LinearConfig::new(d, d).init(device),
+            critic_out: LinearConfig::new(d, 1).init(device),
+            d_model: d,
+            tokens: self.text_tokens,
+        }
+    }
+}
+
+impl Tcpm {
+    /// Masked action logits and state values.
+    ///
+    /// # Shapes
+    /// - `cells`: `[B, N, F]` per-cell features
+    /// - `text`: `[B, text_dim]` target embeddings
+    /// - `illegal`: `[B, N]`, true where a cell may not be queried
+    /// - returns logits `[B, N]` (illegal cells at [`MASKED_LOGIT`]) and values `[B]`
+    pub fn forward(&self, cells: Tensor<3>, text: Tensor<2>, illegal: Tensor<2, Bool>) -> (Tensor<2>, Tensor<1>) {
+        let [b, n, _] = cells.dims();
+        let d = self.d_model;
+        let device = cells.device();
+        let ids = Tensor::<1, Int>::arange(0..n as i64, &device).reshape([1, n]);
+        let mut h = self.input.forward(cells) + self.position.forward(ids); // [B, N, d]
+        for block in &self.blocks {
+            h = block.forward(h);
+        }
+        // Cells ask the target tokens what matters for this category.
+        let t = self.text_norm.forward(self.text_tokens.forward(text.clone()).reshape([b, self.tokens, d]));
+        let q = self.cross_norm.forward(h.clone());
+        h = h + self.cross.forward(MhaInput::new(q, t.clone(), t)).context;
+        // AdaIN: normalise each channel over the cells, then scale and shift by the target.
+        let mean = h.clone().mean_dim(1); // [B, 1, d]
+        let centred = h - mean;
+        let var = centred.clone().powi_scalar(2).mean_dim(1);
+        let normed = centred / (var + 1e-5).sqrt();
+        let style = self.adain.forward(text); // [B, 2d]
+        let gamma = style.clone().narrow(1, 0, d).reshape([b, 1, d]);
+        let beta = style.narrow(1, d, d).reshape([b, 1, d]);
+        let mut h = normed * (gamma + 1.0) + beta;
+        h = h.clone() + self.mlp_out.forward(relu(self.mlp_in.forward(h)));
+        let logits = self.actor_out.forward(relu(self.actor_hidden.forward(h.clone()))).reshape([b, n]);
+        let pooled = h.mean_dim(1).reshape([b, d]);
+        let value = self.critic_out.forward(relu(self.critic_hidden.forward(pooled))).reshape([b]);
+        (logits.mask_fill(illegal, MASKED_LOGIT), value)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::{Distribution, activation::softmax};
+
+    use super::*;
+    use crate::{nn::device, record::to_vec};
+
+    #[test]
+    fn illegal_cells_get_no_probability_and_text_changes_the_policy() {
+        let dev = device::cpu();
+        dev.seed(1);
+        let m = TcpmConfig::new(9, 5).with_text_dim(8).init(&dev);
+        let x = Tensor::<3>::random([2, 9, 5], Distribution::Normal(0.0, 1.0), &dev);
+        let mut mask = vec![false; 18];
+        mask[3] = true;
+        mask[9 + 8] = true;
+        let illegal = Tensor::<2, Bool>::from_data(TensorData::new(mask, [2, 9]), &dev);
+        let text_a = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
+        let text_b = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
+        let (la, v) = m.forward(x.clone(), text_a, illegal.clone());
+        let (lb, _) = m.forward(x, text_b, illegal);
+        let pa = to_vec(softmax(la, 1));
+        let pb = to_vec(softmax(lb, 1));
+        assert_eq!(v.dims(), [2]);
+        assert!(pa[3] == 0.0 && pa[17] == 0.0, "masked cells: {} {}", pa[3], pa[17]);
+        assert!(((pa[..9].iter().sum::<f32>()) - 1.0).abs() < 1e-5);
+        let diff: f32 = pa.iter().zip(&pb).map(|(a, b)| (a - b).abs()).sum();
+        assert!(diff > 1e-3, "the target embedding must change the distribution (L1 {diff})");
+    }
+}

@@ -1,0 +1,247 @@
+//! Reconstructions over Zenoh. [`ReconClient`] (actors) spreads requests over the live
+//! workers (liveliness tokens), bounds each attempt by a timeout, checks every reply against
+//! its request and moves on to another worker after a silent, failed or misfitting one.
+//! [`serve_recon`] (workers) hands each query to the batcher through a bounded queue.
+
+use std::{
+    collections::BTreeSet,
+    sync::{
+        Arc, Mutex,
+        atomic::{AtomicUsize, Ordering},
+        mpsc::{Receiver, TrySendError, sync_channel},
+    },
+    time::{Duration, Instant},
+};
+
+use tokio::{sync::watch, task::JoinSet};
+use zenoh::{
+    Session, Wait,
+    pubsub::Subscriber,
+    query::{ConsolidationMode, Query, Queryable},
+    sample::{Sample, SampleKind},
+};
+
+use super::{
+    error::{TransportError, ctx},
+    inbox::decode_payload,
+    refusals::Refusals,
+};
+use crate::{
+    keys::{Keys, Role, last_chunk},
+    msg::{Message, MsgError, ReconReply, ReconRequest, Reconstruction, encode, validate},
+    reconstruct::{ReconError, Reconstruct},
+};
+
+/// A client of the diffusion workers of one run.
+pub struct ReconClient {
+    session: Session,
+    keys: Keys,
+    live: Arc<Mutex<BTreeSet<String>>>,
+    count: watch::Receiver<usize>,
+    next: AtomicUsize,
+    attempt_timeout: Duration,
+    /// Replies that did not fit their request, and refusals by workers, per worker.
+    pub refusals: Refusals,
+    _watch: Subscriber<()>,
+}
+
+impl ReconClient {
+    /// Starts watching the run's workers. Each attempt waits at most `attempt_timeout` before
+    /// the next worker is tried.
+    pub async fn new(session: &Session, keys: &Keys, attempt_timeout: Duration) -> Result<Self, TransportError> {
+        let live = Arc::new(Mutex::new(BTreeSet::new()));
+        let (tx, count) = watch::channel(0usize);
+        let set = live.clone();
+        // The callback only updates a set: it never blocks Zenoh's receive path.
+        let watch = session
+            .liveliness()
+            .declare_subscriber(keys.alive_role(Role::DiffusionWorker))
+            .history(true)
+            .callback(move |s: Sample| {
+                let id = last_chunk(s.key_expr().as_str()).to_string();
+                let mut set = set.lock().expect("worker set lock");
+                match s.kind() {
+                    SampleKind::Put => set.insert(id),
+                    SampleKind::Delete => set.remove(&id),
+                };
+                tx.send_replace(set.len());
+            })
+            .await
+            .map_err(ctx("watching diffusion workers"))?;
+        Ok(ReconClient {
+            session: session.clone(),
+            keys: keys.clone(),
+            live,
+            count,
+            next: AtomicUsize::new(0),
+            attempt_timeout,
+            refusals: Refusals::default(),
+            _watch: watch,
+        })
+    }
+
+    /// Live workers, sorted.
+    pub fn workers(&self) -> Vec<String> {
+        self.live.lock().expect("worker set lock").iter().cloned().collect()
+    }
+
+    /// Waits until at least `n` workers are alive, or `timeout` passes; returns how many are.
+    pub async fn wait_for_workers(&self, n: usize, timeout: Duration) -> usize {
+        let mut rx = self.count.clone();
+        let _ = tokio::time::timeout(timeout, rx.wait_for(|&c| c >= n)).await;
+        *rx.borrow()
+    }
+
+    /// Reconstructs `req` on some live worker, moving on to the next after a timeout, a
+    /// vanished worker or a reply that does not fit; each live worker is tried at most twice,
+    /// and one that refused the request (or answered it wrongly) not again.
+    pub async fn reconstruct(&self, req: &ReconRequest) -> Result<(Reconstruction, String), ReconError> {
+        let payload = encode(req);
+        let mut tried = Vec::new();
+        let mut refused_by = BTreeSet::new();
+        let mut last = String::new();
+        let max_attempts = 2 * self.workers().len().max(1);
+        for _ in 0..max_attempts {
+            let workers: Vec<String> = self.workers().into_iter().filter(|w| !refused_by.contains(w)).collect();
+            if workers.is_empty() {
+                break;
+            }
+            let worker = workers[self.next.fetch_add(1, Ordering::Relaxed) % workers.len()].clone();
+            tried.push(worker.clone());
+            match self.attempt(&worker, &payload, req).await {
+                Attempt::Done(r) => return r,
+                Attempt::Retry(why) => {
+                    tracing::debug!(%worker, %why, "reconstruction attempt failed, trying another worker");
+                    last = why;
+                }
+                Attempt::Refused(why) => {
+                    refused_by.insert(worker);
+                    last = why;
+                }
+            }
+        }
+        if tried.is_empty() {
+            Err(ReconError::NoWorker)
+        } else {
+            Err(ReconError::Exhausted { attempts: tried.len(), tried, last })
+        }
+    }
+
+    async fn attempt(&self, worker: &str, payload: &[u8], req: &ReconRequest) -> Attempt {
+        let key = match self.keys.recon(worker) {
+            Ok(k) => k,
+            Err(e) => return Attempt::Retry(e.to_string()),
+        };
+        let replies = match self
+            .session
+            .get(key)
+            .payload(payload.to_vec())
+            .consolidation(ConsolidationMode::None)
+            .timeout(self.attempt_timeout)
+            .await
+        {
+            Ok(r) => r,
+            Err(e) => return Attempt::Done(Err(TransportError::new("sending a reconstruction query", e).into())),
+        };
+        let reply = match tokio::time::timeout(self.attempt_timeout, replies.recv_async()).await {
+            Err(_) => return Attempt::Retry(format!("no reply within {:?}", self.attempt_timeout)),
+            Ok(Err(_)) => return Attempt::Retry("query ended without a reply".into()),
+            Ok(Ok(reply)) => reply,
+        };
+        let refused = |why: String| {
+            self.refusals.refuse(worker, ReconReply::NAME, &why);
+            Attempt::Refused(format!("{worker}: {why}"))
+        };
+        match reply.result() {
+            Err(e) => refused(format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
+            Ok(sample) => match decode_payload::<ReconReply>(sample.payload()) {
+                Err(e) => refused(format!("undecodable reply: {e}")),
+                Ok(r) if r.request_id != req.request_id => {
+                    refused(format!("reply to request {} instead", r.request_id))
+                }
+                Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
+                Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, &rec) {
+                    Ok(()) => Attempt::Done(Ok((rec, checkpoint))),
+                    Err(e) => refused(e.to_string()),
+                },
+            },
+        }
+    }
+}
+
+enum Attempt {
+    Done(Result<(Reconstruction, String), ReconError>),
+    /// The worker was silent or gone: worth another try.
+    Retry(String),
+    /// The worker refused the request or answered it wrongly: not asked again for it.
+    Refused(String),
+}
+
+impl Reconstruct for Arc<ReconClient> {
+    /// Every request goes out at once, so that workers can batch them.
+    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
+        let mut set = JoinSet::new();
+        let n = requests.len();
+        for (i, req) in requests.into_iter().enumerate() {
+            let client = self.clone();
+            set.spawn(async move { (i, client.reconstruct(&req).await) });
+        }
+        let mut out: Vec<Option<Reconstruction>> = vec![None; n];
+        while let Some(done) = set.join_next().await {
+            let (i, r) = done.expect("reconstruction tasks do not panic");
+            out[i] = Some(r?.0);
+        }
+        Ok(out.into_iter().map(|r| r.expect("every request task reported")).collect())
+    }
+}
+
+/// A reconstruction query waiting for the batcher.
+pub struct PendingRecon {
+    /// When it arrived (for latency statistics).
+    pub arrived: Instant,
+    query: Query,
+}
+
+impl PendingRecon {
+    /// The request it carries (size-checked, bounded decode).
+    pub fn request(&self) -> Result<ReconRequest, MsgError> {
+        match self.query.payload() {
+            Some(p) => decode_payload(p),
+            None => Err(MsgError::Frame { name: ReconRequest::NAME, why: "empty query".into() }),
+        }
+    }
+
+    /// Answers with `reply` (from the batcher thread: blocking is fine there).
+    pub fn answer(self, reply: &ReconReply) -> Result<(), TransportError> {
+        self.query.reply(self.query.key_expr().clone(), encode(reply)).wait().map_err(ctx("replying"))
+    }
+
+    /// Answers with an error saying `why`.
+    pub fn refuse(self, why: &str) -> Result<(), TransportError> {
+        self.query.reply_err(why.to_string()).wait().map_err(ctx("replying with an error"))
+    }
+}
+
+/// Declares worker `id`'s reconstruction queryable; queries go into the returned queue of
+/// `capacity` (a full queue drops the query and calls `on_drop`: its requester times out and
+/// tries another worker, which beats stalling Zenoh's receive path).
+pub async fn serve_recon(
+    session: &Session,
+    keys: &Keys,
+    id: &str,
+    capacity: usize,
+    on_queued: impl Fn() + Send + Sync + 'static,
+    on_drop: impl Fn() + Send + Sync + 'static,
+) -> Result<(Queryable<()>, Receiver<PendingRecon>), TransportError> {
+    let key = keys.recon(id).map_err(|e| TransportError::new("reconstruction key", e.into()))?;
+    let (tx, rx) = sync_channel(capacity.max(1));
+    let queryable = session
+        .declare_queryable(key)
+        .callback(move |query: Query| match tx.try_send(PendingRecon { arrived: Instant::now(), query }) {
+            Ok(()) => on_queued(),
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => on_drop(),
+        })
+        .await
+        .map_err(ctx("declaring the reconstruction queryable"))?;
+    Ok((queryable, rx))
+}

@@ -1,0 +1,130 @@
+//! CGM checkpoints: a directory holding `autoencoder.bpk` and `denoiser.bpk` (burnpack records),
+//! `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
+//! progress). Every file is written atomically and `cgm.json` last, so a crash mid-save leaves
+//! the previous checkpoint whole; loading checks every file and names the one that is wrong.
+
+use std::path::Path;
+
+use burn::prelude::Device;
+use diffvas_common::{
+    grid::GridSpec,
+    record::{CheckpointError, load_module, module_bytes, read, read_json_meta, write},
+};
+use serde::{Deserialize, Serialize};
+
+use super::{
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+    denoiser::{Denoiser, DenoiserConfig},
+    sampler::{Cgm, LatentNorm},
+};
+
+/// Format version of `cgm.json`.
+pub const FORMAT: u32 = 1;
+
+/// Which training phase a checkpoint is in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Training the autoencoder.
+    Autoencoder,
+    /// Training the denoiser (the autoencoder is frozen).
+    Denoiser,
+    /// Finished.
+    Done,
+}
+
+/// Contents of `cgm.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CgmMeta {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// Identifier served in replies, e.g. `cgm-d001200`.
+    pub id: String,
+    /// Grid the denoiser models.
+    pub grid: GridSpec,
+    /// Autoencoder hyper-parameters.
+    pub autoencoder: PatchAutoencoderConfig,
+    /// Denoiser hyper-parameters.
+    pub denoiser: DenoiserConfig,
+    /// Latent whitening (absent before the denoiser phase).
+    pub norm: Option<LatentNorm>,
+    /// Training phase.
+    pub phase: Phase,
+    /// Autoencoder optimiser steps done.
+    pub autoencoder_steps: usize,
+    /// Denoiser optimiser steps done.
+    pub denoiser_steps: usize,
+    /// The training configuration, verbatim, so a resumed run continues the same experiment.
+    pub training: serde_json::Value,
+}
+
+/// Reads `cgm.json` of a checkpoint directory.
+pub fn read_meta(dir: &Path) -> Result<CgmMeta, CheckpointError> {
+    read_json_meta(&dir.join("cgm.json"), "CGM", |m: &CgmMeta| m.format, FORMAT)
+}
+
+/// Writes a checkpoint: models and optimiser state first, `cgm.json` last.
+pub fn save(
+    dir: &Path,
+    meta: &CgmMeta,
+    autoencoder: &PatchAutoencoder,
+    denoiser: &Denoiser,
+    optimizer: &[u8],
+) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
+    write(&dir.join("autoencoder.bpk"), &module_bytes(autoencoder))?;
+    write(&dir.join("denoiser.bpk"), &module_bytes(denoiser))?;
+    write(&dir.join("optimizer.bin"), optimizer)?;
+    let json = serde_json::to_vec_pretty(meta).expect("metadata serialises");
+    write(&dir.join("cgm.json"), &json)
+}
+
+/// Loads both models of a checkpoint onto `device`.
+pub fn load_models(
+    dir: &Path,
+    meta: &CgmMeta,
+    device: &Device,
+) -> Result<(PatchAutoencoder, Denoiser), CheckpointError> {
+    let ae_path = dir.join("autoencoder.bpk");
+    let dn_path = dir.join("denoiser.bpk");
+    let ae = load_module(meta.autoencoder.init(device), read(&ae_path)?, &ae_path)?;
+    let dn = load_module(meta.denoiser.init(device), read(&dn_path)?, &dn_path)?;
+    Ok((ae, dn))
+}
+
+/// The optimiser state of a checkpoint.
+pub fn load_optimizer(dir: &Path) -> Result<Vec<u8>, CheckpointError> {
+    read(&dir.join("optimizer.bin"))
+}
+
+/// Loads a finished CGM for sampling.
+pub fn load_cgm(dir: &Path, device: &Device) -> Result<(Cgm, CgmMeta), CheckpointError> {
+    let meta = read_meta(dir)?;
+    let norm = match (&meta.norm, meta.phase) {
+        (Some(norm), Phase::Denoiser | Phase::Done) => norm.clone(),
+        _ => {
+            return Err(CheckpointError::Corrupt {
+                path: dir.join("cgm.json"),
+                msg: "the denoiser has not been trained yet (phase autoencoder); run `diffvas train-cgm --resume`"
+                    .into(),
+            });
+        }
+    };
+    let d = meta.autoencoder.latent_dim;
+    let usable = |v: &[f32]| v.len() == d && v.iter().all(|x| x.is_finite());
+    if !usable(&norm.mean) || !usable(&norm.std) || norm.std.iter().any(|s| *s <= 0.0) {
+        let msg = format!("latent normalisation must hold {d} finite means and positive deviations");
+        return Err(CheckpointError::corrupt(&dir.join("cgm.json"), msg));
+    }
+    let (autoencoder, denoiser) = load_models(dir, &meta, device)?;
+    let cgm = Cgm {
+        autoencoder,
+        denoiser,
+        norm,
+        grid: meta.grid,
+        patch_px: meta.autoencoder.patch_px,
+        latent_dim: meta.autoencoder.latent_dim,
+        device: device.clone(),
+    };
+    Ok((cgm, meta))
+}

@@ -1,0 +1,227 @@
+//! The conditional generative module (CGM): from the patches seen so far, reconstruct the
+//! whole scene as a grid of cell latents, with a per-cell uncertainty from S samples.
+//!
+//! The denoiser predicts v (Salimans & Ho 2022), which stays well conditioned at every noise
+//! level, so few-step sampling is stable. Sampling is DDIM (η = 0) in a few steps. Observed cells are *held*: after every step their
+//! noisy latent is reset to the true latent noised to the current level, and the final output
+//! carries their true latent exactly. All requests of a batch, times S samples, run as one
+//! denoiser forward per step.
+
+use burn::{prelude::*, tensor::Distribution};
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
+    denoiser::{Denoiser, DenoiserConfig},
+    schedule::{TRAIN_STEPS, alpha_bar, ddim_timesteps},
+};
+use diffvas_common::{grid::GridSpec, record::to_vec};
+
+/// Bound on the predicted clean latent during sampling, in whitened units.
+const X0_CLIP: f32 = 4.0;
+
+/// Per-dimension statistics that whiten latents to unit variance, which the diffusion
+/// schedule assumes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatentNorm {
+    /// Mean per latent dimension.
+    pub mean: Vec<f32>,
+    /// Standard deviation per latent dimension.
+    pub std: Vec<f32>,
+}
+
+impl LatentNorm {
+    /// Statistics of `latents` (`[count][dim]` flattened).
+    pub fn fit(latents: &[f32], dim: usize) -> Self {
+        let n = (latents.len() / dim).max(1) as f32;
+        let mut mean = vec![0f32; dim];
+        for row in latents.chunks(dim) {
+            mean.iter_mut().zip(row).for_each(|(m, v)| *m += v / n);
+        }
+        let mut var = vec![0f32; dim];
+        for row in latents.chunks(dim) {
+            var.iter_mut().zip(row.iter().zip(&mean)).for_each(|(s, (v, m))| *s += (v - m) * (v - m) / n);
+        }
+        LatentNorm { mean, std: var.into_iter().map(|v| v.sqrt().max(1e-4)).collect() }
+    }
+
+    /// Whitened latents as a tensor of the same shape.
+    ///
+    /// # Shapes
+    /// `[B, D]` → `[B, D]`.
+    pub fn whiten(&self, x: Tensor<2>) -> Tensor<2> {
+        let (m, s) = self.tensors(&x.device());
+        (x - m) / s
+    }
+
+    /// Inverse of [`Self::whiten`].
+    pub fn unwhiten(&self, x: Tensor<2>) -> Tensor<2> {
+        let (m, s) = self.tensors(&x.device());
+        x * s + m
+    }
+
+    fn tensors(&self, device: &Device) -> (Tensor<2>, Tensor<2>) {
+        let d = self.mean.len();
+        (
+            Tensor::<1>::from_floats(self.mean.as_slice(), device).reshape([1, d]),
+            Tensor::<1>::from_floats(self.std.as_slice(), device).reshape([1, d]),
+        )
+    }
+}
+
+/// One reconstruction request, in process.
+#[derive(Clone, Debug)]
+pub struct ReconInput {
+    /// Observed cells and their RGB patches (`patch_px² × 3` bytes, row-major).
+    pub observed: Vec<(usize, Vec<u8>)>,
+}
+
+/// One reconstruction.
+#[derive(Clone, Debug)]
+pub struct ReconOutput {
+    /// Mean reconstructed latent per cell (whitened), `[cell][latent_dim]` flattened.
+    pub latents: Vec<f32>,
+    /// Per-cell spread of the samples (mean over latent dimensions of the std).
+    pub uncertainty: Vec<f32>,
+    /// Every sample's latents (whitened), `[sample][cell][latent_dim]` flattened.
+    pub samples: Vec<f32>,
+}
+
+/// The trained CGM, ready to sample.
+#[derive(Debug)]
+pub struct Cgm {
+    /// Per-cell patch codec.
+    pub autoencoder: PatchAutoencoder,
+    /// Latent-grid denoiser.
+    pub denoiser: Denoiser,
+    /// Latent whitening.
+    pub norm: LatentNorm,
+    /// Grid the denoiser was trained for.
+    pub grid: GridSpec,
+    /// Patch side in pixels.
+    pub patch_px: usize,
+    /// Latent width.
+    pub latent_dim: usize,
+    /// Device the models live on.
+    pub device: Device,
+}
+
+impl Cgm {
+    /// A CGM with freshly initialised weights and identity whitening: for benchmarks (timing
+    /// does not depend on the weights) and service tests.
+    pub fn untrained(
+        grid: GridSpec,
+        autoencoder: &PatchAutoencoderConfig,
+        denoiser: &DenoiserConfig,
+        device: &Device,
+    ) -> Self {
+        let d = autoencoder.latent_dim;
+        Cgm {
+            autoencoder: autoencoder.init(device),
+            denoiser: denoiser.init(device),
+            norm: LatentNorm { mean: vec![0.0; d], std: vec![1.0; d] },
+            grid,
+            patch_px: autoencoder.patch_px,
+            latent_dim: d,
+            device: device.clone(),
+        }
+    }
+
+    /// Whitened latents of RGB patches.
+    ///
+    /// # Shapes
+    /// `patches.len()` patches of `patch_px² × 3` bytes → `[count, latent_dim]`.
+    pub fn encode_patches(&self, patches: &[&[u8]]) -> Tensor<2> {
+        self.norm.whiten(self.autoencoder.encode(patch_tensor(patches, self.patch_px, &self.device)))
+    }
+
+    /// RGB image of a latent grid (whitened, `[cell][latent_dim]` flattened).
+    pub fn decode_grid(&self, latents: &[f32]) -> RgbImage {
+        let (n, d, p) = (self.grid.cells(), self.latent_dim, self.patch_px);
+        let z = Tensor::<2>::from_data(TensorData::new(latents.to_vec(), [n, d]), &self.device);
+        let rgb = to_vec(self.autoencoder.decode(self.norm.unwhiten(z))); // [N, 3, P, P]
+        let mut img = RgbImage::new((self.grid.cols * p) as u32, (self.grid.rows * p) as u32);
+        for cell in 0..n {
+            let (r, c) = self.grid.row_col(cell);
+            for y in 0..p {
+                for x in 0..p {
+                    let px = std::array::from_fn(|ch| (rgb[((cell * 3 + ch) * p + y) * p + x] * 255.0).round() as u8);
+                    img.put_pixel((c * p + x) as u32, (r * p + y) as u32, image::Rgb(px));
+                }
+            }
+        }
+        img
+    }
+
+    /// Reconstructs every request with `samples` samples each and `steps` DDIM steps, as one
+    /// batch of `requests × samples` rows.
+    pub fn reconstruct(&self, requests: &[ReconInput], samples: usize, steps: usize) -> Vec<ReconOutput> {
+        let (n, d) = (self.grid.cells(), self.latent_dim);
+        let (r, s) = (requests.len(), samples.max(1));
+        if r == 0 {
+            return Vec::new();
+        }
+        let rows = r * s;
+        // Observed latents and mask per request, then repeated for each sample.
+        let patches: Vec<&[u8]> = requests.iter().flat_map(|q| q.observed.iter().map(|(_, p)| p.as_slice())).collect();
+        let encoded = if patches.is_empty() { Vec::new() } else { to_vec(self.encode_patches(&patches)) };
+        let mut obs = vec![0f32; r * n * d];
+        let mut mask = vec![0f32; r * n];
+        let mut k = 0;
+        for (i, q) in requests.iter().enumerate() {
+            for (cell, _) in &q.observed {
+                obs[(i * n + cell) * d..][..d].copy_from_slice(&encoded[k * d..][..d]);
+                mask[i * n + cell] = 1.0;
+                k += 1;
+            }
+        }
+        let repeat = |v: &[f32], width: usize| -> Vec<f32> {
+            v.chunks(n * width).flat_map(|one| std::iter::repeat_n(one, s).flatten().copied()).collect()
+        };
+        let obs = Tensor::<3>::from_data(TensorData::new(repeat(&obs, d), [rows, n, d]), &self.device);
+        let mask = Tensor::<3>::from_data(TensorData::new(repeat(&mask, 1), [rows, n, 1]), &self.device);
+        let keep = mask.clone().ones_like() - mask.clone();
+        let hold_noise = Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
+        let mut x = Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
+        let ts = ddim_timesteps(steps);
+        for (i, &t) in ts.iter().enumerate() {
+            let ab = alpha_bar(t);
+            let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
+            let tt = Tensor::<1>::full([rows], t as f32 / TRAIN_STEPS as f32, &self.device);
+            // v-prediction: v = √ᾱ·ε − √(1−ᾱ)·z₀, so x̂₀ = √ᾱ·x − √(1−ᾱ)·v and ε̂ = √(1−ᾱ)·x + √ᾱ·v.
+            let v = self.denoiser.forward(x.clone(), obs.clone(), mask.clone(), tt);
+            let (sa, sb) = (ab.sqrt(), (1.0 - ab).sqrt());
+            // Whitened latents live within a few units of 0; clipping x̂₀ there keeps the first,
+            // noisiest steps from throwing samples far off.
+            let x0 = (x.clone().mul_scalar(sa) - v.clone().mul_scalar(sb)).clamp(-X0_CLIP, X0_CLIP);
+            let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
+            let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
+            let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
+            x = next * keep.clone() + held * mask.clone();
+        }
+        let all = to_vec(x); // [R·S, N, D]
+        (0..r)
+            .map(|i| {
+                let block = &all[i * s * n * d..(i + 1) * s * n * d];
+                let mut mean = vec![0f32; n * d];
+                for one in block.chunks(n * d) {
+                    mean.iter_mut().zip(one).for_each(|(m, v)| *m += v / s as f32);
+                }
+                let uncertainty = (0..n)
+                    .map(|c| {
+                        let var: f32 = (0..d)
+                            .map(|j| {
+                                block.chunks(n * d).map(|one| (one[c * d + j] - mean[c * d + j]).powi(2)).sum::<f32>()
+                                    / s as f32
+                            })
+                            .sum::<f32>()
+                            / d as f32;
+                        var.sqrt()
+                    })
+                    .collect();
+                ReconOutput { latents: mean, uncertainty, samples: block.to_vec() }
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,50 @@
+//! Serving reconstruction requests: the one place a request becomes a reply, used by the
+//! worker's batcher and by [`crate::local::LocalCgm`] alike, so the in-process path checks
+//! requests exactly as the network path does.
+
+use std::collections::BTreeMap;
+
+use diffvas_common::msg::{
+    ReconRequest, Reconstruction,
+    validate::{self, ReconShape, Refusal},
+};
+
+use crate::cgm::{Cgm, ReconInput};
+
+/// What `cgm` serves.
+pub fn shape(cgm: &Cgm) -> ReconShape {
+    ReconShape { grid: cgm.grid, cell_px: cgm.patch_px, latent_dim: cgm.latent_dim }
+}
+
+/// Answers every request, in order: each is checked against the model; the valid ones run
+/// together, one batch per sample count (one denoiser forward per DDIM step each).
+pub fn answer(cgm: &Cgm, steps: usize, requests: &[ReconRequest]) -> Vec<Result<Reconstruction, Refusal>> {
+    let shape = shape(cgm);
+    let mut out: Vec<Option<Result<Reconstruction, Refusal>>> = vec![None; requests.len()];
+    let mut groups: BTreeMap<u8, Vec<usize>> = BTreeMap::new();
+    for (i, r) in requests.iter().enumerate() {
+        match validate::recon_request(r, &shape) {
+            Ok(()) => groups.entry(r.samples).or_default().push(i),
+            Err(e) => out[i] = Some(Err(e)),
+        }
+    }
+    for (samples, group) in groups {
+        let inputs: Vec<ReconInput> = group
+            .iter()
+            .map(|&i| ReconInput {
+                observed: requests[i].observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect(),
+            })
+            .collect();
+        for (&i, o) in group.iter().zip(cgm.reconstruct(&inputs, samples as usize, steps)) {
+            let rgb = requests[i].decode.then(|| cgm.decode_grid(&o.latents).into_raw());
+            let rec = Reconstruction {
+                latent_dim: cgm.latent_dim as u16,
+                latents: o.latents,
+                uncertainty: o.uncertainty,
+                rgb,
+            };
+            out[i] = Some(Ok(rec));
+        }
+    }
+    out.into_iter().map(|r| r.expect("every request answered")).collect()
+}

@@ -1,0 +1,151 @@
+//! Policy checkpoints: a directory with `policy-v<N>.bpk` (burnpack), `optimizer-v<N>.bin`
+//! (Adam state) and `learner.json`, which names them and is written last. Each file is written
+//! atomically and the old version's files are removed only after `learner.json` points to
+//! the new ones, so a crash at any moment leaves one whole checkpoint.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
+
+use diffvas_common::{
+    config::TrainConfig,
+    msg::Evaluation,
+    nn::tcpm::{Tcpm, TcpmConfig},
+    record::{CheckpointError, load_module, module_bytes, read, read_json_meta, write},
+};
+
+/// Format version of `learner.json`.
+pub const FORMAT: u32 = 1;
+
+/// One periodic evaluation on the val split (from an evaluator's [`Evaluation`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalPoint {
+    /// Episodes learned from when it ran.
+    pub episodes: u64,
+    /// Policy version evaluated.
+    pub version: u64,
+    /// ANT per category, in `schedule.eval_categories` order.
+    pub ant: Vec<f64>,
+}
+
+impl From<&Evaluation> for EvalPoint {
+    fn from(e: &Evaluation) -> Self {
+        EvalPoint { episodes: e.episodes, version: e.version, ant: e.ant.clone() }
+    }
+}
+
+/// Contents of `learner.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnerMeta {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// Policy version (= PPO updates done).
+    pub version: u64,
+    /// Episodes learned from.
+    pub episodes: u64,
+    /// Environment steps learned from.
+    pub steps: u64,
+    /// Trajectories dropped for policy lag.
+    pub dropped_stale: u64,
+    /// Wall-clock seconds trained, over all resumes.
+    pub train_seconds: f64,
+    /// The network's hyper-parameters.
+    pub model: TcpmConfig,
+    /// The training configuration.
+    pub train: TrainConfig,
+    /// Evaluations so far.
+    pub history: Vec<EvalPoint>,
+    /// Weights file, relative to the directory.
+    pub policy_file: String,
+    /// Optimiser file, relative to the directory.
+    pub optimizer_file: String,
+}
+
+/// Writes `model` and `optimizer` as version `meta.version`, then `learner.json`, then
+/// removes the previous version's files.
+pub fn save(dir: &Path, meta: &LearnerMeta, model: &Tcpm, optimizer: &[u8]) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
+    let previous = read_meta(dir).ok();
+    let mut meta = meta.clone();
+    meta.policy_file = format!("policy-v{}.bpk", meta.version);
+    meta.optimizer_file = format!("optimizer-v{}.bin", meta.version);
+    write(&dir.join(&meta.policy_file), &module_bytes(model))?;
+    write(&dir.join(&meta.optimizer_file), optimizer)?;
+    write(&dir.join("learner.json"), &serde_json::to_vec_pretty(&meta).expect("metadata serialises"))?;
+    if let Some(old) = previous {
+        for f in [old.policy_file, old.optimizer_file] {
+            if f != meta.policy_file && f != meta.optimizer_file {
+                let _ = std::fs::remove_file(dir.join(f));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads `learner.json` of a checkpoint directory.
+pub fn read_meta(dir: &Path) -> Result<LearnerMeta, CheckpointError> {
+    read_json_meta(&meta_path(dir), "policy", |m: &LearnerMeta| m.format, FORMAT)
+}
+
+/// Loads the policy of a checkpoint onto `device`.
+pub fn load_policy(dir: &Path, device: &Device) -> Result<(Tcpm, LearnerMeta), CheckpointError> {
+    let meta = read_meta(dir)?;
+    let path = dir.join(&meta.policy_file);
+    meta.model.check().map_err(|why| CheckpointError::corrupt(&meta_path(dir), format!("model: {why}")))?;
+    let model = load_module(meta.model.init(device), read(&path)?, &path)?;
+    Ok((model, meta))
+}
+
+/// The optimiser state of a checkpoint.
+pub fn load_optimizer(dir: &Path, meta: &LearnerMeta) -> Result<Vec<u8>, CheckpointError> {
+    read(&dir.join(&meta.optimizer_file))
+}
+
+/// Path of `learner.json` in `dir`, for messages.
+pub fn meta_path(dir: &Path) -> PathBuf {
+    dir.join("learner.json")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use diffvas_common::nn::device;
+
+    fn meta(version: u64, model: TcpmConfig) -> LearnerMeta {
+        LearnerMeta {
+            format: FORMAT,
+            version,
+            episodes: 10 * version,
+            steps: 0,
+            dropped_stale: 0,
+            train_seconds: 0.0,
+            model,
+            train: TrainConfig::default(),
+            history: Vec::new(),
+            policy_file: String::new(),
+            optimizer_file: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_new_version_replaces_the_old_and_truncation_is_reported() {
+        let dev = device::cpu();
+        let cfg = TcpmConfig::new(4, 3).with_text_dim(8).with_d_model(16);
+        let dir = tempfile::tempdir().unwrap();
+        save(dir.path(), &meta(1, cfg.clone()), &cfg.init(&dev), b"adam-1").unwrap();
+        save(dir.path(), &meta(2, cfg.clone()), &cfg.init(&dev), b"adam-2").unwrap();
+        let (_, m) = load_policy(dir.path(), &dev).unwrap();
+        assert_eq!(m.version, 2);
+        assert_eq!(load_optimizer(dir.path(), &m).unwrap(), b"adam-2");
+        let mut files: Vec<String> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        files.sort();
+        assert_eq!(files, ["learner.json", "optimizer-v2.bin", "policy-v2.bpk"]);
+        let weights = dir.path().join("policy-v2.bpk");
+        let bytes = std::fs::read(&weights).unwrap();
+        std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
+        let err = load_policy(dir.path(), &dev).unwrap_err().to_string();
+        assert!(err.contains("policy-v2.bpk"), "{err}");
+    }
+}
