@@ -15,7 +15,7 @@ use diffvas_common::{
     keys::Role,
     msg::{Evaluation, RoleStats},
     text::TargetEncoder,
-    transport::{EvaluationsOut, Session, announce, serve_stats},
+    transport::{Outbox, Session, announce, serve_stats},
     world::{Split, World},
 };
 use indicatif::ProgressBar;
@@ -63,7 +63,7 @@ pub async fn run(
         })
         .await?
     };
-    let out = EvaluationsOut::declare(&session, &cfg.keys, &cfg.id).await?;
+    let out = Outbox::<Evaluation>::declare(&session, cfg.keys.evaluations(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Evaluator, &cfg.id).await?;
     tokio::pin!(shutdown);
     let mut policy = tokio::select! {

@@ -1,7 +1,5 @@
-//! The actor role: rolls out search episodes with a policy, for training (`diffvas actor`)
-//! and for evaluation (`diffvas evaluator`, `diffvas eval`). Reconstructions come through
-//! `diffvas_common::reconstruct::Reconstruct`, from workers or an in-process CGM.
-//!
+//! The actor role: rolls out search episodes, for training (`diffvas actor`) and evaluation
+//! (`diffvas evaluator`, `diffvas eval`); reconstructions come through `Reconstruct`.
 //! # Layout
 //! - [`service`]: the actor process over Zenoh — weights in, trajectories out.
 //! - [`evaluator`]: the evaluator process — val-split ANT of each policy version, published.

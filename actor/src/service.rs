@@ -16,7 +16,7 @@ use diffvas_common::{
     msg::{RoleStats, Trajectory, weights::PolicyShape},
     nn::device,
     text::TargetEncoder,
-    transport::{ReconClient, Refusals, TrajectoriesOut, TransportError, WeightsIn, announce, serve_stats},
+    transport::{Outbox, ReconClient, Refusals, TransportError, WeightsIn, announce, serve_stats},
     world::{Split, World},
 };
 use rand::SeedableRng;
@@ -160,7 +160,7 @@ pub async fn run(
         })
         .await?
     };
-    let publisher = TrajectoriesOut::declare(&session, &cfg.keys, &cfg.id).await?;
+    let publisher = Outbox::<Trajectory>::declare(&session, cfg.keys.trajectories(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
     tracing::info!(id = %cfg.id, scenes = scenes.len(), "actor waiting for weights and a diffusion worker");
 

@@ -1,10 +1,8 @@
 //! Shared core of diffvas: only what the actor, learner and diffusion-worker roles agree on.
-//!
 //! # Layout
-//! - [`world`], [`data`]: scenes — the embedded procedural aerial world, DOTA and xView readers.
-//! - [`scene`], [`grid`], [`geometry`], [`category`]: scenes, the search grid, the target rule.
-//! - [`env`]: the TC-POVAS search environment (costs, masking, rewards).
-//! - [`text`]: target text embeddings (`TargetEncoder`, MiniLM in Rust, the embedded table).
+//! - [`world`], [`data`], [`scene`], [`grid`], [`geometry`], [`category`]: scenes (embedded
+//!   world, DOTA, xView), the search grid, the target rule.
+//! - [`env`]: the TC-POVAS search environment; [`text`]: target text embeddings.
 //! - [`msg`]: versioned wire messages, their bounded codec and their validation.
 //! - [`keys`], [`transport`]: every Zenoh key expression; typed endpoints, the only Zenoh code.
 //! - [`reconstruct`]: the trait through which the actor gets reconstructions, from anywhere.

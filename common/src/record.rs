@@ -80,17 +80,29 @@ pub fn module_bytes<M: Module>(m: &M) -> Vec<u8> {
     m.clone().into_record().into_bytes().expect("a live module serialises").to_vec()
 }
 
+/// Why bytes are not a record of a module.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordError {
+    /// Not burnpack bytes at all.
+    #[error("not a burnpack record: {0}")]
+    NotARecord(String),
+    /// A record of another network.
+    #[error("does not fit the configured model: {0}")]
+    Misfit(String),
+}
+
 /// Loads burnpack `bytes` into `m`, checking every tensor matches; the error says what did not.
-pub fn load_module_bytes<M: Module>(m: M, bytes: Vec<u8>) -> Result<M, String> {
+pub fn load_module_bytes<M: Module>(m: M, bytes: Vec<u8>) -> Result<M, RecordError> {
     let record =
-        ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("not a burnpack record: {e}"))?;
-    m.try_load_record(record).map_err(|e| format!("does not fit the configured model: {e}"))
+        ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| RecordError::NotARecord(e.to_string()))?;
+    m.try_load_record(record).map_err(|e| RecordError::Misfit(e.to_string()))
 }
 
 /// Loads burnpack `bytes` (read from `path`) into `m`, refusing records that do not fit or
 /// hold non-finite weights.
 pub fn load_module<M: Module>(m: M, bytes: Vec<u8>, path: &Path) -> Result<M, CheckpointError> {
-    let m = load_module_bytes(m, bytes).map_err(|msg| CheckpointError::corrupt(path, msg))?;
+    let m = load_module_bytes(m, bytes).map_err(|e| CheckpointError::corrupt(path, e.to_string()))?;
     match first_non_finite(&m) {
         None => Ok(m),
         Some(at) => Err(CheckpointError::corrupt(path, format!("non-finite weights in {at}"))),

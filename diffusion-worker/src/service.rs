@@ -211,15 +211,13 @@ fn serve_batch(batch: Vec<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counters
         match result {
             Err(e) => refuse(p, &e.to_string(), cfg, counters),
             Ok(rec) => {
-                let arrived = p.arrived;
+                // Counted before the reply leaves, so that whoever holds the reply sees it counted.
+                counters.served.fetch_add(1, Ordering::Relaxed);
+                counters.record_latency(p.arrived.elapsed().as_secs_f64() * 1e3);
                 let reply =
                     ReconReply { request_id: req.request_id, result: Ok(rec), checkpoint: cfg.checkpoint.clone() };
-                match p.answer(&reply) {
-                    Ok(()) => {
-                        counters.served.fetch_add(1, Ordering::Relaxed);
-                        counters.record_latency(arrived.elapsed().as_secs_f64() * 1e3);
-                    }
-                    Err(e) => tracing::debug!(error = %e, "reply failed"),
+                if let Err(e) = p.answer(&reply) {
+                    tracing::debug!(error = %e, "reply failed");
                 }
             }
         }
@@ -227,6 +225,7 @@ fn serve_batch(batch: Vec<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counters
 }
 
 fn refuse(p: PendingRecon, why: &str, cfg: &WorkerConfig, counters: &Counters) {
+    // Counted before the reply leaves, as for served requests.
     let n = counters.rejected.fetch_add(1, Ordering::Relaxed) + 1;
     if n.is_power_of_two() {
         tracing::warn!(id = %cfg.id, %why, rejected = n, "rejected a reconstruction request");

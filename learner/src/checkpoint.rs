@@ -62,6 +62,25 @@ pub struct LearnerMeta {
     pub optimizer_file: String,
 }
 
+impl LearnerMeta {
+    /// The metadata of a run that has not trained yet.
+    pub fn fresh(model: TcpmConfig, train: TrainConfig) -> Self {
+        LearnerMeta {
+            format: FORMAT,
+            version: 0,
+            episodes: 0,
+            steps: 0,
+            dropped_stale: 0,
+            train_seconds: 0.0,
+            model,
+            train,
+            history: Vec::new(),
+            policy_file: String::new(),
+            optimizer_file: String::new(),
+        }
+    }
+}
+
 /// Writes `model` and `optimizer` as version `meta.version`, then `learner.json`, then
 /// removes the previous version's files.
 pub fn save(dir: &Path, meta: &LearnerMeta, model: &Tcpm, optimizer: &[u8]) -> Result<(), CheckpointError> {
@@ -113,19 +132,7 @@ mod tests {
     use diffvas_common::nn::device;
 
     fn meta(version: u64, model: TcpmConfig) -> LearnerMeta {
-        LearnerMeta {
-            format: FORMAT,
-            version,
-            episodes: 10 * version,
-            steps: 0,
-            dropped_stale: 0,
-            train_seconds: 0.0,
-            model,
-            train: TrainConfig::default(),
-            history: Vec::new(),
-            policy_file: String::new(),
-            optimizer_file: String::new(),
-        }
+        LearnerMeta { version, episodes: 10 * version, ..LearnerMeta::fresh(model, TrainConfig::default()) }
     }
 
     #[test]

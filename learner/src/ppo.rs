@@ -251,9 +251,18 @@ mod tests {
         assert!(after[3] > before[3] * 1.05, "rewarded cell: {} -> {}", before[3], after[3]);
         assert!(after[5] < before[5], "unrewarded cell: {} -> {}", before[5], after[5]);
         assert!(stats.entropy > 0.0 && stats.steps == 2);
-        // The optimiser state survives a round trip.
+        // The optimiser state survives a round trip: the next update from the restored state is
+        // the update the original makes, and not the one a fresh optimiser makes.
         let bytes = ppo.optimizer_bytes();
-        assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(bytes), &dev).is_ok());
+        let mut restored = Ppo::new(ppo.model.clone(), (9, 4, 8), &ppo_cfg, Some(bytes), &dev).unwrap();
+        let mut fresh = Ppo::new(ppo.model.clone(), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
+        for p in [&mut ppo, &mut restored, &mut fresh] {
+            p.update(&batch);
+        }
+        let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        let (next, from_restored, from_fresh) = (probs(&ppo), probs(&restored), probs(&fresh));
+        assert!(gap(&next, &from_restored) < 1e-5, "restored Adam diverged: {}", gap(&next, &from_restored));
+        assert!(gap(&next, &from_fresh) > 1e-4, "Adam's moments made no difference: {}", gap(&next, &from_fresh));
         assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
     }
 
@@ -271,5 +280,31 @@ mod tests {
         // λ = γ = 1: advantage = return-to-go − value.
         assert_eq!(b.returns, vec![2.0, 2.0, 1.0]);
         assert_eq!(b.advantage, vec![1.5, 1.5, 1.0]);
+    }
+
+    #[test]
+    fn gae_with_discount_and_lambda_below_one_by_hand() {
+        // Two episodes in one batch: GAE must restart at each episode's end.
+        let s = one_step(0, 0.0, 0.0).steps[0].clone();
+        let mut a = one_step(0, 0.0, 0.0);
+        a.steps = vec![
+            TrajectoryStep { reward: 1.0, value: 0.5, done: false, ..s.clone() },
+            TrajectoryStep { reward: 0.0, value: 0.25, done: true, ..s.clone() },
+        ];
+        let mut b = one_step(0, 0.0, 0.0);
+        b.steps = vec![TrajectoryStep { reward: 2.0, value: 1.0, done: true, ..s }];
+        let mut batch = Batch::default();
+        batch.push(&a, 0.9, 0.8);
+        batch.push(&b, 0.9, 0.8);
+        // Episode a: δ1 = 0 − 0.25 = −0.25 (terminal), A1 = −0.25;
+        // δ0 = 1 + 0.9·0.25 − 0.5 = 0.725, A0 = 0.725 + 0.9·0.8·(−0.25) = 0.545.
+        // Episode b: δ = 2 − 1 = 1, A = 1, independent of a.
+        let expected_adv = [0.545f32, -0.25, 1.0];
+        let expected_ret = [1.045f32, 0.0, 2.0];
+        for i in 0..3 {
+            assert!((batch.advantage[i] - expected_adv[i]).abs() < 1e-6, "A{i} = {}", batch.advantage[i]);
+            assert!((batch.returns[i] - expected_ret[i]).abs() < 1e-6, "R{i} = {}", batch.returns[i]);
+        }
+        assert_eq!(batch.len, 3);
     }
 }

@@ -25,7 +25,7 @@ use diffvas_common::{
 use tokio::sync::watch;
 
 use crate::{
-    checkpoint::{self, EvalPoint, FORMAT, LearnerMeta},
+    checkpoint::{self, EvalPoint, LearnerMeta},
     ppo::Ppo,
     trainer::{LearnerStatus, Shared, Trainer},
 };
@@ -89,19 +89,7 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
         }
         dev.seed(cfg.train.ppo.seed);
         let model_cfg = cfg.train.tcpm(cells, cfg.latent_dim, text_dim);
-        let meta = LearnerMeta {
-            format: FORMAT,
-            version: 0,
-            episodes: 0,
-            steps: 0,
-            dropped_stale: 0,
-            train_seconds: 0.0,
-            model: model_cfg.clone(),
-            train: cfg.train.clone(),
-            history: Vec::new(),
-            policy_file: String::new(),
-            optimizer_file: String::new(),
-        };
+        let meta = LearnerMeta::fresh(model_cfg.clone(), cfg.train.clone());
         (model_cfg.clone(), model_cfg.init(&dev), None, meta)
     };
     let shape = (model_cfg.cells, model_cfg.features, model_cfg.text_dim);

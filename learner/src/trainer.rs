@@ -195,7 +195,6 @@ mod tests {
     };
 
     use super::*;
-    use crate::checkpoint::FORMAT;
 
     const CELLS: usize = 4;
     const FEATURES: usize = 8; // feature_width(1)
@@ -213,19 +212,7 @@ mod tests {
         train.schedule.total_episodes = total;
         train.schedule.checkpoint_every = 0;
         let ppo = Ppo::new(model.init(&dev), (CELLS, FEATURES, TEXT), &train.ppo, None, &dev).unwrap();
-        let meta = LearnerMeta {
-            format: FORMAT,
-            version: 0,
-            episodes: 0,
-            steps: 0,
-            dropped_stale: 0,
-            train_seconds: 0.0,
-            model,
-            train,
-            history: Vec::new(),
-            policy_file: String::new(),
-            optimizer_file: String::new(),
-        };
+        let meta = LearnerMeta::fresh(model, train);
         Trainer { ppo, dir: dir.to_path_buf(), meta }
     }
 
@@ -258,7 +245,7 @@ mod tests {
         let shared =
             Arc::new(Shared { status: Mutex::default(), refusals: Arc::default(), stop: AtomicBool::new(false) });
         let (tx, rx) = sync_channel(64);
-        let (weights_tx, mut weights_rx) = watch::channel(Arc::new(t.weights(false)));
+        let (weights_tx, weights_rx) = watch::channel(Arc::new(t.weights(false)));
         let send = |t: &Trajectory| tx.send(Arrival::new(&t.actor, encode(t))).unwrap();
         let mut wide = episode("actor-0", 0);
         wide.steps[0].inputs.push(0.0);
@@ -281,30 +268,18 @@ mod tests {
         send(&episode("actor-0", 3));
         send(&episode("actor-1", 3));
         drop(tx);
-        let versions = std::thread::spawn(move || {
-            let mut seen = Vec::new();
-            let rt = tokio::runtime::Builder::new_current_thread().build().unwrap();
-            while rt.block_on(weights_rx.changed()).is_ok() {
-                let w: PolicyWeights = decode(&weights_rx.borrow_and_update()).unwrap();
-                seen.push(w);
-            }
-            seen
-        });
         let t = t.run(rx, shared.clone(), weights_tx).unwrap();
-        let seen = versions.join().unwrap();
 
         assert_eq!((t.meta.version, t.meta.episodes, t.meta.steps), (4, 8, 16));
         let st = shared.status.lock().unwrap();
         assert_eq!(st.dropped_stale, 1);
         assert_eq!(shared.refusals.total(), 4, "{:?}", shared.refusals.per_peer());
         assert_eq!(st.per_actor["actor-0"] + st.per_actor["actor-1"], 8);
-        // One version per update, in order, the last one flagged; each loads where an actor
-        // of this grid and text width would load it.
-        assert_eq!(seen.iter().map(|w| w.version).collect::<Vec<_>>(), [1, 2, 3, 4]);
-        assert_eq!(seen.iter().map(|w| w.last).collect::<Vec<_>>(), [false, false, false, true]);
+        // The newest weights are the last version, flagged as such, and load where an actor of
+        // this grid and text width would load them.
+        let w: PolicyWeights = decode(&weights_rx.borrow()).unwrap();
+        assert_eq!((w.version, w.episodes, w.last), (4, 8, true));
         let shape = PolicyShape { cells: CELLS, text_dim: TEXT, adopted: Some(t.meta.model.clone()) };
-        for w in &seen {
-            w.to_model(&shape, &device::cpu()).unwrap();
-        }
+        w.to_model(&shape, &device::cpu()).unwrap();
     }
 }

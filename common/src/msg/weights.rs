@@ -40,7 +40,7 @@ impl PolicyWeights {
     /// The network this message describes, if it fits `shape` and its weights are finite.
     pub fn to_model(&self, shape: &PolicyShape, device: &Device) -> Result<(TcpmConfig, Tcpm), Refusal> {
         let config: TcpmConfig = serde_json::from_str(&self.model).map_err(|e| refuse(format!("model config: {e}")))?;
-        config.check().map_err(refuse)?;
+        config.check().map_err(|e| refuse(e.to_string()))?;
         if config.cells != shape.cells || config.text_dim != shape.text_dim {
             return Err(refuse(format!(
                 "a network for {} cells and {}-wide text, this receiver has {} and {}",
@@ -55,7 +55,7 @@ impl PolicyWeights {
         {
             return Err(refuse(format!("network {config:?} differs from the one in use {adopted:?}")));
         }
-        let model = load_module_bytes(config.init(device), self.record.clone()).map_err(refuse)?;
+        let model = load_module_bytes(config.init(device), self.record.clone()).map_err(|e| refuse(e.to_string()))?;
         if let Some(at) = first_non_finite(&model) {
             return Err(refuse(format!("non-finite weights in {at}")));
         }

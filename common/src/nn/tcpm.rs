@@ -34,6 +34,11 @@ pub fn latent_dim_of(features: usize) -> Option<usize> {
     (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
 }
 
+/// Hyper-parameters no network can be built with; the message names the field and its range.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct TcpmConfigError(pub String);
+
 /// Hyper-parameters of [`Tcpm`].
 #[derive(Config, Debug, PartialEq)]
 pub struct TcpmConfig {
@@ -87,9 +92,13 @@ impl TcpmConfig {
     /// Refuses hyper-parameters no network can be built with, or beyond any sane run, so that
     /// a message or a file cannot make a receiver panic in [`Self::init`] or allocate without
     /// bound. The error names the field and its allowed range.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), TcpmConfigError> {
         let within = |name: &str, v: usize, lo: usize, hi: usize| {
-            if (lo..=hi).contains(&v) { Ok(()) } else { Err(format!("{name} = {v} outside {lo}..={hi}")) }
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(TcpmConfigError(format!("{name} = {v} outside {lo}..={hi}")))
+            }
         };
         within("cells", self.cells, 1, 4096)?;
         within("features", self.features, 1, 4096)?;
@@ -99,7 +108,10 @@ impl TcpmConfig {
         within("heads", self.heads, 1, 64)?;
         within("text_tokens", self.text_tokens, 1, 64)?;
         if !self.d_model.is_multiple_of(self.heads) {
-            return Err(format!("d_model = {} is not a multiple of heads = {}", self.d_model, self.heads));
+            return Err(TcpmConfigError(format!(
+                "d_model = {} is not a multiple of heads = {}",
+                self.d_model, self.heads
+            )));
         }
         Ok(())
     }

@@ -67,22 +67,46 @@ fn malformed_tables_and_model_dirs_are_errors() {
     assert!(e.to_string().contains("model.safetensors"), "{e}");
 }
 
+/// Reference embeddings from an implementation independent of ours (`tools/minilm_reference.py`:
+/// Hugging Face's tokenizer and a NumPy BertModel with sentence-transformers' pooling).
+fn reference() -> BTreeMap<String, Vec<f32>> {
+    let v: serde_json::Value = serde_json::from_str(include_str!("minilm_reference.json")).unwrap();
+    serde_json::from_value(v["embeddings"].clone()).unwrap()
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+/// The embedded table (what every run uses) agrees with the reference implementation.
+#[test]
+fn the_embedded_table_matches_the_reference_implementation() {
+    let table = EmbeddingTable::embedded();
+    let reference = reference();
+    let mut checked = 0;
+    for (name, r) in &reference {
+        if let Some(t) = table.entries.get(name) {
+            assert_eq!(t.len(), r.len());
+            assert!(max_abs_diff(t, r) < 1e-4, "{name}: {}", max_abs_diff(t, r));
+            checked += 1;
+        }
+    }
+    assert!(checked >= 4, "only {checked} reference names are in the table");
+}
+
 /// With the real model (`DIFFVAS_MINILM_DIR`, which `.ci/run` sets up): the Rust encoder
-/// reproduces the table and embeds new text at run time.
+/// reproduces the reference implementation, also on text that is not in the table.
 #[test]
 #[ignore = "needs the MiniLM model (DIFFVAS_MINILM_DIR; tools/make_text_table.sh --fetch-only); .ci/run runs it"]
-fn rust_minilm_reproduces_the_table() {
+fn rust_minilm_reproduces_the_reference_implementation() {
     let dir = std::env::var_os(MODEL_DIR_ENV).expect("DIFFVAS_MINILM_DIR names the model directory");
     let model = MiniLm::load(std::path::Path::new(&dir)).expect("model loads");
-    let table = EmbeddingTable::embedded();
-    for name in ["ship", "large vehicle", "truck w/box", "helicopter"] {
-        let sim = cosine(&model.embed(name), &table.entries[name]);
-        assert!(sim > 0.9999, "{name}: cosine {sim}");
+    for (text, r) in reference() {
+        let e = model.embed(&text);
+        assert!(max_abs_diff(&e, &r) < 1e-4 && cosine(&e, &r) > 0.99999, "{text}: {}", max_abs_diff(&e, &r));
     }
     let enc = TargetEncoder::with_model(std::path::Path::new(&dir)).unwrap();
-    let balloon = enc.embed("hot air balloon").unwrap();
-    assert_eq!(balloon.len(), MINILM_DIM);
+    assert_eq!(enc.embed("hot air balloon").unwrap().len(), MINILM_DIM);
     let near = enc.neighbours("cargo ship", 3).unwrap();
-    println!("cargo ship → {near:?}");
-    assert!(near.iter().any(|(n, _)| n.contains("ship") || n.contains("vessel")));
+    assert!(near.iter().any(|(n, _)| n.contains("ship") || n.contains("vessel")), "{near:?}");
 }

@@ -13,15 +13,15 @@
 //!   (workers: queries handed to the batcher).
 //! - `weights`: [`WeightsOut`] (learner: publish and serve the newest) and [`WeightsIn`]
 //!   (actors, evaluators: the newest arrival).
-//! - `trajectories`: [`TrajectoriesOut`] (actors) and [`trajectory_intake`] (learner).
-//! - `evaluations`: [`EvaluationsOut`] (evaluator).
+//! - `outbox`: [`Outbox`], a typed `Block` publisher (trajectories, evaluations).
+//! - `trajectories`: [`trajectory_intake`] (learner), a bounded queue for the trainer thread.
 //! - `stats`: [`serve_stats`] (every process, replying on its own key) and [`query_stats`].
 //! - `presence`: liveliness tokens and who joined or left.
 //! - `refusals`: [`Refusals`], counts of refused messages with rate-limited logs.
 
 mod error;
-mod evaluations;
 mod inbox;
+mod outbox;
 mod presence;
 mod recon;
 mod refusals;
@@ -31,13 +31,13 @@ mod trajectories;
 mod weights;
 
 pub use error::TransportError;
-pub use evaluations::EvaluationsOut;
 pub use inbox::Inbox;
+pub use outbox::Outbox;
 pub use presence::{Members, alive, announce, watch_members};
 pub use recon::{PendingRecon, ReconClient, serve_recon};
 pub use refusals::Refusals;
 pub use session::{Endpoints, Mode, listening_locators, open};
 pub use stats::{StatsServer, query_stats, serve_stats};
-pub use trajectories::{Arrival, TrajectoriesOut, TrajectoryIntake, trajectory_intake};
+pub use trajectories::{Arrival, TrajectoryIntake, trajectory_intake};
 pub use weights::{WeightsIn, WeightsOut};
 pub use zenoh::{Session, liveliness::LivelinessToken};

@@ -1,5 +1,6 @@
-//! Trajectories: actors publish each finished episode with `CongestionControl::Block` (a slow
-//! learner slows actors instead of losing data); the learner's callback checks the size and
+//! Trajectories into the learner (actors publish them through an [`super::Outbox`], with
+//! `CongestionControl::Block`: a slow learner slows actors instead of losing data). The
+//! learner's callback checks the size and
 //! `try_send`s the payload (a cheap, reference-counted handle) into a bounded queue, never
 //! blocking Zenoh. The trainer thread decodes and checks each one.
 
@@ -8,7 +9,7 @@ use std::sync::{
     mpsc::{Receiver, TrySendError, sync_channel},
 };
 
-use zenoh::{Session, bytes::ZBytes, pubsub::Publisher, pubsub::Subscriber, qos::CongestionControl, sample::Sample};
+use zenoh::{Session, bytes::ZBytes, pubsub::Subscriber, sample::Sample};
 
 use super::{
     error::{TransportError, ctx},
@@ -17,31 +18,8 @@ use super::{
 };
 use crate::{
     keys::{Keys, last_chunk},
-    msg::{Message, MsgError, Trajectory, encode},
+    msg::{Message, MsgError, Trajectory},
 };
-
-/// One actor's trajectory publisher.
-pub struct TrajectoriesOut {
-    publisher: Publisher<'static>,
-}
-
-impl TrajectoriesOut {
-    /// Declares the publisher of actor `id`.
-    pub async fn declare(session: &Session, keys: &Keys, id: &str) -> Result<Self, TransportError> {
-        let key = keys.trajectories(id).map_err(|e| TransportError::new("trajectory key", e.into()))?;
-        let publisher = session
-            .declare_publisher(key)
-            .congestion_control(CongestionControl::Block)
-            .await
-            .map_err(ctx("declaring the trajectory publisher"))?;
-        Ok(TrajectoriesOut { publisher })
-    }
-
-    /// Publishes `t`.
-    pub async fn put(&self, t: &Trajectory) -> Result<(), TransportError> {
-        self.publisher.put(encode(t)).await.map_err(ctx("publishing a trajectory"))
-    }
-}
 
 /// A trajectory as it arrived: its sender and its still-encoded payload.
 pub struct Arrival {

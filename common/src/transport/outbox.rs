@@ -1,0 +1,33 @@
+//! A typed publisher: messages of one type out on one key, with `CongestionControl::Block`
+//! (trajectories and evaluations must not vanish under load, as they would with Zenoh's
+//! default `Drop`).
+
+use std::marker::PhantomData;
+
+use zenoh::{Session, pubsub::Publisher, qos::CongestionControl};
+
+use super::error::{TransportError, ctx};
+use crate::msg::{Message, encode};
+
+/// Publishes messages of type `M` on one key.
+pub struct Outbox<M> {
+    publisher: Publisher<'static>,
+    _m: PhantomData<fn(M)>,
+}
+
+impl<M: Message> Outbox<M> {
+    /// Declares the publisher on `key` (e.g. `Keys::trajectories(id)`).
+    pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
+        let publisher = session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(ctx("declaring a publisher"))?;
+        Ok(Outbox { publisher, _m: PhantomData })
+    }
+
+    /// Publishes `m`.
+    pub async fn put(&self, m: &M) -> Result<(), TransportError> {
+        self.publisher.put(encode(m)).await.map_err(|e| TransportError::new(format!("publishing a {}", M::NAME), e))
+    }
+}
