@@ -1,5 +1,5 @@
 //! The policy an actor acts with: fixed (evaluation) or following the learner's weights
-//! (training). Each arrival is checked before it replaces the network in use: its version must
+//! (training). Each arrival, in order, is checked before it replaces the network in use: its version must
 //! be newer and inside the window of what this actor knows, its network must fit this actor's
 //! grid and text width (and, once one is adopted, be the same network), and its weights must
 //! be finite. A refused arrival is counted and logged; the actor carries on with what it had.
@@ -16,10 +16,9 @@ use diffvas_common::{
     nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
     transport::Refusals,
 };
-use tokio::sync::watch;
+use tokio::sync::mpsc::error::TryRecvError;
 
-/// The newest weights that arrived (see `diffvas_common::transport::WeightsIn`).
-pub type WeightsFeed = watch::Receiver<Option<Arc<PolicyWeights>>>;
+pub use diffvas_common::transport::WeightsFeed;
 
 /// A policy network and its version.
 pub struct CurrentPolicy {
@@ -63,26 +62,26 @@ impl CurrentPolicy {
         device: &Device,
     ) -> Option<Self> {
         loop {
-            let arrival = feed.borrow_and_update().clone();
-            if let Some(w) = arrival {
-                match adopt(&w, None, &shape, device) {
-                    Ok((config, model)) => {
-                        let shape = PolicyShape { adopted: Some(config.clone()), ..shape };
-                        return Some(CurrentPolicy {
-                            version: w.version,
-                            episodes: w.episodes,
-                            last: w.last,
-                            model,
-                            config,
-                            feed: Some((feed, shape)),
-                            refusals,
-                            device: device.clone(),
-                        });
-                    }
-                    Err(e) => refusals.refuse("weights", "PolicyWeights", &e),
+            let w = feed.recv().await?;
+            match adopt(&w, None, &shape, device) {
+                Ok((config, model)) => {
+                    let shape = PolicyShape { adopted: Some(config.clone()), ..shape };
+                    let mut policy = CurrentPolicy {
+                        version: w.version,
+                        episodes: w.episodes,
+                        last: w.last,
+                        model,
+                        config,
+                        feed: Some((feed, shape)),
+                        refusals,
+                        device: device.clone(),
+                    };
+                    // Later arrivals already queued are checked at once.
+                    policy.refresh();
+                    return Some(policy);
                 }
+                Err(e) => refusals.refuse("weights", "PolicyWeights", &e),
             }
-            feed.changed().await.ok()?;
         }
     }
 
@@ -96,13 +95,30 @@ impl CurrentPolicy {
         latent_dim_of(self.config.features).expect("adopted networks have a latent width")
     }
 
-    /// Switches to newer weights if some fitting ones arrived; returns whether it did.
+    /// Checks every arrival queued since the last call, in order, adopting each newer one that
+    /// fits; returns whether the policy changed.
     pub fn refresh(&mut self) -> bool {
-        let Some((feed, shape)) = &mut self.feed else { return false };
-        if !feed.has_changed().unwrap_or(false) {
-            return false;
+        let mut changed = false;
+        loop {
+            let Some((feed, _)) = &mut self.feed else { return changed };
+            match feed.try_recv() {
+                Ok(w) => changed |= self.consider(&w),
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return changed,
+            }
         }
-        let Some(w) = feed.borrow_and_update().clone() else { return false };
+    }
+
+    /// Waits for the next arrival and checks it and any queued behind it; returns whether the
+    /// policy changed, or `None` once the feed has closed (or for a fixed policy).
+    pub async fn next_arrival(&mut self) -> Option<bool> {
+        let (feed, _) = self.feed.as_mut()?;
+        let w = feed.recv().await?;
+        let changed = self.consider(&w);
+        Some(self.refresh() || changed)
+    }
+
+    fn consider(&mut self, w: &PolicyWeights) -> bool {
+        let Some((_, shape)) = &self.feed else { return false };
         if w.version == self.version && w.last && !self.last {
             // The learner finished at the version in use: nothing to load, only the flag.
             self.last = true;
@@ -111,7 +127,7 @@ impl CurrentPolicy {
         if w.version <= self.version {
             return false;
         }
-        match adopt(&w, Some(self.version), shape, &self.device) {
+        match adopt(w, Some(self.version), shape, &self.device) {
             Ok((config, model)) => {
                 (self.config, self.model) = (config, model);
                 (self.version, self.episodes, self.last) = (w.version, w.episodes, w.last);
@@ -164,24 +180,22 @@ mod tests {
     async fn newer_fitting_weights_are_adopted_and_everything_else_refused() {
         let cfg = tiny_config(GRID, 3);
         let shape = PolicyShape { cells: GRID.cells(), text_dim: 3, adopted: None };
-        let (tx, feed) = watch::channel(None::<Arc<PolicyWeights>>);
-        let send = |w: PolicyWeights| tx.send_replace(Some(Arc::new(w)));
+        let (tx, feed) = tokio::sync::mpsc::channel::<Arc<PolicyWeights>>(16);
+        let send = |w: PolicyWeights| tx.try_send(Arc::new(w)).unwrap();
         let refusals = Arc::<Refusals>::default();
 
         // Before anything fits, misfits are refused and the wait goes on.
         send(weights(1, &tiny_config(GridSpec::new(2, 2), 3), 1).0);
         let first = weights(2, &cfg, 2);
-        let (waiting_feed, waiting_refusals) = (feed.clone(), refusals.clone());
-        let waiting = tokio::spawn(async move {
-            CurrentPolicy::following(waiting_feed, shape, waiting_refusals, &device::cpu()).await
-        });
-        tokio::task::yield_now().await;
         send(first.0.clone());
+        let waiting_refusals = refusals.clone();
+        let waiting =
+            tokio::spawn(async move { CurrentPolicy::following(feed, shape, waiting_refusals, &device::cpu()).await });
         let mut policy =
             tokio::time::timeout(std::time::Duration::from_secs(30), waiting).await.unwrap().unwrap().unwrap();
         assert_eq!((policy.version, policy.episodes), (2, 20));
         assert_eq!(module_bytes(&policy.model), module_bytes(&first.1), "the adopted network is the one sent");
-        assert!(refusals.total() <= 1, "the other grid's network, if it was seen, was refused");
+        assert_eq!(refusals.total(), 1, "the other grid's network was refused");
         let refused_before = refusals.total();
 
         let mut refuse = |w: PolicyWeights, what: &str| {
@@ -201,12 +215,19 @@ mod tests {
         refuse(garbled, "a truncated record");
         refuse(weights(3 + MAX_VERSION_JUMP, &cfg, 7).0, "a version far beyond any seen");
         assert_eq!(policy.refusals.total() - refused_before, 5, "NaN, shape, text, truncation, version");
-
-        // The real learner's next version is still adopted, bit for bit.
-        let next = weights(3, &cfg, 8);
-        send(next.0);
+        // A hostile arrival right after the learner's does not hide it: each is checked in order.
+        send(weights(3, &cfg, 9).0);
+        let (mut late_nan, model) = weights(4, &cfg, 9);
+        late_nan.record = module_bytes(&model.map(&mut Nan));
+        send(late_nan);
         assert!(policy.refresh());
         assert_eq!(policy.version, 3);
+
+        // The real learner's next version is still adopted, bit for bit.
+        let next = weights(5, &cfg, 8);
+        send(next.0);
+        assert!(policy.refresh());
+        assert_eq!(policy.version, 5);
         assert_eq!(module_bytes(&policy.model), module_bytes(&next.1));
     }
 }

@@ -77,7 +77,6 @@ pub async fn run(
         concurrent: CONCURRENT,
     };
     let mut done: Option<u64> = None;
-    let mut feed = follower.weights.feed.clone();
     loop {
         policy.refresh();
         if due(policy.version, policy.last, s.eval_every, done) {
@@ -125,7 +124,7 @@ pub async fn run(
         }
         tokio::select! {
             _ = &mut shutdown => break,
-            changed = feed.changed() => if changed.is_err() { break },
+            arrived = policy.next_arrival() => if arrived.is_none() { break },
         }
     }
     let last = latest.lock().expect("evaluation lock").as_ref().map_or(0, |e| e.version);

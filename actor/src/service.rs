@@ -16,7 +16,7 @@ use diffvas_common::{
     msg::{RoleStats, Trajectory, weights::PolicyShape},
     nn::device,
     text::TargetEncoder,
-    transport::{Outbox, ReconClient, Refusals, TransportError, WeightsIn, announce, serve_stats},
+    transport::{Outbox, ReconClient, Refusals, TransportError, WeightsFeed, WeightsIn, announce, serve_stats},
     world::{Split, World},
 };
 use rand::SeedableRng;
@@ -80,10 +80,15 @@ struct Counters {
 
 const RECENT: usize = 100;
 
+/// Wait after a failed round, doubled per failure up to [`MAX_BACKOFF`].
+const MIN_BACKOFF: Duration = Duration::from_millis(50);
+const MAX_BACKOFF: Duration = Duration::from_secs(2);
+
 /// What every actor-like process needs before its first episode: the policy's expected shape,
 /// the weights feed, the worker client, and the refusal counters.
 pub(crate) struct Follower {
     pub weights: WeightsIn,
+    feed: Mutex<Option<WeightsFeed>>,
     pub shape: PolicyShape,
     pub refused_weights: Arc<Refusals>,
     pub client: Arc<ReconClient>,
@@ -100,20 +105,22 @@ impl Follower {
             text_dim: TargetEncoder::table_only().dim(),
             adopted: None,
         };
+        let (weights, feed) = WeightsIn::follow(session, keys, Duration::from_secs(2)).await?;
         Ok(Follower {
-            weights: WeightsIn::follow(session, keys, Duration::from_secs(2)).await?,
+            weights,
+            feed: Mutex::new(Some(feed)),
             shape,
             refused_weights: Arc::default(),
             client: Arc::new(ReconClient::new(session, keys, Duration::from_secs(5)).await?),
         })
     }
 
-    /// Waits for a worker and the first fitting weights.
+    /// Waits for a worker and the first fitting weights (once: the policy takes the feed).
     pub async fn ready(&self, id: &str) -> Option<CurrentPolicy> {
         while self.client.wait_for_workers(1, Duration::from_secs(5)).await == 0 {
             tracing::info!(%id, "no diffusion worker yet");
         }
-        let feed = self.weights.feed.clone();
+        let feed = self.feed.lock().expect("feed lock").take()?;
         CurrentPolicy::following(feed, self.shape.clone(), self.refused_weights.clone(), &device::cpu()).await
     }
 
@@ -184,6 +191,7 @@ pub async fn run(
     let mut lockstep = Lockstep::new(&scenes, &text, lock_cfg);
     let recon = follower.client.clone();
     let mut next = || Some(sampler.draw());
+    let mut backoff = MIN_BACKOFF;
     loop {
         policy.refresh();
         let round = tokio::select! {
@@ -202,9 +210,16 @@ pub async fn run(
                 if failures.is_power_of_two() {
                     tracing::warn!(id = %cfg.id, %err, failures, "reconstructions failed this round");
                 }
+                // Back off, so that a worker that refuses everything is not asked in a tight loop.
+                tokio::select! {
+                    _ = &mut shutdown => break,
+                    _ = tokio::time::sleep(backoff) => {}
+                }
+                backoff = (backoff * 2).min(MAX_BACKOFF);
                 continue;
             }
         };
+        backoff = MIN_BACKOFF;
         {
             let mut c = counters.lock().expect("counters lock");
             c.rounds += 1;

@@ -225,18 +225,19 @@ fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config_arg: &str, policy_dir
         a.extend(peer.clone());
         fleet.spawn(&id, &a, logs)?;
     }
+    // The evaluator before the actors, so that it is there when a short run finishes.
+    if cfg.schedule.eval_every > 0 {
+        let mut a = common("evaluator", "evaluator-0");
+        a.extend(["--config", config_arg].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn("evaluator-0", &a, logs)?;
+    }
     for i in 0..args.actors {
         let id = format!("actor-{i}");
         let mut a = common("actor", &id);
         a.extend(["--config", config_arg, "--seed", &(1000 + i).to_string()].map(String::from));
         a.extend(peer.clone());
         fleet.spawn(&id, &a, logs)?;
-    }
-    if cfg.schedule.eval_every > 0 {
-        let mut a = common("evaluator", "evaluator-0");
-        a.extend(["--config", config_arg].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn("evaluator-0", &a, logs)?;
     }
     tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
 

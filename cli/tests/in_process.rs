@@ -5,8 +5,8 @@
 //! - a run trains: the version rises, every actor contributes and adopts trained weights,
 //!   evaluations reach the checkpoint; hostile trajectories published into the run are refused
 //!   and counted, and the checkpoint stays finite;
-//! - an actor served by a worker whose CGM has another latent width keeps running and reports
-//!   the refusals.
+//! - an actor served by a worker whose CGM has another latent width, and offered weights of
+//!   another network or with NaNs, keeps running on what it has and reports the refusals.
 
 use std::{future::Future, path::Path, time::Duration};
 
@@ -18,9 +18,9 @@ use diffvas_common::{
     GridSpec,
     config::TrainConfig,
     keys::{Keys, Role},
-    msg::{RoleStats, Trajectory, TrajectoryStep, encode},
+    msg::{PolicyWeights, RoleStats, Trajectory, TrajectoryStep, encode},
     nn::device,
-    transport::{Endpoints, Session, listening_locators, open, query_stats},
+    transport::{Endpoints, Session, alive, listening_locators, open, query_stats},
 };
 use diffvas_diffusion_worker::{
     cgm::{Cgm, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
@@ -177,7 +177,7 @@ async fn publish_when_matched(session: &Session, key: String, payloads: Vec<Vec<
 async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     let dir = tempfile::tempdir().unwrap();
     let keys = Keys::new("in-process").unwrap();
-    let train = tiny_train(40);
+    let train = tiny_train(200);
     // The learner's session is the hub the others connect to.
     let hub_session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
     let hub = listening_locators(&hub_session).await;
@@ -192,17 +192,26 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
 
     let wcfg = worker_config(&keys, "diffusion-worker-0");
     let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(8), async move { drop(stop.await) }));
+    // The evaluator first: the learner waits for its verdict on the last version only when
+    // one is there, and tiny runs finish in a second.
+    let ecfg = actor_config(&keys, &train, "evaluator-0", 9);
+    let eval = spawn(peer(&hub).await, |s, stop| evaluator::run(s, ecfg, async move { drop(stop.await) }));
+    timeout(T, async {
+        while alive(&rogue, &keys, Role::Evaluator).await.unwrap().is_empty() {
+            tokio::task::yield_now().await;
+        }
+    })
+    .await
+    .expect("the evaluator announces itself");
     let mut actors = Vec::new();
     for i in 0..2 {
         let acfg = actor_config(&keys, &train, &format!("actor-{i}"), i);
         actors.push(spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) })));
     }
-    let ecfg = actor_config(&keys, &train, "evaluator-0", 9);
-    let eval = spawn(peer(&hub).await, |s, stop| evaluator::run(s, ecfg, async move { drop(stop.await) }));
 
     let stats = timeout(T, learner.done).await.expect("training finishes").unwrap();
     let meta = diffvas_learner::checkpoint::read_meta(dir.path()).unwrap();
-    assert!(meta.episodes >= 40 && meta.version >= 2, "{} episodes, version {}", meta.episodes, meta.version);
+    assert!(meta.episodes >= 200 && meta.version >= 2, "{} episodes, version {}", meta.episodes, meta.version);
     assert_eq!(stats.version, meta.version);
     assert_eq!(stats.get("intake/refused"), 6.0, "five misfits and one undecodable frame: {stats:?}");
     for i in 0..2 {
@@ -230,6 +239,25 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     rogue.close().await.unwrap();
 }
 
+/// Weights a rogue publishes: a network for another grid, and the right network with NaNs.
+fn hostile_weights(train: &TrainConfig) -> Vec<Vec<u8>> {
+    use burn::module::{Module, ModuleMapper, Param};
+    struct Nan;
+    impl ModuleMapper for Nan {
+        fn map_float<const D: usize>(&mut self, p: Param<burn::Tensor<D>>) -> Param<burn::Tensor<D>> {
+            p.map(|t| t.mul_scalar(f32::NAN))
+        }
+    }
+    let dev = device::cpu();
+    let right = train.tcpm(25, 8, 384);
+    let other_grid = train.tcpm(9, 8, 384);
+    let nan = right.init(&dev).map(&mut Nan);
+    vec![
+        encode(&PolicyWeights::from_model(1, 0, false, &other_grid, &other_grid.init(&dev))),
+        encode(&PolicyWeights::from_model(2, 0, false, &right, &nan)),
+    ]
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let dir = tempfile::tempdir().unwrap();
@@ -246,24 +274,31 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let actor = spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) }));
     let watcher = peer(&hub).await;
     let key = keys.stats(Role::Actor, "actor-0").unwrap();
+    let rogue = watcher.declare_publisher(keys.weights()).await.unwrap();
     let refused = timeout(T, async {
         loop {
+            // Offered again and again: the learner's own publication may land in between.
+            for w in hostile_weights(&train) {
+                rogue.put(w).await.unwrap();
+            }
             let s = query_stats(&watcher, &key, Duration::from_secs(2)).await.unwrap();
             if let Some(s) = s.first()
                 && s.get("recon/refused") >= 2.0
+                && s.get("weights/refused") >= 2.0
             {
                 return s.clone();
             }
-            tokio::task::yield_now().await;
         }
     })
     .await
     .expect("the actor reports the refusals");
     assert!(refused.get("recon/failures") >= 1.0 && refused.get("charts/episodes") == 0.0, "{refused:?}");
+    assert_eq!(refused.version, 0, "the actor kept the learner's weights");
     assert!(!actor.done.is_finished(), "the actor keeps running");
     let a = actor.stop().await;
     assert_eq!(a.get("charts/episodes"), 0.0);
     assert!(worker.stop().await.get("recon/rejected") >= 2.0);
     learner.stop().await;
+    drop(rogue);
     watcher.close().await.unwrap();
 }

@@ -85,7 +85,7 @@ fn dota_sample_loads_with_its_documented_counts() {
 
 #[test]
 #[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
-fn tiling_keeps_every_object_somewhere() {
+fn dota_sample_tiles_keep_every_object_somewhere() {
     let scenes = load_dota_dir(&dota_sample()).unwrap();
     let planes = &scenes[1]; // 2304 × 1792
     let tiles = tile(planes, 512);

@@ -39,5 +39,5 @@ pub use refusals::Refusals;
 pub use session::{Endpoints, Mode, listening_locators, open};
 pub use stats::{StatsServer, query_stats, serve_stats};
 pub use trajectories::{Arrival, TrajectoryIntake, trajectory_intake};
-pub use weights::{WeightsIn, WeightsOut};
+pub use weights::{WeightsFeed, WeightsIn, WeightsOut};
 pub use zenoh::{Session, liveliness::LivelinessToken};

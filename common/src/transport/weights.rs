@@ -1,13 +1,17 @@
 //! Policy weights. The learner's [`WeightsOut`] publishes every new version (from a task:
 //! `Block` puts can wait) and answers queries with the newest, for actors that start late.
-//! [`WeightsIn`] follows them: samples land in a ring (newest kept), a task decodes each and
-//! offers the newest *arrival* to the actor, which decides whether it fits and is newer
-//! (`msg::validate`, `msg::weights`). Keeping arrivals rather than the highest version seen
-//! means one message with an absurd version cannot hide every later real one.
+//! [`WeightsIn`] follows them: samples land in a bounded ring, a task decodes each and hands
+//! every arrival, in order, to the actor's feed; the actor decides whether each fits and is
+//! newer (`msg::validate`, `msg::weights`). Checking every arrival rather than keeping the
+//! highest version seen means one message with an absurd version, or a hostile one arriving
+//! after the learner's, cannot hide the real weights.
 
 use std::{sync::Arc, time::Duration};
 
-use tokio::{sync::watch, task::JoinHandle};
+use tokio::{
+    sync::{mpsc, watch},
+    task::JoinHandle,
+};
 use zenoh::{Session, qos::CongestionControl, query::ConsolidationMode};
 
 use super::{
@@ -71,11 +75,15 @@ impl WeightsOut {
     }
 }
 
-/// Actor side: the newest weights that arrived and decoded.
+/// Decoded weights in arrival order, for the one policy that follows them.
+pub type WeightsFeed = mpsc::Receiver<Arc<PolicyWeights>>;
+
+/// Arrivals the feed holds before newer ones are dropped (and counted).
+const FEED_CAPACITY: usize = 16;
+
+/// Actor side: the subscription and the task that decodes arrivals into the feed.
 pub struct WeightsIn {
-    /// Newest decoded arrival (`None` until one arrives).
-    pub feed: watch::Receiver<Option<Arc<PolicyWeights>>>,
-    /// Undecodable weights messages, per sender.
+    /// Undecodable weights messages, and arrivals dropped for a full feed, per sender.
     pub refusals: Arc<Refusals>,
     task: JoinHandle<()>,
 }
@@ -87,43 +95,73 @@ impl Drop for WeightsIn {
 }
 
 impl WeightsIn {
-    /// Follows the run's weights: the subscription, plus queries to the learner every
-    /// `retry` until the first weights arrive.
-    pub async fn follow(session: &Session, keys: &Keys, retry: Duration) -> Result<Self, TransportError> {
-        let inbox = Inbox::<PolicyWeights>::subscribe(session, keys.weights(), 2).await?;
-        let (tx, feed) = watch::channel(None::<Arc<PolicyWeights>>);
+    /// Follows the run's weights: the subscription, plus queries to the learner every `retry`
+    /// until the first weights arrive. Every decoded arrival goes to the feed in order, so the
+    /// receiver checks each one (a hostile arrival cannot hide the learner's by coming later).
+    pub async fn follow(
+        session: &Session,
+        keys: &Keys,
+        retry: Duration,
+    ) -> Result<(Self, WeightsFeed), TransportError> {
+        let inbox = Inbox::<PolicyWeights>::subscribe(session, keys.weights(), FEED_CAPACITY).await?;
+        let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
         let (session, key, r) = (session.clone(), keys.weights(), refusals.clone());
         let task = tokio::spawn(async move {
             let offer = |peer: &str, w: Result<PolicyWeights, crate::msg::MsgError>| match w {
-                Ok(w) => {
-                    tx.send_replace(Some(Arc::new(w)));
+                Ok(w) => match tx.try_send(Arc::new(w)) {
+                    Ok(()) => true,
+                    Err(mpsc::error::TrySendError::Full(_)) => {
+                        r.refuse(peer, PolicyWeights::NAME, &"the feed is full; dropped");
+                        false
+                    }
+                    Err(mpsc::error::TrySendError::Closed(_)) => false,
+                },
+                Err(e) => {
+                    r.refuse(peer, PolicyWeights::NAME, &e);
+                    false
                 }
-                Err(e) => r.refuse(peer, PolicyWeights::NAME, &e),
             };
-            while tx.borrow().is_none() {
-                tokio::select! {
-                    got = inbox.recv() => match got {
-                        Some((peer, w)) => offer(&peer, w),
-                        None => return,
-                    },
-                    replies = async { session.get(&key).consolidation(ConsolidationMode::None).timeout(retry).await } => {
-                        let Ok(replies) = replies else { tokio::time::sleep(retry).await; continue };
-                        while let Ok(reply) = replies.recv_async().await {
-                            if let Ok(s) = reply.result() {
-                                offer("learner", decode_payload::<PolicyWeights>(s.payload()));
-                            }
-                        }
-                        if tx.borrow().is_none() {
-                            tokio::time::sleep(retry).await;
+            // Until the learner's queryable has answered once, ask it every `retry` (an actor
+            // that starts late misses earlier publications); arrivals on the subscription are
+            // passed on meanwhile, but do not end the asking: they may not be the learner's.
+            let mut answered = false;
+            while !answered {
+                let ask = async {
+                    let Ok(replies) = session.get(&key).consolidation(ConsolidationMode::None).timeout(retry).await
+                    else {
+                        return Vec::new();
+                    };
+                    let mut got = Vec::new();
+                    while let Ok(reply) = replies.recv_async().await {
+                        if let Ok(s) = reply.result() {
+                            got.push(decode_payload::<PolicyWeights>(s.payload()));
                         }
                     }
+                    got
+                };
+                tokio::pin!(ask);
+                let replies = loop {
+                    tokio::select! {
+                        got = inbox.recv() => match got {
+                            Some((peer, w)) => { offer(&peer, w); }
+                            None => return,
+                        },
+                        replies = &mut ask => break replies,
+                    }
+                };
+                answered = !replies.is_empty();
+                for w in replies {
+                    offer("learner", w);
+                }
+                if !answered {
+                    tokio::time::sleep(retry).await;
                 }
             }
             while let Some((peer, w)) = inbox.recv().await {
                 offer(&peer, w);
             }
         });
-        Ok(WeightsIn { feed, refusals, task })
+        Ok((WeightsIn { refusals, task }, feed))
     }
 }
