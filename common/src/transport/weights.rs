@@ -96,7 +96,7 @@ impl Drop for WeightsIn {
 
 impl WeightsIn {
     /// Follows the run's weights: the subscription, plus queries to the learner every `retry`
-    /// until the first weights arrive. Every decoded arrival goes to the feed in order, so the
+    /// until its queryable answers. Every decoded arrival goes to the feed in order, so the
     /// receiver checks each one (a hostile arrival cannot hide the learner's by coming later).
     pub async fn follow(
         session: &Session,
@@ -109,18 +109,12 @@ impl WeightsIn {
         let (session, key, r) = (session.clone(), keys.weights(), refusals.clone());
         let task = tokio::spawn(async move {
             let offer = |peer: &str, w: Result<PolicyWeights, crate::msg::MsgError>| match w {
-                Ok(w) => match tx.try_send(Arc::new(w)) {
-                    Ok(()) => true,
-                    Err(mpsc::error::TrySendError::Full(_)) => {
+                Ok(w) => {
+                    if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
                         r.refuse(peer, PolicyWeights::NAME, &"the feed is full; dropped");
-                        false
                     }
-                    Err(mpsc::error::TrySendError::Closed(_)) => false,
-                },
-                Err(e) => {
-                    r.refuse(peer, PolicyWeights::NAME, &e);
-                    false
                 }
+                Err(e) => r.refuse(peer, PolicyWeights::NAME, &e),
             };
             // Until the learner's queryable has answered once, ask it every `retry` (an actor
             // that starts late misses earlier publications); arrivals on the subscription are
@@ -144,7 +138,7 @@ impl WeightsIn {
                 let replies = loop {
                     tokio::select! {
                         got = inbox.recv() => match got {
-                            Some((peer, w)) => { offer(&peer, w); }
+                            Some((peer, w)) => offer(&peer, w),
                             None => return,
                         },
                         replies = &mut ask => break replies,
