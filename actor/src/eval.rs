@@ -327,7 +327,7 @@ mod tests {
     #[test]
     fn oracle_has_success_one_and_random_less() {
         let world = World::new(WorldConfig { scenes: 600, ..WorldConfig::default() });
-        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let scenes: Vec<_> = world.gridded_split(Split::Test);
         let cfg = cfg(&["small-vehicle"], vec![3, 5]);
         let bar = ProgressBar::hidden();
         let oracle = evaluate(&mut OraclePolicy, &scenes, &cfg, &bar).unwrap();
@@ -345,7 +345,7 @@ mod tests {
     async fn a_learned_policy_runs_every_planned_episode_in_small_batches() {
         use crate::test_support::{StubRecon, tiny_policy};
         let world = World::new(WorldConfig { scenes: 90, ..WorldConfig::default() });
-        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let scenes: Vec<_> = world.gridded_split(Split::Test);
         let grid = scenes[0].grid;
         let recon = StubRecon;
         let policy = tiny_policy(grid, 2, 0);
@@ -365,7 +365,7 @@ mod tests {
     #[test]
     fn scenes_without_the_target_are_skipped_and_counted() {
         let world = World::new(WorldConfig { scenes: 300, ..WorldConfig::default() });
-        let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+        let scenes: Vec<_> = world.gridded_split(Split::Test);
         let absent = scenes.iter().filter(|s| s.target_count(&Category::new("plane")) == 0).count();
         let report = evaluate(&mut RandomPolicy, &scenes, &cfg(&["plane"], vec![5]), &ProgressBar::hidden()).unwrap();
         assert_eq!(report.skipped, absent);

@@ -43,7 +43,7 @@ pub async fn run(
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
     let world = World::new(cfg.train.world());
-    let scenes: Vec<_> = world.split(Split::Val).map(|i| world.gridded(i)).collect();
+    let scenes: Vec<_> = world.gridded_split(Split::Val);
     let s = cfg.train.schedule.clone();
     let categories: Vec<Category> = s.eval_categories.iter().map(|c| Category::new(c)).collect();
     let text = TargetEncoder::new()?.embed_categories(&categories)?;
@@ -54,10 +54,8 @@ pub async fn run(
         serve_stats(&session, cfg.keys.stats(Role::Evaluator, &cfg.id)?, move || {
             let mut st = RoleStats::new(Role::Evaluator, &id, started);
             if let Some(e) = latest.lock().expect("evaluation lock").as_ref() {
+                st = st.with_ant(&e.categories, &e.ant);
                 st.version = e.version;
-                for (c, a) in e.categories.iter().zip(&e.ant) {
-                    st.metrics.insert(format!("eval/ant/{c}"), *a);
-                }
             }
             follower.refusal_metrics(st)
         })

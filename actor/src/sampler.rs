@@ -59,7 +59,7 @@ mod tests {
     #[test]
     fn drawn_targets_are_present_and_budgets_in_range() {
         let world = World::new(WorldConfig { scenes: 200, ..WorldConfig::default() });
-        let scenes: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+        let scenes: Vec<_> = world.gridded_split(Split::Train);
         let cfg = EpisodeConfig {
             categories: vec!["ship".into(), "plane".into()],
             budget_min: 4,

@@ -16,7 +16,7 @@ use diffvas_common::{
     msg::{RoleStats, Trajectory, weights::PolicyShape},
     nn::device,
     text::TargetEncoder,
-    transport::{Outbox, ReconClient, Refusals, TransportError, WeightsFeed, WeightsIn, announce, serve_stats},
+    transport::{Outbox, ReconClient, TransportError, WeightsFeed, WeightsIn, announce, serve_stats},
     world::{Split, World},
 };
 use rand::SeedableRng;
@@ -90,7 +90,6 @@ pub(crate) struct Follower {
     pub weights: WeightsIn,
     feed: Mutex<Option<WeightsFeed>>,
     pub shape: PolicyShape,
-    pub refused_weights: Arc<Refusals>,
     pub client: Arc<ReconClient>,
 }
 
@@ -110,7 +109,6 @@ impl Follower {
             weights,
             feed: Mutex::new(Some(feed)),
             shape,
-            refused_weights: Arc::default(),
             client: Arc::new(ReconClient::new(session, keys, Duration::from_secs(5)).await?),
         })
     }
@@ -121,26 +119,15 @@ impl Follower {
             tracing::info!(%id, "no diffusion worker yet");
         }
         let feed = self.feed.lock().expect("feed lock").take()?;
-        CurrentPolicy::following(feed, self.shape.clone(), self.refused_weights.clone(), &device::cpu()).await
+        // Arrivals the policy refuses are counted with those the transport could not decode.
+        CurrentPolicy::following(feed, self.shape.clone(), self.weights.refusals.clone(), &device::cpu()).await
     }
 
     /// Refusal counts for the stats.
     pub fn refusal_metrics(&self, s: RoleStats) -> RoleStats {
-        s.metric("weights/refused", (self.refused_weights.total() + self.weights.refusals.total()) as f64)
+        s.metric("weights/refused", self.weights.refusals.total() as f64)
             .metric("recon/refused", self.client.refusals.total() as f64)
     }
-}
-
-fn snapshot(c: &Counters, id: &str, started: Instant) -> RoleStats {
-    let mean = c.recent_found.iter().sum::<f64>() / c.recent_found.len().max(1) as f64;
-    let mut s = RoleStats::new(Role::Actor, id, started)
-        .metric("charts/episodes", c.episodes as f64)
-        .metric("charts/steps", c.steps as f64)
-        .metric("charts/recent_found", mean)
-        .metric("actor/rounds", c.rounds as f64)
-        .metric("recon/failures", c.recon_failures as f64);
-    s.version = c.policy_version;
-    s
 }
 
 /// Rolls out episodes until `shutdown` resolves; returns the final stats.
@@ -151,7 +138,7 @@ pub async fn run(
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
     let world = World::new(cfg.train.world());
-    let scenes: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let scenes: Vec<_> = world.gridded_split(Split::Train);
     let mut sampler = EpisodeSampler::new(&scenes, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
         .ok_or_else(|| ActorError::NoScene { split: "train", categories: cfg.train.episodes.categories.clone() })?;
     let categories: Vec<Category> = cfg.train.episodes.categories.iter().map(|c| Category::new(c)).collect();
@@ -162,10 +149,7 @@ pub async fn run(
     let _stats = {
         let (counters, id, follower) = (counters.clone(), cfg.id.clone(), follower.clone());
         let key = cfg.keys.stats(Role::Actor, &cfg.id)?;
-        serve_stats(&session, key, move || {
-            follower.refusal_metrics(snapshot(&counters.lock().expect("counters lock"), &id, started))
-        })
-        .await?
+        serve_stats(&session, key, move || stats_now(&counters, &follower, &id, started)).await?
     };
     let publisher = Outbox::<Trajectory>::declare(&session, cfg.keys.trajectories(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
@@ -173,7 +157,7 @@ pub async fn run(
 
     tokio::pin!(shutdown);
     let mut policy = tokio::select! {
-        _ = &mut shutdown => return Ok(final_stats(&counters, &follower, &cfg.id, started)),
+        _ = &mut shutdown => return Ok(stats_now(&counters, &follower, &cfg.id, started)),
         p = follower.ready(&cfg.id) => p.ok_or(ActorError::NoWeights)?,
     };
     tracing::info!(id = %cfg.id, version = policy.version, "actor rolling out");
@@ -245,16 +229,26 @@ pub async fn run(
                 }
             }
             tokio::select! {
-                _ = &mut shutdown => return Ok(final_stats(&counters, &follower, &cfg.id, started)),
+                _ = &mut shutdown => return Ok(stats_now(&counters, &follower, &cfg.id, started)),
                 r = publisher.put(&traj) => r?,
             }
         }
     }
-    let stats = final_stats(&counters, &follower, &cfg.id, started);
+    let stats = stats_now(&counters, &follower, &cfg.id, started);
     tracing::info!(id = %cfg.id, episodes = stats.get("charts/episodes"), "actor stopped");
     Ok(stats)
 }
 
-fn final_stats(counters: &Mutex<Counters>, follower: &Follower, id: &str, started: Instant) -> RoleStats {
-    follower.refusal_metrics(snapshot(&counters.lock().expect("counters lock"), id, started))
+/// The actor's stats now, refusals included.
+fn stats_now(counters: &Mutex<Counters>, follower: &Follower, id: &str, started: Instant) -> RoleStats {
+    let c = counters.lock().expect("counters lock");
+    let mean = c.recent_found.iter().sum::<f64>() / c.recent_found.len().max(1) as f64;
+    let mut s = RoleStats::new(Role::Actor, id, started)
+        .metric("charts/episodes", c.episodes as f64)
+        .metric("charts/steps", c.steps as f64)
+        .metric("charts/recent_found", mean)
+        .metric("actor/rounds", c.rounds as f64)
+        .metric("recon/failures", c.recon_failures as f64);
+    s.version = c.policy_version;
+    follower.refusal_metrics(s)
 }

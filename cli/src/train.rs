@@ -290,8 +290,8 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
 /// The trained policy next to random and prior on the test split.
 fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: usize) -> Result<()> {
     let world = World::new(cfg.world());
-    let scenes: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
-    let fit: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let scenes: Vec<_> = world.gridded_split(Split::Test);
+    let fit: Vec<_> = world.gridded_split(Split::Train);
     let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], &args.cgm)?;
     let mut all = Vec::new();
     for cat in &cfg.schedule.eval_categories {

@@ -100,17 +100,22 @@ async fn peer(hub: &[String]) -> Session {
     timeout(T, open(&ep)).await.unwrap().unwrap()
 }
 
-fn learner_config(keys: &Keys, train: &TrainConfig, dir: &Path, latent_dim: usize) -> LearnerConfig {
-    LearnerConfig {
+/// The learner, for a CGM of latent width 8, on the session the others connect to (the hub);
+/// returns it and the hub's locators.
+async fn start_learner(keys: &Keys, train: &TrainConfig, dir: &Path) -> (Running, Vec<String>) {
+    let session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
+    let hub = listening_locators(&session).await;
+    let cfg = LearnerConfig {
         id: "learner-0".into(),
         keys: keys.clone(),
         train: train.clone(),
         dir: dir.to_path_buf(),
         resume: false,
-        latent_dim,
+        latent_dim: 8,
         queue: 1024,
         final_eval_timeout: T,
-    }
+    };
+    (spawn(session, |s, stop| learner::run(s, cfg, async move { drop(stop.await) })), hub)
 }
 
 fn worker_config(keys: &Keys, id: &str) -> WorkerConfig {
@@ -178,11 +183,7 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     let dir = tempfile::tempdir().unwrap();
     let keys = Keys::new("in-process").unwrap();
     let train = tiny_train(200);
-    // The learner's session is the hub the others connect to.
-    let hub_session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
-    let hub = listening_locators(&hub_session).await;
-    let lcfg = learner_config(&keys, &train, dir.path(), 8);
-    let learner = spawn(hub_session, |s, stop| learner::run(s, lcfg, async move { drop(stop.await) }));
+    let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
 
     // Hostile trajectories first, so that the learner is still training when they arrive.
     let rogue = peer(&hub).await;
@@ -263,10 +264,7 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let dir = tempfile::tempdir().unwrap();
     let keys = Keys::new("foreign-cgm").unwrap();
     let train = tiny_train(1_000_000);
-    let hub_session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
-    let hub = listening_locators(&hub_session).await;
-    let lcfg = learner_config(&keys, &train, dir.path(), 8);
-    let learner = spawn(hub_session, |s, stop| learner::run(s, lcfg, async move { drop(stop.await) }));
+    let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
     // This worker's CGM has latents of width 4; the policy reads width 8.
     let wcfg = worker_config(&keys, "diffusion-worker-0");
     let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(4), async move { drop(stop.await) }));

@@ -121,35 +121,36 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
     for (actor, n) in &st.per_actor {
         s.metrics.insert(format!("intake/episodes/{actor}"), *n as f64);
     }
-    if let Some(p) = st.history.last() {
-        for (c, a) in categories.iter().zip(&p.ant) {
-            s.metrics.insert(format!("eval/ant/{c}"), *a);
-        }
-        s.metrics.insert("eval/version".into(), p.version as f64);
+    match st.history.last() {
+        Some(p) => s.with_ant(categories, &p.ant).metric("eval/version", p.version as f64),
+        None => s,
     }
-    s
 }
 
 /// Records evaluations as they come, refusing those of versions never published.
 async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recorded: watch::Sender<Option<u64>>) {
     while let Some((peer, e)) = inbox.recv().await {
         let version = shared.status.lock().expect("status lock").version;
-        let checked = e.map_err(|e| e.to_string()).and_then(|e| match validate::evaluation(&e, 0..=version) {
-            Ok(()) => Ok(e),
-            Err(r) => Err(r.to_string()),
-        });
-        match checked {
-            Ok(e) => {
-                let mut st = shared.status.lock().expect("status lock");
-                if st.history.iter().all(|p| p.version != e.version) {
-                    tracing::info!(version = e.version, ant = ?e.ant, "val ANT (B = {})", e.budget);
-                    st.history.push(EvalPoint::from(&e));
-                    st.history.sort_by_key(|p| p.version);
+        let e = match e.map_err(|e| e.to_string()) {
+            Ok(e) => match validate::evaluation(&e, 0..=version) {
+                Ok(()) => e,
+                Err(r) => {
+                    shared.refusals.refuse(&peer, "Evaluation", &r);
+                    continue;
                 }
-                recorded.send_replace(Some(e.version));
+            },
+            Err(why) => {
+                shared.refusals.refuse(&peer, "Evaluation", &why);
+                continue;
             }
-            Err(why) => shared.refusals.refuse(&peer, "Evaluation", &why),
+        };
+        let mut st = shared.status.lock().expect("status lock");
+        if st.history.iter().all(|p| p.version != e.version) {
+            tracing::info!(version = e.version, ant = ?e.ant, "val ANT (B = {})", e.budget);
+            st.history.push(EvalPoint::from(&e));
+            st.history.sort_by_key(|p| p.version);
         }
+        recorded.send_replace(Some(e.version));
     }
 }
 

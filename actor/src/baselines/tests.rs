@@ -42,7 +42,7 @@ fn oracle_finds_min_of_budget_and_targets() {
 #[test]
 fn every_baseline_stays_legal_under_manhattan_costs() {
     let world = World::new(WorldConfig { scenes: 60, ..WorldConfig::default() });
-    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let train: Vec<_> = world.gridded_split(Split::Train);
     let cats = vec![Category::new("plane"), Category::new("ship")];
     let mut policies: Vec<Box<dyn SearchPolicy>> = vec![
         Box::new(RandomPolicy),
@@ -67,7 +67,7 @@ fn every_baseline_stays_legal_under_manhattan_costs() {
 #[test]
 fn fitted_rates_follow_the_world_context() {
     let world = World::new(WorldConfig { scenes: 400, ..WorldConfig::default() });
-    let train: Vec<_> = world.split(Split::Train).map(|i| world.gridded(i)).collect();
+    let train: Vec<_> = world.gridded_split(Split::Train);
     let (ship, plane) = (Category::new("ship"), Category::new("plane"));
     let fitted = TerrainPolicy::fit(&train, &[ship.clone(), plane.clone()]);
     let ship_rates = fitted.rates(&ship).unwrap();

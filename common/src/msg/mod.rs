@@ -233,6 +233,15 @@ impl RoleStats {
         self
     }
 
+    /// Adds `eval/ant/<category>` for each category and its ANT (one naming for every role
+    /// that reports val results).
+    pub fn with_ant(mut self, categories: &[String], ant: &[f64]) -> Self {
+        for (c, a) in categories.iter().zip(ant) {
+            self.metrics.insert(format!("eval/ant/{c}"), *a);
+        }
+        self
+    }
+
     /// A metric, 0 when absent.
     pub fn get(&self, name: &str) -> f64 {
         self.metrics.get(name).copied().unwrap_or(0.0)

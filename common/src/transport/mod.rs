@@ -27,6 +27,7 @@ mod recon;
 mod refusals;
 mod session;
 mod stats;
+mod tasks;
 mod trajectories;
 mod weights;
 

@@ -9,18 +9,15 @@ use zenoh::{
     query::{ConsolidationMode, QueryTarget},
 };
 
-use super::error::{TransportError, ctx};
+use super::{
+    error::{TransportError, ctx},
+    tasks::AbortOnDrop,
+};
 use crate::msg::{MAX_STATS_BYTES, RoleStats};
 
 /// The task answering stats queries; dropping it stops answering.
 pub struct StatsServer {
-    task: tokio::task::JoinHandle<()>,
-}
-
-impl Drop for StatsServer {
-    fn drop(&mut self) {
-        self.task.abort();
-    }
+    _task: AbortOnDrop,
 }
 
 /// Answers queries on `key` with `snapshot()`, from a task (the queryable's channel only
@@ -40,7 +37,7 @@ pub async fn serve_stats(
             }
         }
     });
-    Ok(StatsServer { task })
+    Ok(StatsServer { _task: AbortOnDrop(vec![task]) })
 }
 
 /// Every process's stats under `selector` (e.g. `Keys::stats_any()`), replies gathered for at

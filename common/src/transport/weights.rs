@@ -8,31 +8,23 @@
 
 use std::{sync::Arc, time::Duration};
 
-use tokio::{
-    sync::{mpsc, watch},
-    task::JoinHandle,
-};
+use tokio::sync::{mpsc, watch};
 use zenoh::{Session, qos::CongestionControl, query::ConsolidationMode};
 
 use super::{
     error::{TransportError, ctx},
     inbox::{Inbox, decode_payload},
     refusals::Refusals,
+    tasks::AbortOnDrop,
 };
 use crate::{
     keys::Keys,
-    msg::{Message, PolicyWeights},
+    msg::{Message, MsgError, PolicyWeights},
 };
 
 /// Learner side: the encoded newest version, published and served.
 pub struct WeightsOut {
-    tasks: Vec<JoinHandle<()>>,
-}
-
-impl Drop for WeightsOut {
-    fn drop(&mut self) {
-        self.tasks.iter().for_each(JoinHandle::abort);
-    }
+    _tasks: AbortOnDrop,
 }
 
 impl WeightsOut {
@@ -71,7 +63,7 @@ impl WeightsOut {
                 }
             }
         });
-        Ok(WeightsOut { tasks: vec![publishing, serving] })
+        Ok(WeightsOut { _tasks: AbortOnDrop(vec![publishing, serving]) })
     }
 }
 
@@ -85,13 +77,7 @@ const FEED_CAPACITY: usize = 16;
 pub struct WeightsIn {
     /// Undecodable weights messages, and arrivals dropped for a full feed, per sender.
     pub refusals: Arc<Refusals>,
-    task: JoinHandle<()>,
-}
-
-impl Drop for WeightsIn {
-    fn drop(&mut self) {
-        self.task.abort();
-    }
+    _task: AbortOnDrop,
 }
 
 impl WeightsIn {
@@ -108,7 +94,7 @@ impl WeightsIn {
         let refusals = Arc::new(Refusals::default());
         let (session, key, r) = (session.clone(), keys.weights(), refusals.clone());
         let task = tokio::spawn(async move {
-            let offer = |peer: &str, w: Result<PolicyWeights, crate::msg::MsgError>| match w {
+            let offer = |peer: &str, w: Result<PolicyWeights, MsgError>| match w {
                 Ok(w) => {
                     if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
                         r.refuse(peer, PolicyWeights::NAME, &"the feed is full; dropped");
@@ -121,19 +107,7 @@ impl WeightsIn {
             // passed on meanwhile, but do not end the asking: they may not be the learner's.
             let mut answered = false;
             while !answered {
-                let ask = async {
-                    let Ok(replies) = session.get(&key).consolidation(ConsolidationMode::None).timeout(retry).await
-                    else {
-                        return Vec::new();
-                    };
-                    let mut got = Vec::new();
-                    while let Ok(reply) = replies.recv_async().await {
-                        if let Ok(s) = reply.result() {
-                            got.push(decode_payload::<PolicyWeights>(s.payload()));
-                        }
-                    }
-                    got
-                };
+                let ask = ask_learner(&session, &key, retry);
                 tokio::pin!(ask);
                 let replies = loop {
                     tokio::select! {
@@ -145,9 +119,7 @@ impl WeightsIn {
                     }
                 };
                 answered = !replies.is_empty();
-                for w in replies {
-                    offer("learner", w);
-                }
+                replies.into_iter().for_each(|w| offer("learner", w));
                 if !answered {
                     tokio::time::sleep(retry).await;
                 }
@@ -156,6 +128,20 @@ impl WeightsIn {
                 offer(&peer, w);
             }
         });
-        Ok((WeightsIn { refusals, task }, feed))
+        Ok((WeightsIn { refusals, _task: AbortOnDrop(vec![task]) }, feed))
     }
+}
+
+/// One query of the learner's weights queryable: its decoded replies (none when it is not up).
+async fn ask_learner(session: &Session, key: &str, timeout: Duration) -> Vec<Result<PolicyWeights, MsgError>> {
+    let Ok(replies) = session.get(key).consolidation(ConsolidationMode::None).timeout(timeout).await else {
+        return Vec::new();
+    };
+    let mut got = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(s) = reply.result() {
+            got.push(decode_payload::<PolicyWeights>(s.payload()));
+        }
+    }
+    got
 }

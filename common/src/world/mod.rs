@@ -113,6 +113,10 @@ impl World {
             terrain: Some(layout.terrain),
         }
     }
+    /// Every scene of `split`, gridded.
+    pub fn gridded_split(&self, split: Split) -> Vec<GriddedScene> {
+        self.split(split).map(|i| self.gridded(i)).collect()
+    }
 
     /// Scene `index` cut into the configured grid.
     pub fn gridded(&self, index: usize) -> GriddedScene {

@@ -95,7 +95,7 @@ fn the_default_world_is_the_one_the_readme_reports() {
     let pinned = [(0usize, GOLDEN[0]), (1, GOLDEN[1]), (1777, GOLDEN[2]), (2999, GOLDEN[3])];
     let got: Vec<u64> = pinned.iter().map(|&(i, _)| fingerprint(&world.gridded(i))).collect();
     assert_eq!(got, pinned.map(|(_, h)| h), "scene fingerprints changed");
-    let test: Vec<_> = world.split(Split::Test).map(|i| world.gridded(i)).collect();
+    let test: Vec<_> = world.gridded_split(Split::Test);
     let holding = |name: &str| test.iter().filter(|s| s.target_count(&Category::new(name)) > 0).count();
     assert_eq!(
         (test.len(), holding("ship"), holding("plane"), holding("large-vehicle")),
