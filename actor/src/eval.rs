@@ -6,7 +6,7 @@
 //! category; other scenes are skipped and counted. Episode `e` searches eligible scene
 //! `e mod #eligible`, so every budget and every policy sees the same scenes in the same order.
 
-use std::collections::HashMap;
+use std::{collections::HashMap, sync::Arc};
 
 use diffvas_common::{
     category::Category,
@@ -156,6 +156,7 @@ pub fn evaluate(
     progress: &ProgressBar,
 ) -> Result<EvalReport, EvalError> {
     let plan = plan(scenes, cfg)?;
+    let shared: Vec<Arc<GriddedScene>> = scenes.iter().cloned().map(Arc::new).collect();
     let found = cfg
         .budgets
         .iter()
@@ -165,7 +166,8 @@ pub fn evaluate(
                 .iter()
                 .map(|&(scene, seed)| {
                     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                    let mut env = SearchEnv::new(&scenes[scene], &cfg.targets, budget, cfg.cost, cfg.options, seed);
+                    let mut env =
+                        SearchEnv::new(shared[scene].clone(), &cfg.targets, budget, cfg.cost, cfg.options, seed);
                     progress.inc(1);
                     run_episode(policy, &mut env, &mut rng).found
                 })
@@ -187,6 +189,7 @@ pub async fn evaluate_learned(
     progress: &ProgressBar,
 ) -> Result<EvalReport, LearnedEvalError> {
     let plan = plan(scenes, cfg)?;
+    let shared: Vec<Arc<GriddedScene>> = scenes.iter().cloned().map(Arc::new).collect();
     let mut found = Vec::with_capacity(cfg.budgets.len());
     for (&budget, episodes) in cfg.budgets.iter().zip(&plan.episodes) {
         let lock_cfg = LockstepConfig {
@@ -198,12 +201,12 @@ pub async fn evaluate_learned(
             concurrent: run.concurrent,
             seed: cfg.seed,
         };
-        let mut lockstep = Lockstep::new(scenes, text, lock_cfg);
+        let mut lockstep = Lockstep::new(text, lock_cfg);
         let mut queue = episodes.iter().enumerate();
         let mut next = || {
             queue.next().map(|(id, &(scene, seed))| EpisodeSpec {
                 id,
-                scene,
+                scene: shared[scene].clone(),
                 targets: cfg.targets.clone(),
                 budget,
                 seed,

@@ -9,7 +9,7 @@
 //!   after the query, from the reconstruction before the query to the one after (which the
 //!   next round fetches anyway; the last query costs one extra reconstruction).
 
-use std::collections::HashMap;
+use std::{collections::HashMap, sync::Arc};
 
 use diffvas_common::{
     category::Category,
@@ -28,12 +28,12 @@ use crate::{
 };
 
 /// One episode to run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct EpisodeSpec {
     /// Caller's id of the episode.
     pub id: usize,
-    /// Index into the scene list.
-    pub scene: usize,
+    /// The scene searched.
+    pub scene: Arc<GriddedScene>,
     /// Target set Z.
     pub targets: Vec<Category>,
     /// Budget B.
@@ -78,9 +78,9 @@ pub struct LockstepConfig {
     pub seed: u64,
 }
 
-struct Slot<'s> {
+struct Slot {
     spec: EpisodeSpec,
-    env: SearchEnv<'s>,
+    env: SearchEnv,
     version: u64,
     steps: Vec<TrajectoryStep>,
     /// After a query, with R^GR on: the cells still unrevealed and the pre-query error on them.
@@ -89,19 +89,18 @@ struct Slot<'s> {
 
 /// The set of episodes in flight.
 pub struct Lockstep<'s> {
-    scenes: &'s [GriddedScene],
     text: &'s HashMap<Category, Vec<f32>>,
     cfg: LockstepConfig,
-    slots: Vec<Slot<'s>>,
+    slots: Vec<Slot>,
     rng: ChaCha8Rng,
     next_request: u64,
 }
 
 impl<'s> Lockstep<'s> {
-    /// Episodes over `scenes`, with the target embeddings in `text`.
-    pub fn new(scenes: &'s [GriddedScene], text: &'s HashMap<Category, Vec<f32>>, cfg: LockstepConfig) -> Self {
+    /// Episodes with the target embeddings in `text`.
+    pub fn new(text: &'s HashMap<Category, Vec<f32>>, cfg: LockstepConfig) -> Self {
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        Lockstep { scenes, text, cfg, slots: Vec::new(), rng, next_request: 0 }
+        Lockstep { text, cfg, slots: Vec::new(), rng, next_request: 0 }
     }
 
     /// Episodes in flight.
@@ -113,7 +112,7 @@ impl<'s> Lockstep<'s> {
     /// episodes that finished.
     ///
     /// # Panics
-    /// If a spec names a scene out of range or a category without an embedding (caller bugs).
+    /// If a spec names a category without an embedding (a caller bug).
     pub async fn round(
         &mut self,
         policy: &CurrentPolicy,
@@ -122,8 +121,14 @@ impl<'s> Lockstep<'s> {
     ) -> Result<Vec<Finished>, ReconError> {
         while self.slots.len() < self.cfg.concurrent {
             let Some(spec) = next() else { break };
-            let scene = &self.scenes[spec.scene];
-            let env = SearchEnv::new(scene, &spec.targets, spec.budget, self.cfg.cost, self.cfg.options, spec.seed);
+            let env = SearchEnv::new(
+                spec.scene.clone(),
+                &spec.targets,
+                spec.budget,
+                self.cfg.cost,
+                self.cfg.options,
+                spec.seed,
+            );
             self.slots.push(Slot { spec, env, version: policy.version, steps: Vec::new(), pending_gr: None });
         }
         if self.slots.is_empty() {
@@ -141,7 +146,7 @@ impl<'s> Lockstep<'s> {
         let recons = recon.reconstruct_all(requests).await?;
 
         let mut finished = Vec::new();
-        let mut deciding: Vec<(Slot<'s>, Reconstruction)> = Vec::new();
+        let mut deciding: Vec<(Slot, Reconstruction)> = Vec::new();
         let mut inputs: Vec<PlannerInput> = Vec::new();
         for (mut slot, r) in std::mem::take(&mut self.slots).into_iter().zip(recons) {
             if let Some((cells, before)) = slot.pending_gr.take() {
@@ -187,7 +192,7 @@ impl<'s> Lockstep<'s> {
         Ok(finished)
     }
 
-    fn request(&self, slot: &Slot<'_>, request_id: u64, decode: bool, latent_dim: u16) -> ReconRequest {
+    fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16) -> ReconRequest {
         let obs = slot.env.observation();
         let scene = slot.env.scene();
         ReconRequest {
@@ -204,7 +209,7 @@ impl<'s> Lockstep<'s> {
         }
     }
 
-    fn input(&self, slot: &Slot<'_>, r: &Reconstruction, legal: Vec<bool>, policy: &CurrentPolicy) -> PlannerInput {
+    fn input(&self, slot: &Slot, r: &Reconstruction, legal: Vec<bool>, policy: &CurrentPolicy) -> PlannerInput {
         let obs = slot.env.observation();
         let targets = slot.env.targets();
         PlannerInput {
@@ -214,7 +219,7 @@ impl<'s> Lockstep<'s> {
         }
     }
 
-    fn finish(&self, mut slot: Slot<'_>) -> Finished {
+    fn finish(&self, mut slot: Slot) -> Finished {
         if let Some(last) = slot.steps.last_mut() {
             last.done = true;
         }
@@ -288,9 +293,9 @@ mod rounds {
     use super::*;
     use crate::test_support::{FEATURES, StubRecon, tiny_policy};
 
-    async fn run_all(reward: RewardWeights, budgets: &[u32]) -> (Vec<GriddedScene>, Vec<Finished>) {
+    async fn run_all(reward: RewardWeights, budgets: &[u32]) -> Vec<Finished> {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
-        let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
+        let scenes: Vec<_> = (0..8).map(|i| Arc::new(world.gridded(i))).collect();
         let policy = tiny_policy(scenes[0].grid, 3, 7);
         let cat = Category::new("ship");
         let text = HashMap::from([(cat.clone(), vec![0.1, 0.2, 0.3])]);
@@ -303,10 +308,10 @@ mod rounds {
             concurrent: 3,
             seed: 1,
         };
-        let mut lock = Lockstep::new(&scenes, &text, lock_cfg);
+        let mut lock = Lockstep::new(&text, lock_cfg);
         let mut specs = budgets.to_vec().into_iter().enumerate().map(|(i, budget)| EpisodeSpec {
             id: i,
-            scene: i,
+            scene: scenes[i].clone(),
             targets: vec![cat.clone()],
             budget,
             seed: i as u64,
@@ -320,17 +325,17 @@ mod rounds {
         }
         assert_eq!(lock.active(), 0);
         drop(lock);
-        (scenes, done)
+        done
     }
 
     #[tokio::test(flavor = "multi_thread")]
     async fn every_reward_is_exactly_as_search_plus_weighted_uncertainty_and_gain() {
         let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
-        let (scenes, done) = run_all(reward, &[2, 3, 4, 5, 6]).await;
+        let done = run_all(reward, &[2, 3, 4, 5, 6]).await;
         let cat = Category::new("ship");
         let mut gains = [0usize; 3];
         for f in &done {
-            let scene = &scenes[f.spec.scene];
+            let scene = &f.spec.scene;
             assert_eq!(f.steps.len() as u32, f.spec.budget, "episode {}", f.spec.id);
             assert_eq!(f.policy_version, 7);
             assert!(f.steps.last().unwrap().done && f.steps.iter().rev().skip(1).all(|s| !s.done));
@@ -363,10 +368,10 @@ mod rounds {
 
     #[tokio::test(flavor = "multi_thread")]
     async fn active_search_alone_rewards_hits_only() {
-        let (scenes, done) = run_all(RewardWeights::ACTIVE_SEARCH, &[4, 4, 4]).await;
+        let done = run_all(RewardWeights::ACTIVE_SEARCH, &[4, 4, 4]).await;
         let cat = Category::new("ship");
         for f in &done {
-            let truth = scenes[f.spec.scene].targets(&cat);
+            let truth = f.spec.scene.targets(&cat);
             for (s, &q) in f.steps.iter().zip(&f.queries) {
                 assert_eq!(s.reward, f32::from(u8::from(truth[q])));
             }

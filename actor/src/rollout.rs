@@ -18,7 +18,7 @@ pub struct EpisodeResult {
 ///
 /// # Panics
 /// If the policy returns an illegal cell: that is a bug in the policy, not bad input.
-pub fn run_episode(policy: &mut dyn SearchPolicy, env: &mut SearchEnv<'_>, rng: &mut dyn RngCore) -> EpisodeResult {
+pub fn run_episode(policy: &mut dyn SearchPolicy, env: &mut SearchEnv, rng: &mut dyn RngCore) -> EpisodeResult {
     let mut queries = Vec::new();
     while !env.done() {
         let cell = policy.choose(env, rng);

@@ -1,43 +1,72 @@
-//! Training episodes as the paper draws them: a scene from the train split, a target category
-//! present in it, and a budget uniform in `budget_min..=budget_max`.
+//! Training episodes: a target category drawn uniformly from the configured ones (so a category
+//! in a tenth of the scenes trains as often as one in nine tenths), a new scene of the world's
+//! unbounded train stream that holds it, and a budget uniform in `budget_min..=budget_max`.
 
-use diffvas_common::{category::Category, config::EpisodeConfig, scene::GriddedScene};
+use std::{collections::BTreeMap, sync::Arc};
+
+use diffvas_common::{
+    category::Category,
+    config::EpisodeConfig,
+    scene::GriddedScene,
+    world::{Split, TRAIN_STREAM_LEN, World},
+};
 use rand::{Rng, seq::IndexedRandom};
 use rand_chacha::ChaCha8Rng;
 
 use crate::lockstep::EpisodeSpec;
 
-/// Draws training episodes over a fixed scene list.
+/// Scenes kept per category from the search for another one (generating scenes costs CPU).
+const SPARES: usize = 4;
+
+/// Draws training episodes from the train stream.
 pub struct EpisodeSampler {
-    /// Per scene, the configured categories it holds.
-    present: Vec<Vec<Category>>,
-    /// Scenes holding at least one of them.
-    usable: Vec<usize>,
+    world: World,
+    categories: Vec<Category>,
+    /// Scenes generated while looking for one category that hold others, kept for those.
+    spares: BTreeMap<Category, Vec<Arc<GriddedScene>>>,
     budgets: std::ops::RangeInclusive<u32>,
     rng: ChaCha8Rng,
     drawn: usize,
 }
 
 impl EpisodeSampler {
-    /// A sampler over `scenes`; `None` when no scene holds any configured category.
-    pub fn new(scenes: &[GriddedScene], cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
-        let categories: Vec<Category> = cfg.categories.iter().map(|c| Category::new(c)).collect();
-        let present: Vec<Vec<Category>> =
-            scenes.iter().map(|s| categories.iter().filter(|c| s.target_count(c) > 0).cloned().collect()).collect();
-        let usable: Vec<usize> = (0..scenes.len()).filter(|&i| !present[i].is_empty()).collect();
-        (!usable.is_empty()).then_some(EpisodeSampler {
-            present,
-            usable,
+    /// A sampler over `world`'s train stream for the configured categories that occur in its
+    /// train split (the others are logged and left out); `None` when none does.
+    pub fn new(world: World, cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
+        let wanted: Vec<Category> = cfg.categories.iter().map(|c| Category::new(c)).collect();
+        let mut seen = vec![false; wanted.len()];
+        for i in world.split(Split::Train) {
+            let scene = world.gridded(i);
+            wanted.iter().zip(&mut seen).for_each(|(c, s)| *s |= scene.target_count(c) > 0);
+            if seen.iter().all(|&s| s) {
+                break;
+            }
+        }
+        let (categories, absent): (Vec<_>, Vec<_>) = wanted.into_iter().zip(seen).partition(|(_, s)| *s);
+        if !absent.is_empty() {
+            let names: Vec<String> = absent.into_iter().map(|(c, _)| c.to_string()).collect();
+            tracing::warn!(?names, "categories absent from the train split: no episodes for them");
+        }
+        let categories: Vec<Category> = categories.into_iter().map(|(c, _)| c).collect();
+        (!categories.is_empty()).then_some(EpisodeSampler {
+            world,
+            categories,
+            spares: BTreeMap::new(),
             budgets: cfg.budget_min..=cfg.budget_max,
             rng,
             drawn: 0,
         })
     }
 
+    /// The categories episodes are drawn for.
+    pub fn categories(&self) -> &[Category] {
+        &self.categories
+    }
+
     /// The next episode.
     pub fn draw(&mut self) -> EpisodeSpec {
-        let scene = *self.usable.choose(&mut self.rng).expect("usable is non-empty");
-        let target = self.present[scene].choose(&mut self.rng).expect("usable scenes hold a category").clone();
+        let target = self.categories.choose(&mut self.rng).expect("categories is non-empty").clone();
+        let scene = self.scene_holding(&target);
         self.drawn += 1;
         EpisodeSpec {
             id: self.drawn - 1,
@@ -47,6 +76,29 @@ impl EpisodeSampler {
             seed: self.rng.random(),
         }
     }
+
+    /// A spare scene holding `target`, or new stream scenes until one does. Ends: `target` was
+    /// seen in the train split, so stream scenes hold it with positive probability.
+    fn scene_holding(&mut self, target: &Category) -> Arc<GriddedScene> {
+        if let Some(scene) = self.spares.get_mut(target).and_then(Vec::pop) {
+            return scene;
+        }
+        loop {
+            let scene = Arc::new(self.world.gridded_train(self.rng.random_range(0..TRAIN_STREAM_LEN)));
+            if scene.target_count(target) > 0 {
+                return scene;
+            }
+            // Kept for one of the categories it holds, so every scene serves one episode.
+            let room: Vec<&Category> = self
+                .categories
+                .iter()
+                .filter(|c| scene.target_count(c) > 0 && self.spares.get(*c).is_none_or(|s| s.len() < SPARES))
+                .collect();
+            if let Some(&c) = room.choose(&mut self.rng) {
+                self.spares.entry(c.clone()).or_default().push(scene);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -54,32 +106,44 @@ mod tests {
     use rand::SeedableRng;
 
     use super::*;
-    use diffvas_common::world::{Split, World, WorldConfig};
+    use diffvas_common::world::WorldConfig;
 
     #[test]
-    fn drawn_targets_are_present_and_budgets_in_range() {
+    fn categories_are_balanced_targets_present_budgets_in_range_and_scenes_new() {
         let world = World::new(WorldConfig { scenes: 200, ..WorldConfig::default() });
-        let scenes: Vec<_> = world.gridded_split(Split::Train);
         let cfg = EpisodeConfig {
-            categories: vec!["ship".into(), "plane".into()],
+            categories: vec!["ship".into(), "helicopter".into(), "small-vehicle".into()],
             budget_min: 4,
             budget_max: 6,
             ..EpisodeConfig::default()
         };
-        let mut s = EpisodeSampler::new(&scenes, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let mut s = EpisodeSampler::new(world, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
         let mut budgets = std::collections::BTreeSet::new();
-        let mut cats = std::collections::BTreeSet::new();
+        let mut per_category: BTreeMap<String, usize> = BTreeMap::new();
+        let mut names = std::collections::BTreeSet::new();
         for _ in 0..300 {
             let e = s.draw();
-            assert!(scenes[e.scene].target_count(&e.targets[0]) > 0);
+            assert!(e.scene.target_count(&e.targets[0]) > 0);
             budgets.insert(e.budget);
-            cats.insert(e.targets[0].to_string());
+            *per_category.entry(e.targets[0].to_string()).or_default() += 1;
+            names.insert(e.scene.name.clone());
         }
         assert_eq!(budgets.into_iter().collect::<Vec<_>>(), [4, 5, 6]);
-        assert_eq!(cats.len(), 2);
-        let none = EpisodeConfig { categories: vec!["helicopter".into()], ..EpisodeConfig::default() };
-        let few: Vec<_> =
-            scenes.iter().filter(|s| s.target_count(&Category::new("helicopter")) == 0).take(3).cloned().collect();
-        assert!(EpisodeSampler::new(&few, &none, ChaCha8Rng::seed_from_u64(1)).is_none());
+        // Helicopters are in ~1 scene in 10, small vehicles in ~8 in 10: both get ~100 of 300.
+        for (name, n) in &per_category {
+            assert!((70..=130).contains(n), "{name}: {n} of 300 episodes ({per_category:?})");
+        }
+        // A spare scene serves one episode: repeats are only stream collisions (none in 2^40).
+        assert_eq!(names.len(), 300, "scenes repeat");
+    }
+
+    #[test]
+    fn categories_absent_from_the_world_are_left_out() {
+        let world = World::new(WorldConfig { scenes: 40, ..WorldConfig::default() });
+        let cfg = EpisodeConfig { categories: vec!["ship".into(), "windmill".into()], ..EpisodeConfig::default() };
+        let s = EpisodeSampler::new(world, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
+        assert_eq!(s.categories(), [Category::new("ship")]);
+        let none = EpisodeConfig { categories: vec!["windmill".into()], ..EpisodeConfig::default() };
+        assert!(EpisodeSampler::new(world, &none, ChaCha8Rng::seed_from_u64(1)).is_none());
     }
 }

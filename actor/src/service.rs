@@ -17,7 +17,7 @@ use diffvas_common::{
     nn::device,
     text::TargetEncoder,
     transport::{Outbox, ReconClient, TransportError, WeightsFeed, WeightsIn, announce, serve_stats},
-    world::{Split, World},
+    world::World,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -138,11 +138,9 @@ pub async fn run(
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
     let world = World::new(cfg.train.world());
-    let scenes: Vec<_> = world.gridded_split(Split::Train);
-    let mut sampler = EpisodeSampler::new(&scenes, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
+    let mut sampler = EpisodeSampler::new(world, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
         .ok_or_else(|| ActorError::NoScene { split: "train", categories: cfg.train.episodes.categories.clone() })?;
-    let categories: Vec<Category> = cfg.train.episodes.categories.iter().map(|c| Category::new(c)).collect();
-    let text: HashMap<Category, Vec<f32>> = TargetEncoder::new()?.embed_categories(&categories)?;
+    let text: HashMap<Category, Vec<f32>> = TargetEncoder::new()?.embed_categories(sampler.categories())?;
 
     let follower = Arc::new(Follower::join(&session, &cfg.keys, &cfg.train).await?);
     let counters = Arc::new(Mutex::new(Counters::default()));
@@ -153,7 +151,7 @@ pub async fn run(
     };
     let publisher = Outbox::<Trajectory>::declare(&session, cfg.keys.trajectories(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
-    tracing::info!(id = %cfg.id, scenes = scenes.len(), "actor waiting for weights and a diffusion worker");
+    tracing::info!(id = %cfg.id, categories = sampler.categories().len(), "actor waiting for weights and a diffusion worker");
 
     tokio::pin!(shutdown);
     let mut policy = tokio::select! {
@@ -172,7 +170,7 @@ pub async fn run(
         concurrent: e.concurrent,
         seed: cfg.seed ^ 0x5eed,
     };
-    let mut lockstep = Lockstep::new(&scenes, &text, lock_cfg);
+    let mut lockstep = Lockstep::new(&text, lock_cfg);
     let recon = follower.client.clone();
     let mut next = || Some(sampler.draw());
     let mut backoff = MIN_BACKOFF;

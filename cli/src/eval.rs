@@ -1,6 +1,9 @@
 //! `diffvas eval`: ANT tables of the search policies.
 
-use std::path::{Path, PathBuf};
+use std::{
+    path::{Path, PathBuf},
+    sync::Arc,
+};
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -203,8 +206,9 @@ impl LearnedPolicies {
             concurrent: 1,
             seed: 0,
         };
-        let mut lockstep = Lockstep::new(std::slice::from_ref(scene), &text, cfg);
-        let mut spec = Some(EpisodeSpec { id: 0, scene: 0, targets: targets.to_vec(), budget, seed: 0 });
+        let mut lockstep = Lockstep::new(&text, cfg);
+        let mut spec =
+            Some(EpisodeSpec { id: 0, scene: Arc::new(scene.clone()), targets: targets.to_vec(), budget, seed: 0 });
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let truth = scene.targets(&targets[0]);
         loop {

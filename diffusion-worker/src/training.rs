@@ -4,6 +4,10 @@
 //! The denoiser learns what the paper's CGM learns: given a random set of k observed cells
 //! (k uniform over 0..N−1), reconstruct the rest. Its loss is the v-prediction MSE on the
 //! *unobserved* cells only; observed cells are given.
+//!
+//! Both train on the world's unbounded train stream: a pool of its scenes in which the oldest
+//! `fresh_per_step` are replaced by new ones at every step, so no scene is seen for long and the
+//! models cannot memorise them.
 
 use std::path::{Path, PathBuf};
 
@@ -16,7 +20,7 @@ use diffvas_common::{
     GridSpec,
     nn::device,
     record::{CheckpointError, to_vec},
-    world::{Split, World, WorldConfig},
+    world::{World, WorldConfig},
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng, seq::index::sample};
@@ -37,8 +41,12 @@ use crate::cgm::{
 pub struct CgmTrainingConfig {
     /// Embedded-world seed.
     pub world_seed: u64,
-    /// Scenes in the world (the train split is half).
+    /// Scenes in the world's fixed splits (training draws from the train stream instead).
     pub world_scenes: usize,
+    /// Train-stream scenes held at a time.
+    pub pool_scenes: usize,
+    /// Pool scenes replaced by new stream scenes at every optimiser step.
+    pub fresh_per_step: usize,
     /// Grid rows.
     pub rows: usize,
     /// Grid columns.
@@ -78,6 +86,8 @@ impl Default for CgmTrainingConfig {
         CgmTrainingConfig {
             world_seed: 0,
             world_scenes: 3000,
+            pool_scenes: 2000,
+            fresh_per_step: 8,
             rows: 5,
             cols: 5,
             cell_px: 16,
@@ -156,22 +166,36 @@ pub enum TrainingError {
     },
 }
 
-/// Train-split patches, `[scene][cell][patch bytes]` flattened per scene.
-struct Patches {
+/// Patches of a window of the train stream, `[slot][cell][patch bytes]`: stream scene `j` lives
+/// in slot `j % slots`, and the window `[next − slots, next)` moves on by [`Self::refresh`].
+struct ScenePool {
+    world: World,
     scenes: Vec<Vec<Vec<u8>>>,
+    next: u64,
     px: usize,
 }
 
-impl Patches {
-    fn of_train_split(world: &World) -> Self {
-        let scenes = world
-            .split(Split::Train)
-            .map(|i| {
-                let g = world.gridded(i);
-                (0..g.grid.cells()).map(|c| g.patch(c)).collect()
+impl ScenePool {
+    /// The window of `size` stream scenes that starts at `start`.
+    fn new(world: World, size: usize, start: u64) -> Self {
+        let px = world.config.cell_px as usize;
+        let mut pool = ScenePool { world, scenes: vec![Vec::new(); size.max(1)], next: start, px };
+        pool.refresh(size.max(1));
+        pool
+    }
+
+    /// Replaces the `n` oldest scenes by the stream's next ones; returns the slots refilled.
+    fn refresh(&mut self, n: usize) -> Vec<usize> {
+        let slots = self.scenes.len() as u64;
+        (0..n.min(self.scenes.len()))
+            .map(|_| {
+                let g = self.world.gridded_train(self.next);
+                let slot = (self.next % slots) as usize;
+                self.scenes[slot] = (0..g.grid.cells()).map(|c| g.patch(c)).collect();
+                self.next += 1;
+                slot
             })
-            .collect();
-        Patches { scenes, px: world.config.cell_px as usize }
+            .collect()
     }
 
     /// A `[B, 3, P, P]` batch of the given `(scene, cell)` patches.
@@ -224,21 +248,29 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
     };
     dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps) as u64);
     let (mut ae, mut dn) = models.unwrap_or_else(|| (meta.autoencoder.init(&dev), meta.denoiser.init(&dev)));
-    let patches = Patches::of_train_split(&cfg.world());
+    // The window each step sees depends only on the steps taken, so a resumed run goes on where
+    // the stopped one was.
+    let taken = (meta.autoencoder_steps + meta.denoiser_steps) as u64 * cfg.fresh_per_step as u64;
+    let mut pool = ScenePool::new(cfg.world(), cfg.pool_scenes, taken);
     let mut report = TrainingReport::default();
     let mut optimizer_state = if resume { Some(checkpoint::load_optimizer(dir)?) } else { None };
 
     if meta.phase == Phase::Autoencoder {
-        let (trained, losses) = train_autoencoder(&cfg, &mut meta, ae, &dn, &patches, optimizer_state.take(), dir)?;
+        let (trained, losses) = train_autoencoder(&cfg, &mut meta, ae, &dn, &mut pool, optimizer_state.take(), dir)?;
         ae = trained;
         report.ae_loss = summarize(&losses);
         meta.phase = Phase::Denoiser;
     }
     if meta.phase == Phase::Denoiser {
-        // Latents of the frozen autoencoder, computed once.
-        let (latents, norm) = encode_train_split(&ae.valid(), &patches, cfg.latent_dim, &dev);
-        meta.norm = Some(norm);
-        let (trained, losses) = train_denoiser(&cfg, &mut meta, &ae, dn, &latents, optimizer_state.take(), dir)?;
+        // The frozen autoencoder's latents of the pool; the whitening is fitted once (a resumed
+        // run keeps the saved one).
+        let all: Vec<usize> = (0..pool.scenes.len()).collect();
+        let raw = encode(&ae.valid(), &pool, &all, &dev);
+        let norm = meta.norm.clone().unwrap_or_else(|| LatentNorm::fit(&raw, cfg.latent_dim));
+        meta.norm = Some(norm.clone());
+        let latents = PoolLatents { values: norm.whiten_values(&raw), norm };
+        let (trained, losses) =
+            train_denoiser(&cfg, &mut meta, &ae, dn, &mut pool, latents, optimizer_state.take(), dir)?;
         dn = trained;
         report.dn_loss = summarize(&losses);
         meta.phase = Phase::Done;
@@ -282,7 +314,7 @@ fn train_autoencoder(
     meta: &mut CgmMeta,
     mut ae: PatchAutoencoder,
     dn: &Denoiser,
-    patches: &Patches,
+    pool: &mut ScenePool,
     optimizer_state: Option<Vec<u8>>,
     dir: &Path,
 ) -> Result<(PatchAutoencoder, Vec<f32>), TrainingError> {
@@ -293,10 +325,10 @@ fn train_autoencoder(
     let mut losses = Vec::new();
     let cells = cfg.grid().cells();
     while meta.autoencoder_steps < cfg.ae_steps {
-        let picks: Vec<(usize, usize)> = (0..cfg.ae_batch)
-            .map(|_| (rng.random_range(0..patches.scenes.len()), rng.random_range(0..cells)))
-            .collect();
-        let x = patches.batch(&picks, &dev);
+        pool.refresh(cfg.fresh_per_step);
+        let picks: Vec<(usize, usize)> =
+            (0..cfg.ae_batch).map(|_| (rng.random_range(0..pool.scenes.len()), rng.random_range(0..cells))).collect();
+        let x = pool.batch(&picks, &dev);
         let loss = (ae.decode(ae.encode(x.clone())) - x).powi_scalar(2).mean();
         let value = loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(loss.backward(), &ae);
@@ -319,19 +351,29 @@ fn train_autoencoder(
     Ok((ae, losses))
 }
 
-/// Whitened latents of every train scene, `[scene][cell][dim]` flattened, and the whitening.
-fn encode_train_split(ae: &PatchAutoencoder, patches: &Patches, dim: usize, dev: &Device) -> (Vec<f32>, LatentNorm) {
+/// Raw latents of the pool scenes in `slots`, `[slot][cell][dim]` flattened in `slots`' order.
+fn encode(ae: &PatchAutoencoder, pool: &ScenePool, slots: &[usize], dev: &Device) -> Vec<f32> {
     let inference = dev.clone().without_autodiff();
-    let cells = patches.scenes.first().map_or(0, Vec::len);
-    let all: Vec<(usize, usize)> = (0..patches.scenes.len()).flat_map(|s| (0..cells).map(move |c| (s, c))).collect();
-    let mut raw = Vec::with_capacity(all.len() * dim);
-    for chunk in all.chunks(1024) {
-        raw.extend(to_vec(ae.encode(patches.batch(chunk, &inference))));
+    let cells = pool.scenes.first().map_or(0, Vec::len);
+    let picks: Vec<(usize, usize)> = slots.iter().flat_map(|&s| (0..cells).map(move |c| (s, c))).collect();
+    picks.chunks(1024).flat_map(|chunk| to_vec(ae.encode(pool.batch(chunk, &inference)))).collect()
+}
+
+/// Whitened latents of every pool slot, `[slot][cell][dim]` flattened.
+struct PoolLatents {
+    values: Vec<f32>,
+    norm: LatentNorm,
+}
+
+impl PoolLatents {
+    /// Re-encodes the refilled `slots`.
+    fn update(&mut self, ae: &PatchAutoencoder, pool: &ScenePool, slots: &[usize], dev: &Device) {
+        let per_slot = self.values.len() / pool.scenes.len();
+        let fresh = self.norm.whiten_values(&encode(ae, pool, slots, dev));
+        for (&slot, row) in slots.iter().zip(fresh.chunks(per_slot)) {
+            self.values[slot * per_slot..][..per_slot].copy_from_slice(row);
+        }
     }
-    let norm = LatentNorm::fit(&raw, dim);
-    let whitened =
-        raw.chunks(dim).flat_map(|row| row.iter().enumerate().map(|(k, v)| (v - norm.mean[k]) / norm.std[k])).collect();
-    (whitened, norm)
 }
 
 fn train_denoiser(
@@ -339,19 +381,23 @@ fn train_denoiser(
     meta: &mut CgmMeta,
     ae: &PatchAutoencoder,
     mut dn: Denoiser,
-    latents: &[f32],
+    pool: &mut ScenePool,
+    mut latents: PoolLatents,
     optimizer_state: Option<Vec<u8>>,
     dir: &Path,
 ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
     let dev = device::cpu_autodiff();
     let mut optim = adam(optimizer_state, dir)?;
     let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
-    let scenes = latents.len() / (n * d);
+    let scenes = pool.scenes.len();
+    let frozen = ae.valid();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
     let bar = progress(cfg.dn_steps, meta.denoiser_steps, "denoiser");
     let mut losses = Vec::new();
     while meta.denoiser_steps < cfg.dn_steps {
-        let batch = DenoiserBatch::sample(latents, scenes, n, d, b, &mut rng);
+        let fresh = pool.refresh(cfg.fresh_per_step);
+        latents.update(&frozen, pool, &fresh, &dev);
+        let batch = DenoiserBatch::sample(&latents.values, scenes, n, d, b, &mut rng);
         let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
         let (noisy, observed, mask, target) =
             (t(batch.noisy, d), t(batch.observed, d), t(batch.mask, 1), t(batch.target, d));

@@ -10,6 +10,8 @@ use diffvas_diffusion_worker::{
 fn tiny() -> CgmTrainingConfig {
     CgmTrainingConfig {
         world_scenes: 40,
+        pool_scenes: 20,
+        fresh_per_step: 2,
         rows: 3,
         cols: 3,
         cell_px: 8,

@@ -32,7 +32,7 @@ pub trait SearchPolicy {
     fn name(&self) -> &str;
 
     /// The next cell to query. Called only while `env` has a legal query; must return one.
-    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize;
+    fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize;
 }
 
 /// The baselines, by name.

@@ -14,7 +14,7 @@ impl SearchPolicy for OraclePolicy {
         "oracle"
     }
 
-    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize {
+    fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
         let n = env.scene().grid.cells();
         let scores: Vec<f32> = (0..n)
             .map(|c| {

@@ -46,7 +46,7 @@ impl SearchPolicy for PriorPolicy {
         "prior"
     }
 
-    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize {
+    fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
         let n = env.scene().grid.cells();
         let mut scores = vec![0.0; n];
         for cat in env.targets() {

@@ -14,7 +14,7 @@ impl SearchPolicy for RandomPolicy {
         "random"
     }
 
-    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize {
+    fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
         let legal = env.legal();
         best_legal(&vec![0.0; legal.len()], &legal, rng)
     }

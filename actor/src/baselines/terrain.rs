@@ -57,7 +57,7 @@ impl SearchPolicy for TerrainPolicy {
         "terrain"
     }
 
-    fn choose(&mut self, env: &SearchEnv<'_>, rng: &mut dyn RngCore) -> usize {
+    fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
         let legal = env.legal();
         let mut scores = vec![0.0; legal.len()];
         if let Some(terrain) = &env.scene().terrain {

@@ -1,3 +1,5 @@
+use std::sync::Arc;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -8,7 +10,7 @@ use diffvas_common::{
     world::{Split, World, WorldConfig, terrain::Terrain},
 };
 
-fn run(policy: &mut dyn SearchPolicy, env: &mut SearchEnv<'_>, rng: &mut ChaCha8Rng) {
+fn run(policy: &mut dyn SearchPolicy, env: &mut SearchEnv, rng: &mut ChaCha8Rng) {
     while !env.done() {
         let c = policy.choose(env, rng);
         env.step(c).expect("policies only pick legal cells");
@@ -23,10 +25,10 @@ fn oracle_finds_min_of_budget_and_targets() {
     // Both sides of the minimum must occur, or the test would not tell them apart.
     let (mut budget_bound, mut target_bound) = (0, 0);
     for i in 0..60 {
-        let scene = world.gridded(i);
+        let scene = Arc::new(world.gridded(i));
         let n = scene.target_count(&ship[0]) as u32;
         for budget in [1, 3, 7] {
-            let mut env = SearchEnv::new(&scene, &ship, budget, CostModel::Uniform, EnvOptions::default(), 0);
+            let mut env = SearchEnv::new(scene.clone(), &ship, budget, CostModel::Uniform, EnvOptions::default(), 0);
             run(&mut OraclePolicy, &mut env, &mut rng);
             assert_eq!(env.found(), n.min(budget), "scene {i}, budget {budget}");
             if n > budget {
@@ -50,16 +52,16 @@ fn every_baseline_stays_legal_under_manhattan_costs() {
         Box::new(TerrainPolicy::fit(&train, &cats)),
         Box::new(OraclePolicy),
     ];
-    let scene = world.gridded(50);
+    let scene = Arc::new(world.gridded(50));
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for p in &mut policies {
-        let mut env = SearchEnv::new(&scene, &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
+        let mut env = SearchEnv::new(scene.clone(), &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
         run(p.as_mut(), &mut env, &mut rng);
         assert!(!env.legal().contains(&true), "{} stopped with an affordable cell left", p.name());
         assert_eq!(env.history().len(), env.history().iter().collect::<std::collections::BTreeSet<_>>().len());
     }
     // Random jumps cost more than one unit on average: fewer queries than the budget.
-    let mut env = SearchEnv::new(&scene, &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(scene.clone(), &cats, 12, CostModel::Manhattan, EnvOptions::default(), 0);
     run(&mut RandomPolicy, &mut env, &mut rng);
     assert!(env.history().len() < 12, "{} queries under Manhattan cost", env.history().len());
 }

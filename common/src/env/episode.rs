@@ -1,5 +1,7 @@
 //! One search episode over a gridded scene.
 
+use std::sync::Arc;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -84,8 +86,9 @@ pub struct Observation<'a> {
 }
 
 /// A TC-POVAS episode (rules in the module doc of [`crate::env`]).
-pub struct SearchEnv<'a> {
-    scene: &'a GriddedScene,
+pub struct SearchEnv {
+    /// Shared: evaluations run many episodes over one scene, training one episode per scene.
+    scene: Arc<GriddedScene>,
     targets: Vec<Category>,
     cost: CostModel,
     options: EnvOptions,
@@ -102,10 +105,10 @@ pub struct SearchEnv<'a> {
     rng: ChaCha8Rng,
 }
 
-impl<'a> SearchEnv<'a> {
+impl SearchEnv {
     /// Starts an episode searching `scene` for `targets` with `budget`; `seed` drives detector noise.
     pub fn new(
-        scene: &'a GriddedScene,
+        scene: Arc<GriddedScene>,
         targets: &[Category],
         budget: u32,
         cost: CostModel,
@@ -114,11 +117,11 @@ impl<'a> SearchEnv<'a> {
     ) -> Self {
         let n = scene.grid.cells();
         SearchEnv {
+            truth: targets.iter().map(|t| scene.targets(t)).collect(),
             scene,
             targets: targets.to_vec(),
             cost,
             options,
-            truth: targets.iter().map(|t| scene.targets(t)).collect(),
             revealed: vec![false; n],
             queried: vec![false; n],
             outcomes: vec![0; n * targets.len()],
@@ -134,7 +137,7 @@ impl<'a> SearchEnv<'a> {
     /// The scene being searched. Only baselines that are *meant* to cheat (`terrain` reads its
     /// terrain map, `oracle` its labels) look at it; learned policies see [`Self::observation`].
     pub fn scene(&self) -> &GriddedScene {
-        self.scene
+        &self.scene
     }
 
     /// The target set Z.

@@ -1,4 +1,4 @@
-use std::collections::BTreeMap;
+use std::{collections::BTreeMap, sync::Arc};
 
 use image::RgbImage;
 
@@ -6,7 +6,7 @@ use super::*;
 use crate::{category::Category, grid::GridSpec, scene::GriddedScene};
 
 /// A 3×3 scene: ships in cells 0 and 4, a plane in 4 and 8.
-fn scene() -> GriddedScene {
+fn scene() -> Arc<GriddedScene> {
     let grid = GridSpec::new(3, 3);
     let mut labels = BTreeMap::new();
     let mut ship = vec![false; 9];
@@ -17,7 +17,7 @@ fn scene() -> GriddedScene {
     plane[8] = true;
     labels.insert(Category::new("ship"), ship);
     labels.insert(Category::new("plane"), plane);
-    GriddedScene { name: "t".into(), grid, cell_px: 4, image: RgbImage::new(12, 12), labels, terrain: None }
+    Arc::new(GriddedScene { name: "t".into(), grid, cell_px: 4, image: RgbImage::new(12, 12), labels, terrain: None })
 }
 
 fn ship() -> Vec<Category> {
@@ -27,7 +27,7 @@ fn ship() -> Vec<Category> {
 #[test]
 fn uniform_cost_spends_one_per_query_until_the_budget_is_gone() {
     let s = scene();
-    let mut env = SearchEnv::new(&s, &ship(), 3, CostModel::Uniform, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 3, CostModel::Uniform, EnvOptions::default(), 0);
     let a = env.step(0).unwrap();
     assert_eq!((a.reward, a.cost, a.outcome.clone(), a.done), (1, 1, vec![1], false));
     let b = env.step(1).unwrap();
@@ -42,7 +42,7 @@ fn uniform_cost_spends_one_per_query_until_the_budget_is_gone() {
 #[test]
 fn double_and_off_grid_queries_are_refused_and_change_nothing() {
     let s = scene();
-    let mut env = SearchEnv::new(&s, &ship(), 5, CostModel::Uniform, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 5, CostModel::Uniform, EnvOptions::default(), 0);
     env.step(2).unwrap();
     assert_eq!(env.step(2), Err(QueryError::AlreadyQueried(2)));
     assert!(matches!(env.step(9), Err(QueryError::OutOfGrid { cell: 9, .. })));
@@ -53,7 +53,7 @@ fn double_and_off_grid_queries_are_refused_and_change_nothing() {
 #[test]
 fn manhattan_cost_is_distance_from_the_previous_query() {
     let s = scene();
-    let mut env = SearchEnv::new(&s, &ship(), 5, CostModel::Manhattan, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 5, CostModel::Manhattan, EnvOptions::default(), 0);
     assert_eq!(env.query_cost(8), 1, "first query costs 1");
     assert_eq!(env.step(0).unwrap().cost, 1);
     assert_eq!(env.query_cost(8), 4);
@@ -66,7 +66,7 @@ fn manhattan_cost_is_distance_from_the_previous_query() {
 #[test]
 fn far_cells_become_illegal_before_the_budget_is_spent() {
     let s = scene();
-    let mut env = SearchEnv::new(&s, &ship(), 3, CostModel::Manhattan, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 3, CostModel::Manhattan, EnvOptions::default(), 0);
     env.step(0).unwrap(); // remaining 2
     let legal = env.legal();
     assert!(legal[1] && legal[2] && legal[4]); // distance 1, 2, 2
@@ -77,7 +77,7 @@ fn far_cells_become_illegal_before_the_budget_is_spent() {
 #[test]
 fn masking_reveals_only_queried_cells_or_the_path_when_asked() {
     let s = scene();
-    let mut env = SearchEnv::new(&s, &ship(), 9, CostModel::Manhattan, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 9, CostModel::Manhattan, EnvOptions::default(), 0);
     env.step(0).unwrap();
     env.step(8).unwrap();
     let obs = env.observation();
@@ -85,7 +85,7 @@ fn masking_reveals_only_queried_cells_or_the_path_when_asked() {
     assert_eq!(obs.revealed, obs.queried);
 
     let opts = EnvOptions { reveal_path: true, ..EnvOptions::default() };
-    let mut env = SearchEnv::new(&s, &ship(), 9, CostModel::Manhattan, opts, 0);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 9, CostModel::Manhattan, opts, 0);
     env.step(0).unwrap();
     env.step(8).unwrap();
     let obs = env.observation();
@@ -100,7 +100,7 @@ fn masking_reveals_only_queried_cells_or_the_path_when_asked() {
 fn multi_category_hits_count_once_per_category() {
     let s = scene();
     let targets = vec![Category::new("ship"), Category::new("plane")];
-    let mut env = SearchEnv::new(&s, &targets, 5, CostModel::Uniform, EnvOptions::default(), 0);
+    let mut env = SearchEnv::new(s.clone(), &targets, 5, CostModel::Uniform, EnvOptions::default(), 0);
     let both = env.step(4).unwrap();
     assert_eq!((both.reward, both.outcome.clone()), (2, vec![1, 1]));
     let plane_only = env.step(8).unwrap();
@@ -116,7 +116,7 @@ fn detector_noise_flips_reports_but_not_rewards() {
     let s = scene();
     let always_wrong = DetectorNoise { false_negative: 1.0, false_positive: 1.0 };
     let opts = EnvOptions { detector_noise: Some(always_wrong), ..EnvOptions::default() };
-    let mut env = SearchEnv::new(&s, &ship(), 5, CostModel::Uniform, opts, 7);
+    let mut env = SearchEnv::new(s.clone(), &ship(), 5, CostModel::Uniform, opts, 7);
     let hit = env.step(0).unwrap();
     assert_eq!((hit.reward, hit.outcome.clone()), (1, vec![-1]));
     let miss = env.step(1).unwrap();
@@ -129,7 +129,7 @@ fn detector_noise_flips_reports_but_not_rewards() {
     };
     let missed = (0..2000u64)
         .filter(|&seed| {
-            let mut env = SearchEnv::new(&s, &ship(), 1, CostModel::Uniform, noisy, seed);
+            let mut env = SearchEnv::new(s.clone(), &ship(), 1, CostModel::Uniform, noisy, seed);
             env.step(0).unwrap().outcome[0] == -1
         })
         .count();

@@ -4,6 +4,11 @@
 //! Everything is laid out in *world units*: a scene is 80 units across (a 5×5 grid of 16-unit
 //! cells), and units map to pixels by `scale = image width / 80`, so a finer grid or a larger
 //! cell size shows the same kind of scene at a higher resolution.
+//!
+//! The image is a window onto a larger landscape, as an aerial tile is: large structures (coast,
+//! river, roads, town, airport, industry) are centred anywhere in and *around* the window, so
+//! that a structure cut by the image edge is as likely as one in the middle and no cell is where
+//! targets usually are.
 
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -45,7 +50,8 @@ pub fn lay_out(width: u32, height: u32, rng: &mut dyn RngCore) -> Layout {
     let water = b.water();
     let roads = b.main_roads(water == Water::River);
     // The airport comes before the town so that streets and houses never cover its apron.
-    if b.rng.random_bool(0.3) {
+    // More often than the 30% of scenes that should show one: a third of the sites lie outside.
+    if b.rng.random_bool(0.75) {
         b.airport();
     }
     if b.rng.random_bool(0.6) {
@@ -57,9 +63,13 @@ pub fn lay_out(width: u32, height: u32, rng: &mut dyn RngCore) -> Layout {
     }
     b.ships(harbour);
     b.vehicles(&roads);
-    // A pier or bridge can start outside the image; only objects centred in the scene count.
+    // A pier or bridge can start outside the image; only objects centred in the scene count,
+    // and only where a later structure (a pier over a town's edge) left their ground.
     let objects = std::mem::take(&mut b.objects);
-    b.objects = objects.into_iter().filter(|o| b.at(o.centre).is_some()).collect();
+    b.objects = objects
+        .into_iter()
+        .filter(|o| b.at(o.centre).is_some_and(|t| o.kind.ground().is_none_or(|g| g == t)))
+        .collect();
     Layout { terrain: b.map, objects: b.objects, texture_seed }
 }
 
@@ -131,7 +141,9 @@ impl Builder<'_> {
         let (w, h, s) = (self.w(), self.h(), self.scale);
         if roll < 0.45 {
             let side = self.rng.random_range(0..4u8);
-            let depth = self.rng.random_range(0.15..0.4) * SCENE_UNITS * s;
+            // A coastline anywhere across the image: how much of it is sea varies from a strip
+            // to nearly all, so sea is not more likely near the edges than in the middle.
+            let depth = self.rng.random_range(0.05..0.95) * SCENE_UNITS * s;
             let beach = self.rng.random_range(0.0..2.0) * s;
             for y in 0..self.map.height as i32 {
                 for x in 0..self.map.width as i32 {
@@ -154,7 +166,7 @@ impl Builder<'_> {
             Water::Coast
         } else if roll < 0.7 {
             let vertical = self.rng.random_bool(0.5);
-            let centre = self.rng.random_range(0.25..0.75);
+            let centre = self.rng.random_range(0.05..0.95);
             let amp = self.rng.random_range(2.0..10.0) * s;
             let freq = self.rng.random_range(0.5..1.5);
             let phase = self.rng.random_range(0.0..2.0 * PI);
@@ -182,12 +194,16 @@ impl Builder<'_> {
         let mut roads: Vec<Road> = Vec::new();
         for _ in 0..n {
             let (w, h) = (self.w(), self.h());
-            let angle = if self.rng.random_bool(0.7) {
+            let straight = self.rng.random_bool(0.7);
+            let angle = if straight {
                 *[0.0, FRAC_PI_2].choose(self.rng).unwrap() + self.rng.random_range(-0.15..0.15)
             } else {
                 self.rng.random_range(0.0..PI)
             };
-            let c = Point::new(self.rng.random_range(0.15..0.85) * w, self.rng.random_range(0.15..0.85) * h);
+            // Lines at any angle through points of the image cross its middle more often than its
+            // corners; through points of a wider square they cover it nearly evenly.
+            let spread = if straight { 0.0..1.0 } else { -0.5..1.5 };
+            let c = Point::new(self.rng.random_range(spread.clone()) * w, self.rng.random_range(spread) * h);
             let reach = w + h;
             let (dx, dy) = (angle.cos() * reach, angle.sin() * reach);
             let road = Road {
@@ -246,7 +262,7 @@ impl Builder<'_> {
     /// A town: a noisy blob of urban blocks on land with a street grid, pools beside the
     /// houses, tennis courts and parking lots.
     fn town(&mut self) {
-        let Some(c) = self.find_land(0.2) else { return };
+        let Some(c) = self.find_site(20.0) else { return };
         let seed = self.rng.next_u64();
         let radius = self.units(18.0, 40.0);
         let spacing = self.units(8.0, 12.0).max(4.0);
@@ -307,7 +323,7 @@ impl Builder<'_> {
     /// A runway with an apron beside it; planes park on the apron, helicopters at one end.
     fn airport(&mut self) {
         for _ in 0..10 {
-            let Some(c) = self.find_land(0.25) else {
+            let Some(c) = self.find_site(24.0) else {
                 return;
             };
             let angle = *[0.0, FRAC_PI_2].choose(self.rng).unwrap() + self.rng.random_range(-0.2..0.2);
@@ -331,7 +347,7 @@ impl Builder<'_> {
                     apron.y + dir.y * u * apron_len * 0.85 + across.y * v * apron_w,
                 );
                 let size = self.units(4.0, 6.5);
-                self.place_on(Terrain::Apron, WorldObject::new(ObjectKind::Plane, p, size, size, angle + FRAC_PI_2));
+                self.objects.push(WorldObject::new(ObjectKind::Plane, p, size, size, angle + FRAC_PI_2));
             }
             if self.rng.random_bool(0.5) {
                 for _ in 0..self.rng.random_range(1..=3) {
@@ -343,7 +359,7 @@ impl Builder<'_> {
                     );
                     let size = self.units(3.0, 4.0);
                     let a = self.rng.random_range(0.0..PI);
-                    self.place_on(Terrain::Apron, WorldObject::new(ObjectKind::Helicopter, p, size, size, a));
+                    self.objects.push(WorldObject::new(ObjectKind::Helicopter, p, size, size, a));
                 }
             }
             return;
@@ -426,7 +442,7 @@ impl Builder<'_> {
 
     /// An industrial yard with a cluster of storage tanks and a few trucks.
     fn industrial(&mut self) {
-        if let Some(c) = self.find_land(0.1) {
+        if let Some(c) = self.find_site(10.0) {
             self.tank_yard(c);
         }
     }
@@ -493,13 +509,6 @@ impl Builder<'_> {
         if run(1, 0) + run(-1, 0) >= run(0, 1) + run(0, -1) { 0.0 } else { FRAC_PI_2 }
     }
 
-    /// Keeps `obj` only if its centre lies on `t` (a later zone may have covered the spot).
-    fn place_on(&mut self, t: Terrain, obj: WorldObject) {
-        if self.at(obj.centre) == Some(t) {
-            self.objects.push(obj);
-        }
-    }
-
     /// A random pixel centre of one of `classes`, trying `tries` times.
     fn find(&mut self, classes: &[Terrain], tries: usize) -> Option<Point> {
         (0..tries).find_map(|_| {
@@ -509,18 +518,18 @@ impl Builder<'_> {
         })
     }
 
-    /// A dry point at least `margin` (fraction of the scene) from every edge.
-    fn find_land(&mut self, margin: f32) -> Option<Point> {
+    /// A site for a structure that reaches `reach` world units from its centre: a point up to
+    /// `reach` outside the image (so the structure is cut by the edge as often as not), on land
+    /// where the image shows it.
+    fn find_site(&mut self, reach: f32) -> Option<Point> {
+        let r = reach * self.scale;
         (0..30).find_map(|_| {
-            let p = Point::new(
-                self.rng.random_range(margin..1.0 - margin) * self.w(),
-                self.rng.random_range(margin..1.0 - margin) * self.h(),
-            );
-            (self.at(p)? != Terrain::Water).then_some(p)
+            let p = Point::new(self.rng.random_range(-r..self.w() + r), self.rng.random_range(-r..self.h() + r));
+            (self.at(p) != Some(Terrain::Water)).then_some(p)
         })
     }
 
-    /// Whether at least 90% of an oriented box lies on land inside the image.
+    /// Whether at least 90% of an oriented box lies on land (outside the image counts as land).
     fn mostly_dry(&self, c: Point, l: f32, wd: f32, angle: f32) -> bool {
         let (s, co) = angle.sin_cos();
         let (mut dry, mut total) = (0, 0);
@@ -529,7 +538,7 @@ impl Builder<'_> {
                 let (u, v) = ((i as f32 + 0.5) / 8.0 - 0.5, (j as f32 + 0.5) / 4.0 - 0.5);
                 let p = Point::new(c.x + u * l * co - v * wd * s, c.y + u * l * s + v * wd * co);
                 total += 1;
-                if matches!(self.at(p), Some(t) if t != Terrain::Water) {
+                if self.at(p) != Some(Terrain::Water) {
                     dry += 1;
                 }
             }

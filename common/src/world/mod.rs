@@ -5,15 +5,23 @@
 //! town, an airport, a harbour, industry, parking) and objects placed *by context*: ships on
 //! water near harbours, planes and helicopters on aprons, vehicles on roads and parking lots,
 //! storage tanks in industrial and harbour yards, pools beside houses. That structure is what
-//! makes active search meaningful: where to look depends on what has been seen.
+//! makes active search meaningful: where to look depends on what has been seen. *Where* in the
+//! image the structures are carries nothing: they are placed anywhere in and around the window,
+//! and each scene is mirrored and turned at random (`dihedral`).
+//!
+//! Val and test are fixed scene lists; training draws from an unbounded stream of train scenes
+//! (generated from their own seed domain, so no train scene is ever a val or test scene), whose
+//! first scenes are the fixed train split that baselines are fitted on.
 //!
 //! # Layout
 //! - `layout`: terrain and object placement, in world units.
+//! - `dihedral`: the per-scene mirror and turn.
 //! - `render`: pixels from a layout.
 //! - `terrain`: the semantic terrain map.
 //! - `objects`: object kinds and placed objects.
 //! - `noise`: hashing and value noise.
 
+mod dihedral;
 mod layout;
 pub mod noise;
 pub mod objects;
@@ -35,7 +43,8 @@ use crate::{
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
-    /// First 50% of the scenes: fitting baselines and training models.
+    /// First 50% of the scenes, which are also the first scenes of the train stream
+    /// ([`World::train_scene`]): fitting baselines; models train on the whole stream.
     Train,
     /// Next 17%: model selection.
     Val,
@@ -61,7 +70,7 @@ impl std::str::FromStr for Split {
 pub struct WorldConfig {
     /// World seed: the same seed gives the same scenes everywhere.
     pub seed: u64,
-    /// Total number of scenes over all splits.
+    /// Total number of scenes over the fixed splits (train's share is only the stream's start).
     pub scenes: usize,
     /// Search grid.
     pub grid: GridSpec,
@@ -74,6 +83,13 @@ impl Default for WorldConfig {
         WorldConfig { seed: 0, scenes: 3000, grid: GridSpec::new(5, 5), cell_px: 16 }
     }
 }
+
+/// Train-stream indices lie below this, under the bits where the seed domains differ.
+pub const TRAIN_STREAM_LEN: u64 = 1 << 40;
+
+/// Seed domains: train-stream and val/test scenes come from disjoint seed streams.
+const TRAIN_DOMAIN: u64 = 0x7472_6169_6e00_0000;
+const EVAL_DOMAIN: u64 = 0x6576_616c_0000_0000;
 
 /// The generated world: scene `i` is a pure function of `(config, i)`.
 #[derive(Clone, Copy, Debug)]
@@ -99,15 +115,39 @@ impl World {
         }
     }
 
-    /// Scene `index` at full pixel resolution, with its terrain map.
+    /// Scene `index` of the fixed splits (see [`Self::split`]) at full pixel resolution, with
+    /// its terrain map.
     pub fn scene(&self, index: usize) -> Scene {
-        let seed = noise::mix64(self.config.seed ^ noise::mix64(index as u64));
+        if self.split(Split::Train).contains(&index) {
+            return self.train_scene(index as u64);
+        }
+        self.generate(EVAL_DOMAIN, index as u64, format!("world-{}-{index}", self.config.seed))
+    }
+
+    /// Scene `i` of the unbounded train stream; scene `i < split(Train).len()` is train-split
+    /// scene `i`. No stream scene is a val or test scene, whatever `scenes` is.
+    ///
+    /// # Panics
+    /// If `i` is not below [`TRAIN_STREAM_LEN`].
+    pub fn train_scene(&self, i: u64) -> Scene {
+        assert!(i < TRAIN_STREAM_LEN, "train-stream index {i} out of range");
+        self.generate(TRAIN_DOMAIN, i, format!("world-{}-train-{i}", self.config.seed))
+    }
+
+    /// Train-stream scene `i`, gridded.
+    pub fn gridded_train(&self, i: u64) -> GriddedScene {
+        GriddedScene::new(&self.train_scene(i), self.config.grid, self.config.cell_px)
+    }
+
+    fn generate(&self, domain: u64, i: u64, name: String) -> Scene {
+        let seed = noise::mix64(self.config.seed ^ noise::mix64(i ^ domain));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (w, h) =
             (self.config.grid.cols as u32 * self.config.cell_px, self.config.grid.rows as u32 * self.config.cell_px);
         let layout = layout::lay_out(w, h, &mut rng);
+        let layout = dihedral::Dihedral::random(&mut rng, w == h).apply(layout);
         Scene {
-            name: format!("world-{}-{index}", self.config.seed),
+            name,
             image: render::render(&layout),
             objects: layout.objects.iter().map(|o| o.label()).collect(),
             terrain: Some(layout.terrain),

@@ -1,5 +1,6 @@
 //! The object kinds the embedded world draws, and one placed object.
 
+use super::terrain::Terrain;
 use crate::{
     category::Category,
     geometry::{Point, oriented_box},
@@ -48,6 +49,18 @@ impl ObjectKind {
             ObjectKind::TennisCourt => "tennis-court",
             ObjectKind::Roundabout => "roundabout",
             ObjectKind::Bridge => "bridge",
+        }
+    }
+
+    /// The terrain the object's centre must lie on, for kinds that have one.
+    pub fn ground(self) -> Option<Terrain> {
+        match self {
+            ObjectKind::Ship => Some(Terrain::Water),
+            ObjectKind::Plane | ObjectKind::Helicopter => Some(Terrain::Apron),
+            ObjectKind::StorageTank => Some(Terrain::Industrial),
+            ObjectKind::SwimmingPool => Some(Terrain::Urban),
+            ObjectKind::Harbor => Some(Terrain::Dock),
+            _ => None,
         }
     }
 }

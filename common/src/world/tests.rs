@@ -99,9 +99,47 @@ fn the_default_world_is_the_one_the_readme_reports() {
     let holding = |name: &str| test.iter().filter(|s| s.target_count(&Category::new(name)) > 0).count();
     assert_eq!(
         (test.len(), holding("ship"), holding("plane"), holding("large-vehicle")),
-        (990, 574, 269, 572),
+        (990, 605, 254, 473),
         "the README's per-split counts"
     );
 }
 
-const GOLDEN: [u64; 4] = [9228693015328498959, 2704774810354385996, 5262070091447076628, 5374648631648923925];
+const GOLDEN: [u64; 4] = [16430375810485605722, 4072691540370351880, 15183234043807174896, 6542776644192214209];
+
+/// Position gives no target away: the prior (the train split's per-cell target frequencies,
+/// queried best-first) finds at B = 5 at most 1.3× what random finds on the test scenes that
+/// hold the target. The prior never adapts, so its ANT is the mass of its five cells.
+#[test]
+fn no_cell_is_where_targets_usually_are() {
+    let world = World::new(WorldConfig::default());
+    let train: Vec<_> = (0..1500).map(|i| world.gridded_train(i)).collect();
+    let test: Vec<_> = world.gridded_split(Split::Test);
+    for name in ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"] {
+        let cat = Category::new(name);
+        let mut freq = vec![0.0f64; 25];
+        for s in &train {
+            s.targets(&cat).iter().enumerate().filter(|(_, t)| **t).for_each(|(c, _)| freq[c] += 1.0);
+        }
+        let mut order: Vec<usize> = (0..25).collect();
+        order.sort_by(|&a, &b| freq[b].total_cmp(&freq[a]));
+        let holding: Vec<_> = test.iter().filter(|s| s.target_count(&cat) > 0).collect();
+        let prior: f64 =
+            holding.iter().map(|s| order[..5].iter().filter(|&&c| s.targets(&cat)[c]).count() as f64).sum();
+        let random: f64 = holding.iter().map(|s| s.target_count(&cat) as f64 * 5.0 / 25.0).sum();
+        let ratio = prior / random;
+        println!("{name:>14}: in {:3}/{} test scenes, prior / random at B = 5: {ratio:.2}", holding.len(), test.len());
+        assert!(ratio <= 1.3, "{name}: the prior finds {ratio:.2}× random");
+    }
+}
+
+/// The train stream starts with the train split and never reaches val or test.
+#[test]
+fn the_train_stream_is_disjoint_from_val_and_test() {
+    let world = World::new(WorldConfig { scenes: 60, ..WorldConfig::default() });
+    assert_eq!(world.train_scene(7).image, world.scene(7).image);
+    let eval: Vec<_> = world.split(Split::Val).chain(world.split(Split::Test)).map(|i| world.scene(i).image).collect();
+    for i in 0..200 {
+        let s = world.train_scene(i).image;
+        assert!(eval.iter().all(|e| *e != s), "train-stream scene {i} is a val/test scene");
+    }
+}

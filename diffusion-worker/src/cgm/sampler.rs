@@ -55,6 +55,12 @@ impl LatentNorm {
         (x - m) / s
     }
 
+    /// [`Self::whiten`] on the host, for `[count][dim]` flattened values.
+    pub fn whiten_values(&self, x: &[f32]) -> Vec<f32> {
+        let d = self.mean.len();
+        x.iter().enumerate().map(|(i, v)| (v - self.mean[i % d]) / self.std[i % d]).collect()
+    }
+
     /// Inverse of [`Self::whiten`].
     pub fn unwhiten(&self, x: Tensor<2>) -> Tensor<2> {
         let (m, s) = self.tensors(&x.device());
