@@ -16,6 +16,7 @@ use diffvas_common::{
     config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
     msg::{ObservedPatch, ReconRequest, Reconstruction, TrajectoryStep},
+    nn::tcpm::View,
     reconstruct::{ReconError, Reconstruct},
     scene::GriddedScene,
 };
@@ -57,6 +58,8 @@ pub struct Finished {
     pub steps: Vec<TrajectoryStep>,
     /// Target embeddings, concatenated.
     pub text: Vec<f32>,
+    /// Which cells hold the first target (supervision for the presence head).
+    pub target_cells: Vec<bool>,
 }
 
 /// How the episodes run.
@@ -140,7 +143,7 @@ impl<'s> Lockstep<'s> {
             .slots
             .iter()
             .enumerate()
-            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim))
+            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim, policy.config.view))
             .collect();
         self.next_request += requests.len() as u64;
         let recons = recon.reconstruct_all(requests).await?;
@@ -192,15 +195,16 @@ impl<'s> Lockstep<'s> {
         Ok(finished)
     }
 
-    fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16) -> ReconRequest {
+    fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16, view: View) -> ReconRequest {
         let obs = slot.env.observation();
         let scene = slot.env.scene();
+        // The full view sends every patch: the "reconstruction" is then each cell's true latent.
         ReconRequest {
             request_id,
             grid: scene.grid,
             cell_px: scene.cell_px as u16,
             observed: (0..obs.grid.cells())
-                .filter(|&c| obs.revealed[c])
+                .filter(|&c| obs.revealed[c] || view == View::Full)
                 .map(|c| ObservedPatch { cell: c as u16, rgb: scene.patch(c) })
                 .collect(),
             samples: self.cfg.samples,
@@ -213,7 +217,7 @@ impl<'s> Lockstep<'s> {
         let obs = slot.env.observation();
         let targets = slot.env.targets();
         PlannerInput {
-            rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.use_cgm)).collect(),
+            rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.view)).collect(),
             text: targets.iter().map(|t| self.text[t].clone()).collect(),
             legal,
         }
@@ -226,6 +230,7 @@ impl<'s> Lockstep<'s> {
         Finished {
             text: slot.spec.targets.iter().flat_map(|t| self.text[t].iter().copied()).collect(),
             found: slot.env.found(),
+            target_cells: slot.spec.scene.targets(&slot.spec.targets[0]),
             queries: slot.env.history().to_vec(),
             policy_version: slot.version,
             steps: slot.steps,

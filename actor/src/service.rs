@@ -215,6 +215,7 @@ pub async fn run(
                 target_embedding: f.text,
                 budget: f.spec.budget,
                 found: f.found,
+                target_cells: f.target_cells,
                 steps: f.steps,
             };
             {

@@ -161,7 +161,7 @@ impl LearnedPolicies {
         let mut policies: Vec<(String, CurrentPolicy, u8)> = Vec::new();
         for dir in checkpoints {
             let (model, meta) = load_policy(dir, &dev)?;
-            let mut name = if meta.model.use_cgm { "diffvas".to_string() } else { "no-cgm".to_string() };
+            let mut name = meta.model.view.policy_name().to_string();
             if policies.iter().any(|(n, ..)| *n == name) {
                 name = format!("{name}:{}", dir.display());
             }

@@ -25,6 +25,7 @@ use diffvas_common::{
     config::TrainConfig,
     env::EnvOptions,
     keys::{Keys, Role},
+    nn::tcpm::View,
     transport::{Endpoints, open, query_stats},
     world::{Split, World},
 };
@@ -53,9 +54,13 @@ pub struct TrainArgs {
     #[arg(long)]
     full: bool,
     /// Train the no-CGM baseline: reconstruction features zeroed, active-search reward only
-    /// (workers still encode the revealed patches, with one sample).
+    /// (workers still encode the revealed patches, with one sample); the same as --view revealed.
     #[arg(long)]
     no_cgm: bool,
+    /// What the planner sees of unrevealed cells: cgm (DiffVAS), revealed (no-CGM) or full
+    /// (their true latents: the ceiling of the planner); overrides the config's [model] view.
+    #[arg(long)]
+    view: Option<View>,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
@@ -133,8 +138,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
         (None, true) => TrainConfig::full(),
         (None, false) => TrainConfig::default(),
     };
+    if let Some(view) = args.view {
+        cfg.model.view = view;
+    }
     if args.no_cgm {
-        cfg.model.use_cgm = false;
+        cfg.model.view = View::Revealed;
     }
     cfg.validate()?;
     if args.print_config {

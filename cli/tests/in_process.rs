@@ -137,7 +137,7 @@ fn actor_config(keys: &Keys, train: &TrainConfig, id: &str, seed: u64) -> ActorC
 /// Trajectories no learner may train on, each from the rogue's own key.
 fn hostile_trajectories() -> Vec<Trajectory> {
     let step = TrajectoryStep {
-        inputs: vec![0.0; 25 * 22], // 5×5 cells × feature_width(8)
+        inputs: vec![0.0; 25 * 25], // 5×5 cells × feature_width(8)
         legal: vec![true; 25],
         action: 3,
         log_prob: -1.0,
@@ -152,6 +152,7 @@ fn hostile_trajectories() -> Vec<Trajectory> {
         target_embedding: vec![0.1; 384],
         budget: 3,
         found: 1,
+        target_cells: vec![false; 25],
         steps: vec![step.clone()],
     };
     vec![

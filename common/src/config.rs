@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::{
     category::{Category, WORLD_CATEGORIES},
     env::CostModel,
-    nn::tcpm::{TcpmConfig, feature_width},
+    nn::tcpm::{TcpmConfig, View, feature_width},
     world::WorldConfig,
 };
 
@@ -121,6 +121,12 @@ pub struct PpoConfig {
     pub entropy_coef: f32,
     /// Value loss coefficient.
     pub value_coef: f32,
+    /// Policy-gradient loss coefficient (0 with `presence_coef` > 0: the `greedy-cgm` rung, a
+    /// network trained by supervision alone).
+    pub policy_coef: f32,
+    /// Coefficient of the auxiliary per-cell target-presence loss (binary cross-entropy against
+    /// the cells that hold the target, which training episodes know).
+    pub presence_coef: f32,
     /// Gradient clipping (L2 norm, applied per parameter tensor as burn does).
     pub max_grad_norm: f32,
     /// Trajectories from policies more than this many versions old are dropped.
@@ -137,13 +143,17 @@ impl Default for PpoConfig {
             // gave KL ≈ 0.3 and 77% of ratios clipped (unstable).
             lr: 3e-4,
             gamma: 0.99,
-            gae_lambda: 0.95,
+            // Below CleanRL's 0.95: with γλ near 1 every advantage carries the noise of how
+            // rich the rest of the scene is.
+            gae_lambda: 0.9,
             clip: 0.2,
             epochs: 4,
             minibatch: 64,
             steps_per_update: 512,
             entropy_coef: 0.01,
             value_coef: 0.5,
+            policy_coef: 1.0,
+            presence_coef: 0.5,
             max_grad_norm: 0.5,
             max_policy_lag: 4,
             seed: 0,
@@ -163,13 +173,14 @@ pub struct ModelConfig {
     pub heads: usize,
     /// Target tokens.
     pub text_tokens: usize,
-    /// false: the no-CGM baseline (reconstruction features zeroed, no GR/LU rewards).
-    pub use_cgm: bool,
+    /// What the planner sees of unrevealed cells: `cgm` (DiffVAS), `revealed` (the no-CGM
+    /// baseline: no reconstruction, no GR/LU rewards) or `full` (their true latents).
+    pub view: View,
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        ModelConfig { d_model: 64, layers: 2, heads: 4, text_tokens: 4, use_cgm: true }
+        ModelConfig { d_model: 64, layers: 2, heads: 4, text_tokens: 4, view: View::Cgm }
     }
 }
 
@@ -280,6 +291,21 @@ impl TrainConfig {
         if p.minibatch == 0 || p.epochs == 0 || p.steps_per_update == 0 || p.lr.is_nan() || p.lr <= 0.0 {
             return bad("ppo: minibatch, epochs, steps_per_update and lr must be positive".into());
         }
+        let coefs = [
+            ("entropy_coef", p.entropy_coef),
+            ("value_coef", p.value_coef),
+            ("policy_coef", p.policy_coef),
+            ("presence_coef", p.presence_coef),
+        ];
+        if let Some((name, v)) = coefs.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return bad(format!("ppo.{name} = {v} must be finite and >= 0"));
+        }
+        if p.policy_coef == 0.0 && p.presence_coef == 0.0 {
+            return bad("ppo: policy_coef and presence_coef are both 0: nothing would be learned".into());
+        }
+        if !(0.0..=1.0).contains(&p.gamma) || !(0.0..=1.0).contains(&p.gae_lambda) {
+            return bad(format!("ppo: gamma = {} and gae_lambda = {} must lie in 0..=1", p.gamma, p.gae_lambda));
+        }
         // Any grid and latent width will do: the check is about the network's own sizes.
         if let Err(why) = self.tcpm(1, 1, 1).check() {
             return bad(format!("model: {why}"));
@@ -301,18 +327,18 @@ impl TrainConfig {
             .with_layers(m.layers)
             .with_heads(m.heads)
             .with_text_tokens(m.text_tokens)
-            .with_use_cgm(m.use_cgm)
+            .with_view(m.view)
     }
 
-    /// Diffusion samples per reconstruction in force: without the CGM the policy uses only the
-    /// observed latents, which are exact with one sample.
+    /// Diffusion samples per reconstruction in force: without the CGM's samples the policy uses
+    /// only latents of patches sent (revealed ones, or all for the full view), exact with one.
     pub fn recon_samples(&self) -> u8 {
-        if self.model.use_cgm { self.episodes.recon_samples } else { 1 }
+        if self.model.view == View::Cgm { self.episodes.recon_samples } else { 1 }
     }
 
-    /// Reward weights in force: without the CGM only the active-search reward exists.
+    /// Reward weights in force: without the CGM's belief only the active-search reward exists.
     pub fn effective_reward(&self) -> RewardWeights {
-        if self.model.use_cgm { self.reward } else { RewardWeights { w_gr: 0.0, w_lu: 0.0, ..self.reward } }
+        if self.model.view == View::Cgm { self.reward } else { RewardWeights { w_gr: 0.0, w_lu: 0.0, ..self.reward } }
     }
 }
 
@@ -336,7 +362,7 @@ mod tests {
     fn partial_files_fill_in_defaults_and_round_trip() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("train.toml");
-        std::fs::write(&path, "[reward]\nw_lu = 0.2\n[model]\nuse_cgm = false\n").unwrap();
+        std::fs::write(&path, "[reward]\nw_lu = 0.2\n[model]\nview = \"revealed\"\n").unwrap();
         let cfg = TrainConfig::load(&path).unwrap();
         assert_eq!(cfg.reward.w_lu, 0.2);
         assert_eq!(cfg.reward.w_gr, RewardWeights::default().w_gr);

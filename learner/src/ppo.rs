@@ -3,11 +3,19 @@
 //! The ratio uses the behaviour log-probabilities the actor recorded, so data from a slightly
 //! older policy is corrected for; data older than `max_policy_lag` versions is dropped before
 //! it gets here.
+//!
+//! Two departures from CleanRL, both for a multi-category task: advantages are normalised per
+//! target category (one normalisation across categories lets the rarely-hit ones drown in the
+//! scale of the often-hit ones), and an auxiliary loss trains the presence head to tell which
+//! cells hold the target (free supervision: training episodes know their scene).
 
 use burn::{
     optim::{AdamConfig, GradientsParams, ModuleOptimizer, grad_clipping::GradientClippingConfig},
     prelude::*,
-    tensor::{Bytes, activation::log_softmax},
+    tensor::{
+        Bytes,
+        activation::{log_sigmoid, log_softmax},
+    },
 };
 use diffvas_common::{
     config::PpoConfig,
@@ -33,6 +41,11 @@ pub struct Batch {
     old_log_prob: Vec<f32>,
     advantage: Vec<f32>,
     returns: Vec<f32>,
+    /// `[step][cell]`, 1 where the cell holds the target.
+    presence: Vec<f32>,
+    /// Per step, the index of its target category in `categories`.
+    category: Vec<usize>,
+    categories: Vec<String>,
     /// Steps held.
     pub len: usize,
 }
@@ -50,8 +63,17 @@ impl Batch {
             adv[i] = next_adv;
             next_value = s.value;
         }
+        let category = match self.categories.iter().position(|c| *c == t.targets[0]) {
+            Some(k) => k,
+            None => {
+                self.categories.push(t.targets[0].clone());
+                self.categories.len() - 1
+            }
+        };
         for (s, a) in t.steps.iter().zip(adv) {
             let n = s.legal.len();
+            self.presence.extend(t.target_cells.iter().map(|&h| f32::from(u8::from(h))));
+            self.category.push(category);
             self.inputs.extend_from_slice(&s.inputs);
             self.text.extend_from_slice(&t.target_embedding);
             self.illegal.extend(s.legal.iter().map(|l| !l));
@@ -64,6 +86,26 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// Advantages normalised to zero mean and unit spread within each target category.
+    fn normalised_advantages(&self) -> Vec<f32> {
+        let k = self.categories.len();
+        let (mut sum, mut sq, mut count) = (vec![0f64; k], vec![0f64; k], vec![0f64; k]);
+        for (&a, &c) in self.advantage.iter().zip(&self.category) {
+            sum[c] += f64::from(a);
+            sq[c] += f64::from(a) * f64::from(a);
+            count[c] += 1.0;
+        }
+        let mean: Vec<f64> = (0..k).map(|c| sum[c] / count[c].max(1.0)).collect();
+        let std: Vec<f64> = (0..k).map(|c| (sq[c] / count[c].max(1.0) - mean[c] * mean[c]).max(0.0).sqrt()).collect();
+        self.advantage
+            .iter()
+            .zip(&self.category)
+            .map(|(&a, &c)| ((f64::from(a) - mean[c]) / (std[c] + 1e-8)) as f32)
+            .collect()
+    }
+}
+
 /// Losses of one update, averaged over its minibatches.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct UpdateStats {
@@ -73,6 +115,9 @@ pub struct UpdateStats {
     pub value_loss: f64,
     /// Mean entropy of the action distribution.
     pub entropy: f64,
+    /// Presence loss (binary cross-entropy per cell).
+    #[serde(default)]
+    pub presence_loss: f64,
     /// Approximate KL(old ‖ new) (CleanRL's `(ratio − 1) − log ratio`).
     pub approx_kl: f64,
     /// Fraction of steps whose ratio was clipped.
@@ -136,9 +181,7 @@ impl Ppo {
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
         let (n, f, td) = (self.cells, self.features, self.text_dim);
         let mut order: Vec<usize> = (0..batch.len).collect();
-        // Advantages normalised over the whole batch.
-        let mean = batch.advantage.iter().sum::<f32>() / batch.len.max(1) as f32;
-        let std = (batch.advantage.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / batch.len.max(1) as f32).sqrt();
+        let advantage = batch.normalised_advantages();
         let mut stats = UpdateStats { steps: batch.len, ..UpdateStats::default() };
         let mut minibatches = 0usize;
         for _ in 0..self.cfg.epochs {
@@ -156,11 +199,17 @@ impl Ppo {
                 let illegal = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [m, n]), dev);
                 let action = Tensor::<2>::from_data(TensorData::new(rows(&batch.action, n), [m, n]), dev);
                 let old = Tensor::<1>::from_data(TensorData::new(rows(&batch.old_log_prob, 1), [m]), dev);
-                let adv: Vec<f32> = idx.iter().map(|&i| (batch.advantage[i] - mean) / (std + 1e-8)).collect();
+                let adv: Vec<f32> = idx.iter().map(|&i| advantage[i]).collect();
                 let adv = Tensor::<1>::from_data(TensorData::new(adv, [m]), dev);
                 let ret = Tensor::<1>::from_data(TensorData::new(rows(&batch.returns, 1), [m]), dev);
+                let holds = Tensor::<2>::from_data(TensorData::new(rows(&batch.presence, n), [m, n]), dev);
 
-                let (logits, value) = self.model.forward(x, text, illegal);
+                let out = self.model.forward(x, text, illegal);
+                let (logits, value) = (out.logits, out.value);
+                let presence = (holds.clone() * log_sigmoid(out.presence.clone())
+                    + (holds.ones_like() - holds) * log_sigmoid(out.presence.neg()))
+                .mean()
+                .neg();
                 let logp_all = log_softmax(logits, 1);
                 let logp = (logp_all.clone() * action).sum_dim(1).reshape([m]);
                 let log_ratio = logp - old;
@@ -170,8 +219,9 @@ impl Ppo {
                     (ratio.clone() * adv.clone()).min_pair(ratio.clone().clamp(1.0 - c, 1.0 + c) * adv).neg().mean();
                 let v_loss = (value - ret).powi_scalar(2).mean().mul_scalar(0.5);
                 let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg().mean();
-                let loss = pg.clone() + v_loss.clone().mul_scalar(self.cfg.value_coef)
-                    - entropy.clone().mul_scalar(self.cfg.entropy_coef);
+                let loss = pg.clone().mul_scalar(self.cfg.policy_coef) + v_loss.clone().mul_scalar(self.cfg.value_coef)
+                    - entropy.clone().mul_scalar(self.cfg.entropy_coef)
+                    + presence.clone().mul_scalar(self.cfg.presence_coef);
 
                 let r = to_vec(ratio.clone().detach());
                 let lr_ = to_vec(log_ratio.detach());
@@ -180,6 +230,7 @@ impl Ppo {
                 stats.policy_loss += f64::from(pg.clone().detach().into_scalar::<f32>());
                 stats.value_loss += f64::from(v_loss.detach().into_scalar::<f32>());
                 stats.entropy += f64::from(entropy.detach().into_scalar::<f32>());
+                stats.presence_loss += f64::from(presence.detach().into_scalar::<f32>());
                 minibatches += 1;
 
                 let grads = GradientsParams::from_grads(loss.backward(), &self.model);
@@ -190,6 +241,7 @@ impl Ppo {
         stats.policy_loss /= k;
         stats.value_loss /= k;
         stats.entropy /= k;
+        stats.presence_loss /= k;
         stats.approx_kl /= k;
         stats.clip_fraction /= k;
         stats
@@ -214,6 +266,7 @@ mod tests {
             target_embedding: vec![0.5; 8],
             budget: 1,
             found: reward as u32,
+            target_cells: vec![false; 9],
             steps: vec![TrajectoryStep {
                 inputs: vec![0.1; 9 * 4],
                 legal: vec![true; 9],
@@ -239,7 +292,7 @@ mod tests {
             let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
             let t = Tensor::<2>::full([1, 8], 0.5, &d);
             let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
-            to_vec(softmax(m.forward(x, t, illegal).0, 1))
+            to_vec(softmax(m.forward(x, t, illegal).logits, 1))
         };
         let before = probs(&ppo);
         let mut batch = Batch::default();
@@ -264,6 +317,56 @@ mod tests {
         assert!(gap(&next, &from_restored) < 1e-5, "restored Adam diverged: {}", gap(&next, &from_restored));
         assert!(gap(&next, &from_fresh) > 1e-4, "Adam's moments made no difference: {}", gap(&next, &from_fresh));
         assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
+    }
+
+    #[test]
+    fn advantages_are_normalised_within_each_category() {
+        let mut batch = Batch::default();
+        for (target, reward) in [("ship", 1.0), ("plane", 100.0), ("ship", 3.0), ("plane", 300.0)] {
+            let mut t = one_step(0, reward, 0.0);
+            t.targets = vec![target.into()];
+            batch.push(&t, 0.99, 0.9);
+        }
+        let adv = batch.normalised_advantages();
+        for (got, want) in adv.iter().zip([-1.0, -1.0, 1.0, 1.0]) {
+            assert!((got - want).abs() < 1e-5, "{adv:?}");
+        }
+    }
+
+    #[test]
+    fn the_presence_loss_alone_teaches_which_cells_hold_the_target() {
+        let dev = device::cpu_autodiff();
+        dev.seed(4);
+        let cfg = TcpmConfig::new(9, 4).with_text_dim(8).with_d_model(16);
+        let ppo_cfg = PpoConfig {
+            lr: 3e-3,
+            epochs: 30,
+            minibatch: 4,
+            policy_coef: 0.0,
+            value_coef: 0.0,
+            entropy_coef: 0.0,
+            presence_coef: 1.0,
+            ..PpoConfig::default()
+        };
+        let mut ppo = Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
+        let mut t = one_step(0, 0.0, -2.0);
+        t.target_cells = (0..9).map(|c| c == 2 || c == 7).collect();
+        // Cells 2 and 7 differ from the others in their inputs, as a target's patch would.
+        t.steps[0].inputs = (0..9 * 4).map(|i| if [2, 7].contains(&(i / 4)) { 1.0 } else { -1.0 }).collect();
+        let mut batch = Batch::default();
+        batch.push(&t, 0.99, 0.9);
+        let first = ppo.update(&batch).presence_loss;
+        let last = ppo.update(&batch).presence_loss;
+        assert!(last < 0.5 * first, "presence loss {first} → {last}");
+        let m = ppo.model.valid();
+        let d = device::cpu();
+        let x = Tensor::<3>::from_data(TensorData::new(t.steps[0].inputs.clone(), [1, 9, 4]), &d);
+        let text = Tensor::<2>::full([1, 8], 0.5, &d);
+        let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
+        let p = to_vec(burn::tensor::activation::sigmoid(m.forward(x, text, illegal).presence));
+        for c in 0..9 {
+            assert_eq!(p[c] > 0.5, t.target_cells[c], "cell {c}: {p:?}");
+        }
     }
 
     #[test]

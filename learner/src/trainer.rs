@@ -197,7 +197,7 @@ mod tests {
     use super::*;
 
     const CELLS: usize = 4;
-    const FEATURES: usize = 8; // feature_width(1)
+    const FEATURES: usize = 11; // feature_width(1)
     const TEXT: usize = 3;
 
     fn trainer(dir: &std::path::Path, steps_per_update: usize, total: u64) -> Trainer {
@@ -233,6 +233,7 @@ mod tests {
             target_embedding: vec![0.5; TEXT],
             budget: 2,
             found: 1,
+            target_cells: vec![false, true, false, false],
             steps: vec![step(1, false), step(2, true)],
         }
     }

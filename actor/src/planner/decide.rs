@@ -4,8 +4,15 @@
 //! and the per-category distributions over cells are multiplied and renormalised over the
 //! legal cells, so a cell likely for every category wins. With one category this is just the
 //! policy's distribution.
+//!
+//! [`Mode::Presence`] ignores the policy: it queries the legal cell the presence head finds most
+//! likely to hold a target (the sum over categories of its probabilities: expected hits). With a
+//! network trained by the presence loss alone that is the ladder's `greedy-cgm` rung.
 
-use burn::{prelude::*, tensor::activation::log_softmax};
+use burn::{
+    prelude::*,
+    tensor::activation::{log_softmax, sigmoid},
+};
 use rand::{Rng, RngCore};
 
 use diffvas_common::{nn::tcpm::Tcpm, record::to_vec};
@@ -28,6 +35,8 @@ pub enum Mode {
     Sample,
     /// Take its most likely cell (evaluation).
     Greedy,
+    /// Take the cell most likely to hold a target, by the presence head (`greedy-cgm`).
+    Presence,
 }
 
 /// A chosen query.
@@ -66,9 +75,10 @@ pub fn decide(
     let x = Tensor::<3>::from_data(TensorData::new(rows, [b, n, f]), device);
     let t = Tensor::<2>::from_data(TensorData::new(text, [b, td]), device);
     let m = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [b, n]), device);
-    let (logits, values) = model.forward(x, t, m);
-    let logp = to_vec(log_softmax(logits, 1));
-    let values = to_vec(values);
+    let out = model.forward(x, t, m);
+    let presence = if mode == Mode::Presence { to_vec(sigmoid(out.presence)) } else { Vec::new() };
+    let logp = to_vec(log_softmax(out.logits, 1));
+    let values = to_vec(out.value);
     let mut row = 0;
     inputs
         .iter()
@@ -76,11 +86,12 @@ pub fn decide(
             let k = input.rows.len();
             let combined = combine(&logp[row * n..(row + k) * n], n, &input.legal);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
-            row += k;
             let action = match mode {
                 Mode::Greedy => argmax(&combined),
                 Mode::Sample => sample(&combined, rng),
+                Mode::Presence => argmax(&expected_hits(&presence[row * n..(row + k) * n], n, &input.legal)),
             };
+            row += k;
             Decision { action, log_prob: combined[action], value }
         })
         .collect()
@@ -96,6 +107,11 @@ fn combine(logp: &[f32], n: usize, legal: &[bool]) -> Vec<f32> {
     let lse = max + sum.iter().map(|v| (v - max).exp()).sum::<f32>().ln();
     sum.iter_mut().for_each(|v| *v -= lse);
     sum
+}
+
+/// Per cell, the summed presence probability of the `k × n` rows; illegal cells get −∞.
+fn expected_hits(presence: &[f32], n: usize, legal: &[bool]) -> Vec<f32> {
+    (0..n).map(|c| if legal[c] { presence.chunks(n).map(|row| row[c]).sum() } else { f32::NEG_INFINITY }).collect()
 }
 
 fn argmax(logp: &[f32]) -> usize {
@@ -137,6 +153,16 @@ mod tests {
         assert_eq!(p[3], 0.0);
         // 0.45² / (0.45·0.05 + 0.45² + 0.05·0.45)
         assert!((p[1] - 0.2025 / 0.2475).abs() < 1e-5, "{}", p[1]);
+    }
+
+    #[test]
+    fn presence_mode_takes_the_legal_cell_with_the_most_expected_hits() {
+        // Two categories over three cells: cell 0 is best for the first alone, but illegal.
+        let presence = [0.9, 0.5, 0.1, 0.0, 0.3, 0.6];
+        let e = expected_hits(&presence, 3, &[false, true, true]);
+        assert_eq!(e[0], f32::NEG_INFINITY);
+        assert!((e[1] - 0.8).abs() < 1e-6 && (e[2] - 0.7).abs() < 1e-6);
+        assert_eq!(argmax(&e), 1);
     }
 
     #[test]

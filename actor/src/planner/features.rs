@@ -10,26 +10,40 @@
 //! | 1 | revealed |
 //! | 1 | legal now |
 //! | 1 | remaining budget / initial budget |
+//! | 1 | remaining budget / 10 |
+//! | 1 | queries so far / 10 |
+//! | 1 | hits of category k so far / 10 |
+//!
+//! The last four are equal in every cell: the horizon and the progress, which a value depends
+//! on (the fraction alone is 1.0 at the start of a 3-query and of a 10-query episode). The
+//! network's critic reads them before AdaIN, which would remove them.
+//!
+//! With `full_view` (the ladder's `fullview` rung) the worker was sent every cell's patch, so the
+//! "reconstruction" of unrevealed cells is their true latent: what a perfect CGM would give.
 //!
 //! The worker's reconstruction holds observed cells at their true latent, so the observed
 //! latents come from the same reply: actors need no model of their own.
 
-use diffvas_common::{env::Observation, msg::Reconstruction, nn::tcpm::feature_width};
+use diffvas_common::{
+    env::Observation,
+    msg::Reconstruction,
+    nn::tcpm::{View, feature_width},
+};
+
+/// Budgets, queries and hits are divided by this to keep inputs near 1 (budgets are 3–10 here).
+const PROGRESS_SCALE: f32 = 10.0;
 
 /// The `[cell][feature]` rows (flattened) for target category `k` of `obs`.
 ///
-/// `use_cgm = false` zeroes the reconstruction of unrevealed cells and the uncertainty: the
+/// [`View::Revealed`] zeroes the reconstruction of unrevealed cells and the uncertainty: the
 /// no-CGM baseline sees only what was revealed.
-pub fn cell_features(
-    obs: &Observation<'_>,
-    k: usize,
-    legal: &[bool],
-    recon: &Reconstruction,
-    use_cgm: bool,
-) -> Vec<f32> {
+pub fn cell_features(obs: &Observation<'_>, k: usize, legal: &[bool], recon: &Reconstruction, view: View) -> Vec<f32> {
+    let use_cgm = view != View::Revealed;
     let n = obs.grid.cells();
     let d = recon.latent_dim as usize;
     let budget = obs.budget.max(1) as f32;
+    let queries = obs.queried.iter().filter(|&&q| q).count() as f32;
+    let hits = obs.outcomes[k * n..(k + 1) * n].iter().filter(|&&o| o > 0).count() as f32;
     let mut out = Vec::with_capacity(n * feature_width(d));
     for (c, &is_legal) in legal.iter().enumerate().take(n) {
         let latent = &recon.latents[c * d..(c + 1) * d];
@@ -49,6 +63,9 @@ pub fn cell_features(
         out.push(f32::from(u8::from(revealed)));
         out.push(f32::from(u8::from(is_legal)));
         out.push(obs.remaining as f32 / budget);
+        out.push(obs.remaining as f32 / PROGRESS_SCALE);
+        out.push(queries / PROGRESS_SCALE);
+        out.push(hits / PROGRESS_SCALE);
     }
     out
 }
@@ -72,12 +89,12 @@ mod tests {
             budget: 4,
             last: Some(0),
         };
-        let f = cell_features(&obs, 0, &[false, true], &recon, true);
+        let f = cell_features(&obs, 0, &[false, true], &recon, View::Cgm);
         assert_eq!(f.len(), 2 * feature_width(2));
-        assert_eq!(&f[..10], &[0.0, 0.0, 1.0, 2.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.25]);
-        assert_eq!(&f[10..], &[3.0, 4.0, 0.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0, 0.25]);
-        let blind = cell_features(&obs, 0, &[false, true], &recon, false);
-        assert_eq!(&blind[..10], &f[..10], "what was revealed stays");
-        assert_eq!(&blind[10..15], &[0.0; 5], "no reconstruction, no uncertainty");
+        assert_eq!(&f[..13], &[0.0, 0.0, 1.0, 2.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.25, 0.1, 0.1, 0.1]);
+        assert_eq!(&f[13..], &[3.0, 4.0, 0.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0, 0.25, 0.1, 0.1, 0.1]);
+        let blind = cell_features(&obs, 0, &[false, true], &recon, View::Revealed);
+        assert_eq!(&blind[..13], &f[..13], "what was revealed stays");
+        assert_eq!(&blind[13..18], &[0.0; 5], "no reconstruction, no uncertainty");
     }
 }

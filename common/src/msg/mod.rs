@@ -133,13 +133,15 @@ pub struct Trajectory {
     pub budget: u32,
     /// Target hits of the episode (its ANT count).
     pub found: u32,
+    /// Which cells hold the (first) target: training's free supervision for the presence head.
+    pub target_cells: Vec<bool>,
     /// Steps in order.
     pub steps: Vec<TrajectoryStep>,
 }
 
 impl Message for Trajectory {
     const KIND: u8 = 3;
-    const VERSION: u16 = 2;
+    const VERSION: u16 = 3;
     const MAX_BYTES: usize = 32 << 20;
     const NAME: &'static str = "Trajectory";
 }

@@ -31,6 +31,7 @@ fn every_message_round_trips() {
         target_embedding: vec![0.25; 384],
         budget: 5,
         found: 1,
+        target_cells: vec![true; 25],
         steps: vec![TrajectoryStep {
             inputs: vec![1.0; 10],
             legal: vec![true; 25],

@@ -159,6 +159,9 @@ pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclu
     if t.found as usize > t.steps.len() {
         return Err(refuse(what, format!("{} hits in {} steps", t.found, t.steps.len())));
     }
+    if t.target_cells.len() != shape.cells {
+        return Err(refuse(what, format!("{} target-cell flags for {} cells", t.target_cells.len(), shape.cells)));
+    }
     let mut queried = vec![false; shape.cells];
     let last = t.steps.len() - 1;
     for (i, s) in t.steps.iter().enumerate() {

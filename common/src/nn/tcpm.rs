@@ -1,7 +1,12 @@
 //! The target-conditioned planning module (TCPM): one token per cell, a transformer over the
 //! cells, cross-attention from the cells to the target's text embedding, AdaIN modulation by
-//! the target, then an actor head (one logit per cell) and a critic head.
+//! the target, then an actor head (one logit per cell), a presence head (per cell, the logit
+//! that it holds the target: trained by supervision, and what the `greedy-cgm` rung queries by)
+//! and a critic head.
 //!
+//! The critic reads the cells *before* AdaIN: AdaIN normalises every channel over the cells,
+//! which removes exactly what is equal in all cells — the budget left, the step, the hits so far —
+//! and those are what a value depends on most.
 //! The text embedding is projected to a few *target tokens* so that cross-attention has
 //! several keys to weigh (with one key its softmax would be constant 1).
 
@@ -20,7 +25,7 @@ use super::block::Block;
 pub const MASKED_LOGIT: f32 = -1e9;
 
 /// Per-cell inputs beyond the two latents (the actor's `planner::features` fills them).
-pub const EXTRA_FEATURES: usize = 6;
+pub const EXTRA_FEATURES: usize = 9;
 
 /// Input features per cell for CGM latents of width `latent_dim`: the reconstructed and the
 /// observed latent, then [`EXTRA_FEATURES`].
@@ -32,6 +37,53 @@ pub const fn feature_width(latent_dim: usize) -> usize {
 pub fn latent_dim_of(features: usize) -> Option<usize> {
     let rest = features.checked_sub(EXTRA_FEATURES)?;
     (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
+}
+
+/// What the planner is shown of the cells it has not revealed: the ladder's learned rungs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum View {
+    /// The CGM's reconstruction and its uncertainty: DiffVAS.
+    Cgm,
+    /// Nothing: reconstruction features zeroed (the no-CGM baseline).
+    Revealed,
+    /// Their true latents: what a perfect CGM would give, the ceiling of the planner itself.
+    Full,
+}
+
+impl View {
+    /// Every view.
+    pub const ALL: [View; 3] = [View::Cgm, View::Revealed, View::Full];
+
+    /// The policy's name in tables and on the command line.
+    pub fn policy_name(self) -> &'static str {
+        match self {
+            View::Cgm => "diffvas",
+            View::Revealed => "no-cgm",
+            View::Full => "fullview",
+        }
+    }
+}
+
+impl std::fmt::Display for View {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            View::Cgm => "cgm",
+            View::Revealed => "revealed",
+            View::Full => "full",
+        })
+    }
+}
+
+impl std::str::FromStr for View {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        View::ALL
+            .into_iter()
+            .find(|v| v.to_string() == s)
+            .ok_or_else(|| format!("view {s:?} is not one of cgm, revealed, full"))
+    }
 }
 
 /// Hyper-parameters no network can be built with; the message names the field and its range.
@@ -61,10 +113,9 @@ pub struct TcpmConfig {
     /// Target tokens the text embedding is projected to.
     #[config(default = 4)]
     pub text_tokens: usize,
-    /// Whether the inputs carry the CGM's reconstruction (false: the no-CGM baseline, whose
-    /// reconstruction features are zero).
-    #[config(default = true)]
-    pub use_cgm: bool,
+    /// What the inputs show of unrevealed cells.
+    #[config(default = "View::Cgm")]
+    pub view: View,
 }
 
 /// The policy and value network.
@@ -82,6 +133,7 @@ pub struct Tcpm {
     mlp_out: Linear,
     actor_hidden: Linear,
     actor_out: Linear,
+    presence: Linear,
     critic_hidden: Linear,
     critic_out: Linear,
     d_model: usize,
@@ -132,6 +184,7 @@ impl TcpmConfig {
             mlp_out: LinearConfig::new(2 * d, d).init(device),
             actor_hidden: LinearConfig::new(d, d).init(device),
             actor_out: LinearConfig::new(d, 1).init(device),
+            presence: LinearConfig::new(d, 1).init(device),
             critic_hidden: LinearConfig::new(d, d).init(device),
             critic_out: LinearConfig::new(d, 1).init(device),
             d_model: d,
@@ -140,15 +193,25 @@ impl TcpmConfig {
     }
 }
 
+/// What one forward pass gives.
+#[derive(Debug)]
+pub struct TcpmOutput {
+    /// `[B, N]` action logits, illegal cells at [`MASKED_LOGIT`].
+    pub logits: Tensor<2>,
+    /// `[B]` state values.
+    pub value: Tensor<1>,
+    /// `[B, N]` logits that each cell holds the target (not masked).
+    pub presence: Tensor<2>,
+}
+
 impl Tcpm {
-    /// Masked action logits and state values.
+    /// Action logits, state values and presence logits.
     ///
     /// # Shapes
     /// - `cells`: `[B, N, F]` per-cell features
     /// - `text`: `[B, text_dim]` target embeddings
     /// - `illegal`: `[B, N]`, true where a cell may not be queried
-    /// - returns logits `[B, N]` (illegal cells at [`MASKED_LOGIT`]) and values `[B]`
-    pub fn forward(&self, cells: Tensor<3>, text: Tensor<2>, illegal: Tensor<2, Bool>) -> (Tensor<2>, Tensor<1>) {
+    pub fn forward(&self, cells: Tensor<3>, text: Tensor<2>, illegal: Tensor<2, Bool>) -> TcpmOutput {
         let [b, n, _] = cells.dims();
         let d = self.d_model;
         let device = cells.device();
@@ -161,6 +224,8 @@ impl Tcpm {
         let t = self.text_norm.forward(self.text_tokens.forward(text.clone()).reshape([b, self.tokens, d]));
         let q = self.cross_norm.forward(h.clone());
         h = h + self.cross.forward(MhaInput::new(q, t.clone(), t)).context;
+        let pooled = h.clone().mean_dim(1).reshape([b, d]);
+        let value = self.critic_out.forward(relu(self.critic_hidden.forward(pooled))).reshape([b]);
         // AdaIN: normalise each channel over the cells, then scale and shift by the target.
         let mean = h.clone().mean_dim(1); // [B, 1, d]
         let centred = h - mean;
@@ -172,9 +237,8 @@ impl Tcpm {
         let mut h = normed * (gamma + 1.0) + beta;
         h = h.clone() + self.mlp_out.forward(relu(self.mlp_in.forward(h)));
         let logits = self.actor_out.forward(relu(self.actor_hidden.forward(h.clone()))).reshape([b, n]);
-        let pooled = h.mean_dim(1).reshape([b, d]);
-        let value = self.critic_out.forward(relu(self.critic_hidden.forward(pooled))).reshape([b]);
-        (logits.mask_fill(illegal, MASKED_LOGIT), value)
+        let presence = self.presence.forward(h).reshape([b, n]);
+        TcpmOutput { logits: logits.mask_fill(illegal, MASKED_LOGIT), value, presence }
     }
 }
 
@@ -197,11 +261,11 @@ mod tests {
         let illegal = Tensor::<2, Bool>::from_data(TensorData::new(mask, [2, 9]), &dev);
         let text_a = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
         let text_b = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
-        let (la, v) = m.forward(x.clone(), text_a, illegal.clone());
-        let (lb, _) = m.forward(x, text_b, illegal);
-        let pa = to_vec(softmax(la, 1));
-        let pb = to_vec(softmax(lb, 1));
-        assert_eq!(v.dims(), [2]);
+        let a = m.forward(x.clone(), text_a, illegal.clone());
+        let b = m.forward(x, text_b, illegal);
+        let pa = to_vec(softmax(a.logits, 1));
+        let pb = to_vec(softmax(b.logits, 1));
+        assert_eq!((a.value.dims(), a.presence.dims()), ([2], [2, 9]));
         assert!(pa[3] == 0.0 && pa[17] == 0.0, "masked cells: {} {}", pa[3], pa[17]);
         assert!(((pa[..9].iter().sum::<f32>()) - 1.0).abs() < 1e-5);
         let diff: f32 = pa.iter().zip(&pb).map(|(a, b)| (a - b).abs()).sum();

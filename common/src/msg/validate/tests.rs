@@ -15,6 +15,7 @@ fn sample() -> Trajectory {
         target_embedding: vec![0.1, 0.2, 0.3],
         budget: 3,
         found: 2,
+        target_cells: vec![true, false, true, false],
         steps: vec![step(0, false), step(2, true)],
     }
 }
@@ -39,6 +40,9 @@ fn a_fitting_trajectory_passes_and_each_misfit_is_named() {
     let mut t = sample();
     t.budget = 1;
     assert!(refused(&t).contains("budget 1"));
+    let mut t = sample();
+    t.target_cells.pop();
+    assert!(refused(&t).contains("3 target-cell flags for 4 cells"));
     let mut t = sample();
     t.steps[0].reward = f32::NAN;
     assert!(refused(&t).contains("step 0: non-finite"));
