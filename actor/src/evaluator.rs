@@ -69,8 +69,8 @@ pub async fn run(
         p = follower.ready(&cfg.id) => p.ok_or(ActorError::NoWeights)?,
     };
     let run = LearnedEvalConfig {
-        name: "diffvas".into(),
-        mode: Mode::Greedy,
+        name: cfg.train.policy_name().into(),
+        mode: if cfg.train.presence_only() { Mode::Presence } else { Mode::Greedy },
         samples: cfg.train.recon_samples(),
         concurrent: CONCURRENT,
     };

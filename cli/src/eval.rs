@@ -1,4 +1,15 @@
-//! `diffvas eval`: ANT tables of the search policies.
+//! `diffvas eval`: ANT tables of the search policies — the diagnostic ladder.
+//!
+//! | rung | what it is | reads |
+//! |---|---|---|
+//! | `random`, `prior`, `terrain`, `oracle` | baselines (`diffvas_actor::baselines`) | — |
+//! | `no-cgm` | PPO planner, reconstruction features zeroed | `models/planner/no-cgm` |
+//! | `diffvas` | PPO planner on the CGM's reconstruction | `models/planner/diffvas` |
+//! | `greedy-cgm` | no RL: the presence head of a network trained by supervision alone, greedy | `models/planner/greedy-cgm` |
+//! | `fullview` | PPO planner given every cell's true latent (a perfect CGM) | `models/planner/fullview` |
+//!
+//! Reading it: fullview → diffvas is what the CGM loses, terrain → fullview what the planner
+//! loses, greedy-cgm vs diffvas what RL adds over acting on the belief.
 
 use std::{
     path::{Path, PathBuf},
@@ -23,7 +34,7 @@ use diffvas_common::{
     text::TargetEncoder,
 };
 use diffvas_diffusion_worker::{cgm::load_cgm, local::LocalCgm};
-use diffvas_learner::checkpoint::load_policy;
+use diffvas_learner::checkpoint::{load_policy, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::source::SourceArgs;
@@ -31,9 +42,13 @@ use crate::source::SourceArgs;
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Baselines to evaluate, comma-separated: random, prior, terrain, oracle, `all` or `none`.
+    /// Rungs to evaluate, comma-separated: random, prior, terrain, oracle, no-cgm, diffvas,
+    /// greedy-cgm, fullview; `all` (the learned ones whose model is in --models) or `none`.
     #[arg(long, default_value = "all")]
     policy: String,
+    /// Where the shipped planners are: <models>/<rung>/ for each learned rung.
+    #[arg(long, default_value = "models/planner")]
+    models: PathBuf,
     /// Target category (repeat for multi-target search).
     #[arg(long = "target", required = true)]
     targets: Vec<String>,
@@ -61,8 +76,8 @@ pub struct EvalArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// A trained policy checkpoint to evaluate too (repeatable); named `diffvas`, or `no-cgm`
-    /// for a policy trained without the CGM.
+    /// A trained policy checkpoint (repeatable), named by the rung it trains; it replaces the
+    /// shipped model of that rung.
     #[arg(long = "checkpoint")]
     checkpoints: Vec<PathBuf>,
     /// CGM checkpoint whose reconstructions the learned policies use (run in this process).
@@ -79,17 +94,7 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
-    let baselines: Vec<Baseline> = if args.policy == "all" {
-        Baseline::ALL.to_vec()
-    } else if args.policy == "none" {
-        Vec::new()
-    } else {
-        args.policy
-            .split(',')
-            .map(|p| p.trim().parse::<Baseline>())
-            .collect::<Result<_, _>>()
-            .map_err(anyhow::Error::msg)?
-    };
+    let (baselines, checkpoints) = rungs(&args.policy, &args.models, &args.checkpoints)?;
     let targets: Vec<Category> = args.targets.iter().map(|t| Category::new(t)).collect();
     let noisy = args.false_negative > 0.0 || args.false_positive > 0.0;
     let options = EnvOptions {
@@ -110,7 +115,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let scenes = args.source.scenes()?;
     let fit = if baselines.iter().any(|b| b.needs_fit()) { args.source.fit_scenes()? } else { Vec::new() };
-    let runs = baselines.len() + args.checkpoints.len();
+    let runs = baselines.len() + checkpoints.len();
     let bar = ProgressBar::new((runs * args.budgets.len() * args.episodes) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
@@ -126,10 +131,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
         bar.set_message(b.to_string());
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
-    if !args.checkpoints.is_empty() {
-        let learned = LearnedPolicies::load(&args.checkpoints, &args.cgm)?;
-        let mode = if args.sample { Mode::Sample } else { Mode::Greedy };
-        reports.extend(learned.evaluate(&scenes, &cfg, args.batch, mode, &bar)?);
+    if !checkpoints.is_empty() {
+        let learned = LearnedPolicies::load(&checkpoints, &args.cgm)?;
+        reports.extend(learned.evaluate(&scenes, &cfg, args.batch, args.sample, &bar)?);
     }
     bar.finish_and_clear();
     print!("{}", format_table(&reports));
@@ -137,6 +141,49 @@ pub fn run(args: EvalArgs) -> Result<()> {
         write_json(path, &reports)?;
     }
     Ok(())
+}
+
+/// The learned rungs, in the ladder's order.
+const LEARNED: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
+
+/// The baselines and the checkpoint directories `--policy` asks for: a learned rung comes from a
+/// `--checkpoint` of that rung, else from `<models>/<rung>`; every `--checkpoint` is evaluated.
+fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<PathBuf>)> {
+    let (mut baselines, mut wanted): (Vec<Baseline>, Vec<&str>) = match policy {
+        "all" => (
+            Baseline::ALL.to_vec(),
+            LEARNED.iter().copied().filter(|r| models.join(r).join("learner.json").exists()).collect(),
+        ),
+        "none" => (Vec::new(), Vec::new()),
+        list => {
+            let (mut baselines, mut wanted) = (Vec::new(), Vec::new());
+            for name in list.split(',').map(str::trim) {
+                match LEARNED.iter().find(|r| **r == name) {
+                    Some(rung) => wanted.push(*rung),
+                    None => baselines.push(
+                        name.parse::<Baseline>()
+                            .map_err(|e| anyhow::anyhow!("{e}; the learned rungs are {}", LEARNED.join(", ")))?,
+                    ),
+                }
+            }
+            (baselines, wanted)
+        }
+    };
+    baselines.dedup();
+    wanted.dedup();
+    let mut dirs = checkpoints.to_vec();
+    let given: Vec<&'static str> =
+        checkpoints.iter().map(|d| Ok(read_meta(d)?.train.policy_name())).collect::<Result<_>>()?;
+    for rung in wanted.into_iter().filter(|r| !given.contains(r)) {
+        let dir = models.join(rung);
+        anyhow::ensure!(
+            dir.join("learner.json").exists(),
+            "no {rung} planner in {} (ship one there, or pass --checkpoint DIR)",
+            dir.display()
+        );
+        dirs.push(dir);
+    }
+    Ok((baselines, dirs))
 }
 
 /// Writes evaluation reports as JSON, atomically.
@@ -148,61 +195,90 @@ pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
     Ok(())
 }
 
+/// One loaded planner.
+struct Learned {
+    name: String,
+    policy: CurrentPolicy,
+    samples: u8,
+    /// Searches by its presence head (`greedy-cgm`).
+    presence: bool,
+}
+
 /// Trained policies and the CGM they plan with.
 pub struct LearnedPolicies {
-    policies: Vec<(String, CurrentPolicy, u8)>,
+    policies: Vec<Learned>,
     recon: LocalCgm,
+}
+
+impl Learned {
+    fn mode(&self, sample: bool) -> Mode {
+        match (self.presence, sample) {
+            (true, _) => Mode::Presence,
+            (false, true) => Mode::Sample,
+            (false, false) => Mode::Greedy,
+        }
+    }
 }
 
 impl LearnedPolicies {
     /// Loads every checkpoint and the CGM.
     pub fn load(checkpoints: &[PathBuf], cgm: &Path) -> Result<Self> {
         let dev = device::cpu();
-        let mut policies: Vec<(String, CurrentPolicy, u8)> = Vec::new();
+        let mut policies: Vec<Learned> = Vec::new();
         for dir in checkpoints {
             let (model, meta) = load_policy(dir, &dev)?;
-            let mut name = meta.model.view.policy_name().to_string();
-            if policies.iter().any(|(n, ..)| *n == name) {
+            let mut name = meta.train.policy_name().to_string();
+            if policies.iter().any(|p| p.name == name) {
                 name = format!("{name}:{}", dir.display());
             }
             tracing::info!(%name, version = meta.version, episodes = meta.episodes, "loaded policy");
-            let samples = meta.train.recon_samples();
-            policies.push((name, CurrentPolicy::fixed(model, meta.model, meta.version, &dev), samples));
+            policies.push(Learned {
+                name,
+                samples: meta.train.recon_samples(),
+                presence: meta.train.presence_only(),
+                policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
+            });
         }
         let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;
         Ok(LearnedPolicies { policies, recon: LocalCgm { cgm, steps: CGM_STEPS } })
     }
 
-    /// One report per policy, on the same episodes as the baselines.
+    /// One report per policy, on the same episodes as the baselines; `sample` draws PPO
+    /// planners' queries instead of taking the most likely cell.
     pub fn evaluate(
         &self,
         scenes: &[GriddedScene],
         cfg: &EvalConfig,
         batch: usize,
-        mode: Mode,
+        sample: bool,
         bar: &ProgressBar,
     ) -> Result<Vec<EvalReport>> {
         let text = TargetEncoder::new()?.embed_categories(&cfg.targets)?;
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let mut reports = Vec::new();
-        for (name, policy, samples) in &self.policies {
-            bar.set_message(name.clone());
-            let run = LearnedEvalConfig { name: name.clone(), mode, samples: *samples, concurrent: batch.max(1) };
-            reports.push(rt.block_on(evaluate_learned(policy, &self.recon, scenes, &text, cfg, &run, bar))?);
+        for p in &self.policies {
+            bar.set_message(p.name.clone());
+            let run = LearnedEvalConfig {
+                name: p.name.clone(),
+                mode: p.mode(sample),
+                samples: p.samples,
+                concurrent: batch.max(1),
+            };
+            reports.push(rt.block_on(evaluate_learned(&p.policy, &self.recon, scenes, &text, cfg, &run, bar))?);
         }
         Ok(reports)
     }
 
     /// One greedy episode of the first policy on `scene`: each query and whether it hit.
     pub fn episode(&self, scene: &GriddedScene, targets: &[Category], budget: u32) -> Result<Vec<(usize, bool)>> {
-        let (_, policy, samples) = self.policies.first().context("no policy loaded")?;
+        let learned = self.policies.first().context("no policy loaded")?;
         let text = TargetEncoder::new()?.embed_categories(targets)?;
         let cfg = LockstepConfig {
-            mode: Mode::Greedy,
+            mode: learned.mode(false),
             reward: RewardWeights::ACTIVE_SEARCH,
             cost: CostModel::Uniform,
             options: EnvOptions::default(),
-            samples: *samples,
+            samples: learned.samples,
             concurrent: 1,
             seed: 0,
         };
@@ -212,7 +288,7 @@ impl LearnedPolicies {
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let truth = scene.targets(&targets[0]);
         loop {
-            let done = rt.block_on(lockstep.round(policy, &self.recon, &mut || spec.take()))?;
+            let done = rt.block_on(lockstep.round(&learned.policy, &self.recon, &mut || spec.take()))?;
             if let Some(f) = done.into_iter().next() {
                 return Ok(f.queries.iter().map(|&c| (c, truth[c])).collect());
             }
@@ -222,3 +298,26 @@ impl LearnedPolicies {
 
 /// DDIM steps of in-process reconstructions (the worker's default).
 const CGM_STEPS: usize = 10;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rungs_come_from_the_shipped_models_unless_a_checkpoint_is_given() {
+        let models = tempfile::tempdir().unwrap();
+        // Nothing shipped: `all` is the baselines; asking for a learned rung names where it looked.
+        let (baselines, dirs) = rungs("all", models.path(), &[]).unwrap();
+        assert_eq!((baselines, dirs), (Baseline::ALL.to_vec(), vec![]));
+        let err = rungs("random,diffvas", models.path(), &[]).unwrap_err().to_string();
+        assert!(err.contains("no diffvas planner in") && err.contains("--checkpoint"), "{err}");
+        let err = rungs("random,greedy", models.path(), &[]).unwrap_err().to_string();
+        assert!(err.contains("greedy") && err.contains("greedy-cgm, fullview"), "{err}");
+        // A shipped rung is found by `all` and by name.
+        let shipped = models.path().join("no-cgm");
+        std::fs::create_dir_all(&shipped).unwrap();
+        std::fs::write(shipped.join("learner.json"), "{}").unwrap();
+        assert_eq!(rungs("all", models.path(), &[]).unwrap().1, vec![shipped.clone()]);
+        assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped]));
+    }
+}

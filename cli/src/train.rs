@@ -18,7 +18,6 @@ use clap::Args;
 use diffvas_actor::{
     baselines::{PriorPolicy, RandomPolicy},
     eval::{EvalConfig, evaluate, format_table},
-    planner::Mode,
 };
 use diffvas_common::{
     Category,
@@ -321,7 +320,7 @@ fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: 
             evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
             evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
         ];
-        reports.extend(learned.evaluate(&scenes, &eval, 32, Mode::Greedy, &bar)?);
+        reports.extend(learned.evaluate(&scenes, &eval, 32, false, &bar)?);
         bar.finish_and_clear();
         print!("{}", format_table(&reports));
         all.extend(reports);

@@ -336,6 +336,17 @@ impl TrainConfig {
         if self.model.view == View::Cgm { self.episodes.recon_samples } else { 1 }
     }
 
+    /// Whether the network is trained by the presence loss alone: it then searches by its
+    /// presence head, the ladder's `greedy-cgm` rung, and not by its (untrained) policy.
+    pub fn presence_only(&self) -> bool {
+        self.ppo.policy_coef == 0.0
+    }
+
+    /// The ladder rung this run trains: `diffvas`, `no-cgm`, `fullview` or `greedy-cgm`.
+    pub fn policy_name(&self) -> &'static str {
+        if self.presence_only() { "greedy-cgm" } else { self.model.view.policy_name() }
+    }
+
     /// Reward weights in force: without the CGM's belief only the active-search reward exists.
     pub fn effective_reward(&self) -> RewardWeights {
         if self.model.view == View::Cgm { self.reward } else { RewardWeights { w_gr: 0.0, w_lu: 0.0, ..self.reward } }
