@@ -61,6 +61,8 @@ pub struct BudgetResult {
     pub success_ratio: f64,
     /// Half-width of the 95% confidence interval of `success_ratio`.
     pub success_ci95: f64,
+    /// Mean grid distance flown from the first query to the last.
+    pub path: f64,
 }
 
 /// Results of one policy over all budgets.
@@ -120,7 +122,20 @@ fn plan(scenes: &[GriddedScene], cfg: &EvalConfig) -> Result<Plan, EvalError> {
     Ok(Plan { names, skipped: scenes.len() - eligible.len(), episodes })
 }
 
-fn report(policy: &str, scenes: &[GriddedScene], cfg: &EvalConfig, plan: Plan, found: Vec<Vec<u32>>) -> EvalReport {
+/// What one evaluation episode gave: targets found and the grid distance flown.
+#[derive(Clone, Copy, Debug, Default)]
+struct Outcome {
+    found: u32,
+    path: u32,
+}
+
+impl Outcome {
+    fn of(scene: &GriddedScene, found: u32, queries: &[usize]) -> Self {
+        Outcome { found, path: scene.grid.path_length(queries) }
+    }
+}
+
+fn report(policy: &str, scenes: &[GriddedScene], cfg: &EvalConfig, plan: Plan, found: Vec<Vec<Outcome>>) -> EvalReport {
     let rows = cfg
         .budgets
         .iter()
@@ -129,12 +144,13 @@ fn report(policy: &str, scenes: &[GriddedScene], cfg: &EvalConfig, plan: Plan, f
             let success: Vec<f64> = episodes
                 .iter()
                 .zip(&found)
-                .map(|(&(scene, _), &f)| f64::from(f) / best_possible(&scenes[scene], &cfg.targets, budget))
+                .map(|(&(scene, _), o)| f64::from(o.found) / best_possible(&scenes[scene], &cfg.targets, budget))
                 .collect();
-            let found: Vec<f64> = found.iter().map(|&f| f64::from(f)).collect();
+            let path = found.iter().map(|o| f64::from(o.path)).sum::<f64>() / found.len().max(1) as f64;
+            let found: Vec<f64> = found.iter().map(|o| f64::from(o.found)).collect();
             let (ant, ant_ci95) = mean_ci95(&found);
             let (success_ratio, success_ci95) = mean_ci95(&success);
-            BudgetResult { budget, episodes: cfg.episodes, ant, ant_ci95, success_ratio, success_ci95 }
+            BudgetResult { budget, episodes: cfg.episodes, ant, ant_ci95, success_ratio, success_ci95, path }
         })
         .collect();
     EvalReport {
@@ -169,7 +185,8 @@ pub fn evaluate(
                     let mut env =
                         SearchEnv::new(shared[scene].clone(), &cfg.targets, budget, cfg.cost, cfg.options, seed);
                     progress.inc(1);
-                    run_episode(policy, &mut env, &mut rng).found
+                    let result = run_episode(policy, &mut env, &mut rng);
+                    Outcome::of(&scenes[scene], result.found, env.history())
                 })
                 .collect()
         })
@@ -212,13 +229,13 @@ pub async fn evaluate_learned(
                 seed,
             })
         };
-        let mut row = vec![0u32; episodes.len()];
+        let mut row = vec![Outcome::default(); episodes.len()];
         // Count finished episodes: a whole batch can finish in one round with more queued.
         let mut left = episodes.len();
         while left > 0 {
             let done = lockstep.round(policy, recon, &mut next).await?;
             for f in &done {
-                row[f.spec.id] = f.found;
+                row[f.spec.id] = Outcome::of(&f.spec.scene, f.found, &f.queries);
                 progress.inc(1);
             }
             left -= done.len();
@@ -287,14 +304,21 @@ pub fn format_table(reports: &[EvalReport]) -> String {
         ));
     }
     out.push_str(&format!(
-        "{:<10} {:>3} {:>9} {:>16} {:>18}\n",
-        "policy", "B", "episodes", "ANT ± 95% CI", "success ± 95% CI"
+        "{:<10} {:>3} {:>9} {:>16} {:>18} {:>6}\n",
+        "policy", "B", "episodes", "ANT ± 95% CI", "success ± 95% CI", "path"
     ));
     for r in reports {
         for row in &r.rows {
             out.push_str(&format!(
-                "{:<10} {:>3} {:>9} {:>9.3} ± {:<5.3} {:>10.3} ± {:<5.3}\n",
-                r.policy, row.budget, row.episodes, row.ant, row.ant_ci95, row.success_ratio, row.success_ci95
+                "{:<10} {:>3} {:>9} {:>9.3} ± {:<5.3} {:>10.3} ± {:<5.3} {:>6.2}\n",
+                r.policy,
+                row.budget,
+                row.episodes,
+                row.ant,
+                row.ant_ci95,
+                row.success_ratio,
+                row.success_ci95,
+                row.path
             ));
         }
     }
@@ -338,6 +362,9 @@ mod tests {
         for (o, r) in oracle.rows.iter().zip(&random.rows) {
             assert!((o.success_ratio - 1.0).abs() < 1e-12, "oracle success {}", o.success_ratio);
             assert!(r.ant < o.ant && r.success_ratio < 0.9);
+            // B queries fly B − 1 legs of 1 to 8 cells on a 5×5 grid; random ones average 3.2.
+            let legs = f64::from(r.budget - 1);
+            assert!(r.path > 2.5 * legs && r.path < 4.0 * legs, "random path {} over {legs} legs", r.path);
         }
         assert!(oracle.rows[1].ant > oracle.rows[0].ant, "more budget finds more");
         assert_eq!(bar.position(), 800);

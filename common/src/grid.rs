@@ -51,6 +51,11 @@ impl GridSpec {
         (ra.abs_diff(rb) + ca.abs_diff(cb)) as u32
     }
 
+    /// Grid distance flown visiting `cells` in order (0 for fewer than two).
+    pub fn path_length(&self, cells: &[usize]) -> u32 {
+        cells.windows(2).map(|w| self.manhattan(w[0], w[1])).sum()
+    }
+
     /// The cells passed over flying from `a` to `b` along rows first, then columns
     /// (a shortest Manhattan path), excluding both ends.
     pub fn path_between(&self, a: usize, b: usize) -> Vec<usize> {
@@ -132,6 +137,7 @@ mod tests {
         let g = GridSpec::new(5, 5);
         assert_eq!(g.manhattan(0, 24), 8);
         assert_eq!(g.manhattan(7, 7), 0);
+        assert_eq!((g.path_length(&[0, 24, 20]), g.path_length(&[3])), (12, 0));
         // 0 (0,0) → 12 (2,2): rows first through (1,0), (2,0), then (2,1).
         assert_eq!(g.path_between(0, 12), vec![5, 10, 11]);
         assert!(g.path_between(3, 4).is_empty());
