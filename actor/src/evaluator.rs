@@ -2,7 +2,8 @@
 //! and every `schedule.eval_every` versions (and the learner's last one) runs greedy episodes
 //! on the val split through the diffusion workers, publishing an [`Evaluation`] that the
 //! learner records in its checkpoint and any monitor can read. The learner itself never
-//! runs an episode.
+//! runs an episode. On start it runs `random` and `prior` on the same val episodes, so that
+//! the curve can be read against them.
 
 use std::{
     future::Future,
@@ -12,8 +13,11 @@ use std::{
 
 use diffvas_common::{
     category::Category,
+    config::ScheduleConfig,
+    env::CostModel,
     keys::Role,
     msg::{Evaluation, RoleStats},
+    scene::GriddedScene,
     text::TargetEncoder,
     transport::{Outbox, Session, announce, serve_stats},
     world::{Split, World},
@@ -21,7 +25,8 @@ use diffvas_common::{
 use indicatif::ProgressBar;
 
 use crate::{
-    eval::{EvalConfig, LearnedEvalConfig, evaluate_learned},
+    baselines::{PriorPolicy, RandomPolicy, SearchPolicy},
+    eval::{EvalConfig, LearnedEvalConfig, evaluate, evaluate_learned},
     planner::Mode,
     service::{ActorConfig, ActorError, Follower},
 };
@@ -74,6 +79,7 @@ pub async fn run(
         samples: cfg.train.recon_samples(),
         concurrent: CONCURRENT,
     };
+    log_references(&world, &scenes, &categories, &s, cfg.train.episodes.cost);
     let mut done: Option<u64> = None;
     loop {
         policy.refresh();
@@ -81,14 +87,7 @@ pub async fn run(
             let mut ant = Vec::new();
             let mut ci = Vec::new();
             for c in &categories {
-                let eval = EvalConfig {
-                    targets: vec![c.clone()],
-                    budgets: vec![s.eval_budget],
-                    episodes: s.eval_episodes,
-                    cost: cfg.train.episodes.cost,
-                    options: Default::default(),
-                    seed: 0,
-                };
+                let eval = val_config(c, &s, cfg.train.episodes.cost);
                 let hidden = ProgressBar::hidden();
                 let one = evaluate_learned(&policy, &follower.client, &scenes, &text, &eval, &run, &hidden);
                 let report = tokio::select! {
@@ -114,7 +113,14 @@ pub async fn run(
                     ant,
                     ant_ci95: ci,
                 };
-                tracing::info!(version = e.version, episodes = e.episodes, ant = ?e.ant, "val ANT (B = {})", s.eval_budget);
+                tracing::info!(
+                    version = e.version,
+                    episodes = e.episodes,
+                    ant = ?e.ant,
+                    ci95 = ?e.ant_ci95,
+                    "val ANT (B = {})",
+                    s.eval_budget
+                );
                 out.put(&e).await?;
                 *latest.lock().expect("evaluation lock") = Some(e);
                 done = Some(policy.version);
@@ -129,6 +135,41 @@ pub async fn run(
     let mut st = follower.refusal_metrics(RoleStats::new(Role::Evaluator, &cfg.id, started));
     st.version = last;
     Ok(st)
+}
+
+/// The val episodes of one category.
+fn val_config(category: &Category, s: &ScheduleConfig, cost: CostModel) -> EvalConfig {
+    EvalConfig {
+        targets: vec![category.clone()],
+        budgets: vec![s.eval_budget],
+        episodes: s.eval_episodes,
+        cost,
+        options: Default::default(),
+        seed: 0,
+    }
+}
+
+/// Logs `random` and `prior` (fitted on the train split) on the val episodes: the references
+/// of the val curve.
+fn log_references(
+    world: &World,
+    scenes: &[GriddedScene],
+    categories: &[Category],
+    s: &ScheduleConfig,
+    cost: CostModel,
+) {
+    let fit = world.gridded_split(Split::Train);
+    let hidden = ProgressBar::hidden();
+    for c in categories {
+        let eval = val_config(c, s, cost);
+        let mut prior = PriorPolicy::fit(&fit, std::slice::from_ref(c));
+        for policy in [&mut RandomPolicy as &mut dyn SearchPolicy, &mut prior] {
+            if let Ok(r) = evaluate(policy, scenes, &eval, &hidden) {
+                let row = &r.rows[0];
+                tracing::info!(category = %c, policy = policy.name(), ant = row.ant, ci95 = row.ant_ci95, "val reference (B = {})", s.eval_budget);
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! Everything on the network goes through `diffvas_common::transport`'s typed endpoints.
 
 use std::{
-    collections::{HashMap, VecDeque},
+    collections::{BTreeMap, HashMap, VecDeque},
     future::Future,
     sync::{Arc, Mutex},
     time::{Duration, Instant},
@@ -76,6 +76,8 @@ struct Counters {
     recon_failures: u64,
     policy_version: u64,
     recent_found: VecDeque<f64>,
+    /// Episodes per target category (the sampler balances them).
+    per_category: BTreeMap<String, u64>,
 }
 
 const RECENT: usize = 100;
@@ -222,6 +224,7 @@ pub async fn run(
                 let mut c = counters.lock().expect("counters lock");
                 c.episodes += 1;
                 c.steps += traj.steps.len() as u64;
+                *c.per_category.entry(traj.targets[0].clone()).or_default() += 1;
                 c.recent_found.push_back(f64::from(f.found));
                 if c.recent_found.len() > RECENT {
                     c.recent_found.pop_front();
@@ -248,6 +251,9 @@ fn stats_now(counters: &Mutex<Counters>, follower: &Follower, id: &str, started:
         .metric("charts/recent_found", mean)
         .metric("actor/rounds", c.rounds as f64)
         .metric("recon/failures", c.recon_failures as f64);
+    for (category, n) in &c.per_category {
+        s = s.metric(&format!("episodes/{category}"), *n as f64);
+    }
     s.version = c.policy_version;
     follower.refusal_metrics(s)
 }

@@ -28,7 +28,7 @@ use diffvas_common::{
     transport::{Endpoints, open, query_stats},
     world::{Split, World},
 };
-use diffvas_learner::checkpoint::read_meta;
+use diffvas_learner::checkpoint::{EvalPoint, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
@@ -183,12 +183,36 @@ pub fn run(args: TrainArgs) -> Result<()> {
         let png = args.out.join("ant-vs-episodes.png");
         plot_history(&meta.history, &cats, &png)?;
         println!("val ANT (B = {}) vs episodes: {}", cfg.schedule.eval_budget, png.display());
+        print!("{}", history_table(&meta.history, &cats));
     }
     let episodes = args.eval_episodes.unwrap_or(if args.full { 500 } else { 100 });
     if episodes > 0 {
         final_eval(&args, &cfg, &policy_dir, episodes)?;
     }
     Ok(())
+}
+
+/// The val curve as a table, with each category's last-over-first ratio.
+fn history_table(history: &[EvalPoint], categories: &[String]) -> String {
+    let mut out = format!("{:>8} {:>9}", "version", "episodes");
+    categories.iter().for_each(|c| out.push_str(&format!(" {c:>16}")));
+    out.push('\n');
+    for p in history {
+        out.push_str(&format!("{:>8} {:>9}", p.version, p.episodes));
+        for (k, ant) in p.ant.iter().enumerate() {
+            let ci = p.ant_ci95.get(k).copied().unwrap_or(f64::NAN);
+            out.push_str(&format!(" {:>8.3} ± {ci:<5.3}", ant));
+        }
+        out.push('\n');
+    }
+    if let (Some(first), Some(last)) = (history.first(), history.last()) {
+        out.push_str(&format!("{:>18}", "last / first"));
+        for (a, b) in last.ant.iter().zip(&first.ant) {
+            out.push_str(&format!(" {:>15.2}×", a / b.max(1e-9)));
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// Starts the learner (the hub), the workers, the actors and the evaluator, and follows the

@@ -206,8 +206,10 @@ impl Default for ScheduleConfig {
     fn default() -> Self {
         ScheduleConfig {
             total_episodes: 3000,
-            eval_every: 10,
-            eval_episodes: 40,
+            // 200 episodes give a 95% interval of about ±0.1 at B = 5, below the gains to see;
+            // fewer points keep the workers' time on training.
+            eval_every: 20,
+            eval_episodes: 200,
             eval_categories: ["ship", "plane", "large-vehicle"].map(String::from).to_vec(),
             eval_budget: 5,
             checkpoint_every: 5,

@@ -27,11 +27,14 @@ pub struct EvalPoint {
     pub version: u64,
     /// ANT per category, in `schedule.eval_categories` order.
     pub ant: Vec<f64>,
+    /// Half-widths of their 95% confidence intervals.
+    #[serde(default)]
+    pub ant_ci95: Vec<f64>,
 }
 
 impl From<&Evaluation> for EvalPoint {
     fn from(e: &Evaluation) -> Self {
-        EvalPoint { episodes: e.episodes, version: e.version, ant: e.ant.clone() }
+        EvalPoint { episodes: e.episodes, version: e.version, ant: e.ant.clone(), ant_ci95: e.ant_ci95.clone() }
     }
 }
 

@@ -164,6 +164,7 @@ impl Trainer {
                 entropy = format!("{:.3}", stats.entropy),
                 kl = format!("{:.4}", stats.approx_kl),
                 value_loss = format!("{:.3}", stats.value_loss),
+                presence_loss = format!("{:.3}", stats.presence_loss),
                 "PPO update"
             );
             let finished = self.meta.episodes >= s.total_episodes;
