@@ -2,7 +2,10 @@
 //! cells, cross-attention from the cells to the target's text embedding, AdaIN modulation by
 //! the target, then an actor head (one logit per cell), a presence head (per cell, the logit
 //! that it holds the target: trained by supervision, and what the `greedy-cgm` rung queries by)
-//! and a critic head.
+//! and a critic head. The actor's logits are a learned correction *added to* the presence
+//! logits: the policy starts as the searcher that queries where the target most likely is (the
+//! presence head learns that fast, from a label on every cell of every step), and RL learns
+//! where to deviate from it — a sparse reward alone moved the search little in a short run.
 //!
 //! The critic reads the cells *before* AdaIN: AdaIN normalises every channel over the cells,
 //! which removes exactly what is equal in all cells — the budget left, the step, the hits so far —
@@ -236,8 +239,8 @@ impl Tcpm {
         let beta = style.narrow(1, d, d).reshape([b, 1, d]);
         let mut h = normed * (gamma + 1.0) + beta;
         h = h.clone() + self.mlp_out.forward(relu(self.mlp_in.forward(h)));
-        let logits = self.actor_out.forward(relu(self.actor_hidden.forward(h.clone()))).reshape([b, n]);
-        let presence = self.presence.forward(h).reshape([b, n]);
+        let presence = self.presence.forward(h.clone()).reshape([b, n]);
+        let logits = self.actor_out.forward(relu(self.actor_hidden.forward(h))).reshape([b, n]) + presence.clone();
         TcpmOutput { logits: logits.mask_fill(illegal, MASKED_LOGIT), value, presence }
     }
 }
