@@ -153,7 +153,7 @@ impl Default for PpoConfig {
             entropy_coef: 0.01,
             value_coef: 0.5,
             policy_coef: 1.0,
-            presence_coef: 0.5,
+            presence_coef: 1.0,
             max_grad_norm: 0.5,
             max_policy_lag: 4,
             seed: 0,
