@@ -29,6 +29,11 @@ mod zenoh_args;
 
 use std::process::ExitCode;
 
+/// mimalloc keeps freed blocks for reuse: the allocation behind every tensor op no longer
+/// page-faults (what the `GLIBC_TUNABLES` malloc settings did by hand), in every role.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::{Parser, Subcommand};
 
 /// Target-conditioned visual active search (DiffVAS) on aerial scenes.
