@@ -301,7 +301,38 @@ const CGM_STEPS: usize = 10;
 
 #[cfg(test)]
 mod tests {
+    use diffvas_common::world::{Split, World, WorldConfig};
+
     use super::*;
+
+    /// The shipped planners load with the shipped CGM and search: a change of the policy's
+    /// inputs without retraining them fails here, and fullview (the strongest rung) must beat
+    /// random on the same episodes (≈ 2.3 vs 0.7 targets at B = 5 on the README's table).
+    #[test]
+    fn the_shipped_planners_load_and_fullview_beats_random() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let models = root.join("models/planner");
+        let (_, dirs) = rungs("all", &models, &[]).unwrap();
+        assert_eq!(dirs.len(), LEARNED.len(), "every learned rung is shipped");
+        let scenes = World::new(WorldConfig::default()).gridded_split(Split::Test);
+        let cfg = EvalConfig {
+            targets: vec![Category::new("ship")],
+            budgets: vec![5],
+            episodes: 30,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 0,
+        };
+        let bar = ProgressBar::hidden();
+        let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap().rows[0].ant;
+        let learned = LearnedPolicies::load(&dirs, &root.join("models/cgm")).unwrap();
+        let fullview_only = LearnedPolicies::load(&[models.join("fullview")], &root.join("models/cgm")).unwrap();
+        let names: Vec<&str> = learned.policies.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, LEARNED);
+        let fullview = fullview_only.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows[0].ant;
+        println!("ship, B = 5, 30 test episodes: fullview {fullview}, random {random}");
+        assert!(fullview > random + 0.8, "fullview {fullview} vs random {random}");
+    }
 
     #[test]
     fn rungs_come_from_the_shipped_models_unless_a_checkpoint_is_given() {
