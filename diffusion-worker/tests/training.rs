@@ -23,9 +23,9 @@ fn tiny() -> CgmTrainingConfig {
         d_model: 16,
         layers: 1,
         heads: 2,
-        dn_steps: 20,
-        dn_batch: 16,
-        dn_lr: 1e-3,
+        dn_steps: 80,
+        dn_batch: 32,
+        dn_lr: 2e-3,
         checkpoint_every: 10,
         ..CgmTrainingConfig::default()
     }
@@ -42,18 +42,18 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     let (dn_first, dn_last) = report.dn_loss.unwrap();
     assert!(dn_last.is_finite() && dn_last < dn_first, "denoiser loss did not fall: {dn_first} → {dn_last}");
     let meta = read_meta(dir.path()).unwrap();
-    assert_eq!((meta.phase, meta.autoencoder_steps, meta.denoiser_steps), (Phase::Done, 60, 20));
-    assert_eq!(report.checkpoint, "cgm-a60-d20");
+    assert_eq!((meta.phase, meta.autoencoder_steps, meta.denoiser_steps), (Phase::Done, 60, 80));
+    assert_eq!(report.checkpoint, "cgm-a60-d80");
 
     // A new run refuses to overwrite it; a resume with a higher target trains on.
     assert!(train_cgm(&cfg, dir.path(), false).is_err());
-    let more = CgmTrainingConfig { dn_steps: 30, ..cfg };
+    let more = CgmTrainingConfig { dn_steps: 90, ..cfg };
     let resumed = train_cgm(&more, dir.path(), true).unwrap();
     assert!(resumed.ae_loss.is_none(), "the autoencoder is not retrained");
-    assert_eq!(read_meta(dir.path()).unwrap().denoiser_steps, 30);
+    assert_eq!(read_meta(dir.path()).unwrap().denoiser_steps, 90);
 
     let (cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
-    assert_eq!(meta.id, "cgm-a60-d30");
+    assert_eq!(meta.id, "cgm-a60-d90");
     assert_eq!(cgm.grid.cells(), 9);
 }
 
