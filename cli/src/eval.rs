@@ -149,7 +149,7 @@ const LEARNED: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
 /// The baselines and the checkpoint directories `--policy` asks for: a learned rung comes from a
 /// `--checkpoint` of that rung, else from `<models>/<rung>`; every `--checkpoint` is evaluated.
 fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<PathBuf>)> {
-    let (mut baselines, mut wanted): (Vec<Baseline>, Vec<&str>) = match policy {
+    let (baselines, wanted): (Vec<Baseline>, Vec<&str>) = match policy {
         "all" => (
             Baseline::ALL.to_vec(),
             LEARNED.iter().copied().filter(|r| models.join(r).join("learner.json").exists()).collect(),
@@ -159,18 +159,21 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
             let (mut baselines, mut wanted) = (Vec::new(), Vec::new());
             for name in list.split(',').map(str::trim) {
                 match LEARNED.iter().find(|r| **r == name) {
-                    Some(rung) => wanted.push(*rung),
-                    None => baselines.push(
-                        name.parse::<Baseline>()
-                            .map_err(|e| anyhow::anyhow!("{e}; the learned rungs are {}", LEARNED.join(", ")))?,
-                    ),
+                    Some(rung) if !wanted.contains(rung) => wanted.push(*rung),
+                    Some(_) => {}
+                    None => {
+                        let b = name
+                            .parse::<Baseline>()
+                            .map_err(|e| anyhow::anyhow!("{e}; the learned rungs are {}", LEARNED.join(", ")))?;
+                        if !baselines.contains(&b) {
+                            baselines.push(b);
+                        }
+                    }
                 }
             }
             (baselines, wanted)
         }
     };
-    baselines.dedup();
-    wanted.dedup();
     let mut dirs = checkpoints.to_vec();
     let given: Vec<&'static str> =
         checkpoints.iter().map(|d| Ok(read_meta(d)?.train.policy_name())).collect::<Result<_>>()?;
@@ -349,6 +352,11 @@ mod tests {
         std::fs::create_dir_all(&shipped).unwrap();
         std::fs::write(shipped.join("learner.json"), "{}").unwrap();
         assert_eq!(rungs("all", models.path(), &[]).unwrap().1, vec![shipped.clone()]);
-        assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped]));
+        assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped.clone()]));
+        // A name given twice runs once, wherever it stands in the list.
+        assert_eq!(
+            rungs("prior,no-cgm,random,prior,no-cgm", models.path(), &[]).unwrap(),
+            (vec![Baseline::Prior, Baseline::Random], vec![shipped])
+        );
     }
 }
