@@ -7,6 +7,11 @@ use diffvas_diffusion_worker::{
     training::{CgmTrainingConfig, train_cgm},
 };
 
+/// burn's device seed is process-wide: two trainings in parallel threads would draw from one
+/// random stream in a racing order, so each test holds this while it trains, and a seeded
+/// run is the same run every time.
+static SEEDED: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn tiny() -> CgmTrainingConfig {
     CgmTrainingConfig {
         world_scenes: 40,
@@ -33,6 +38,7 @@ fn tiny() -> CgmTrainingConfig {
 
 #[test]
 fn tiny_training_learns_checkpoints_and_resumes() {
+    let _seeded = SEEDED.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let cfg = tiny();
     let report = train_cgm(&cfg, dir.path(), false).unwrap();
@@ -59,6 +65,7 @@ fn tiny_training_learns_checkpoints_and_resumes() {
 
 #[test]
 fn damaged_checkpoints_are_errors_naming_the_file() {
+    let _seeded = SEEDED.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     train_cgm(&CgmTrainingConfig { ae_steps: 10, dn_steps: 10, ..tiny() }, dir.path(), false).unwrap();
     let bpk = dir.path().join("denoiser.bpk");
