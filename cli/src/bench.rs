@@ -1,6 +1,6 @@
 //! `diffvas bench`: throughput measurements, printed as tables.
 
-use std::time::Instant;
+use std::{path::PathBuf, time::Instant};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
@@ -18,20 +18,30 @@ pub struct BenchArgs {
     /// Scenes per measurement.
     #[arg(long, default_value_t = 2000)]
     scenes: usize,
+    /// Also write the figures as JSON here (recon, train).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Seconds each training phase is counted for (train).
+    #[arg(long, default_value_t = 120)]
+    seconds: u64,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum BenchKind {
     /// Embedded-world scene generation (one core), at several grid and cell sizes.
     World,
-    /// CGM reconstruction latency and throughput, GEMM speed, Zenoh overhead.
+    /// CGM reconstruction latency and throughput, GEMM speed, Zenoh overhead, per sampler.
     Recon,
+    /// Episodes/s and reconstructions/s of `diffvas train` with the defaults, DDIM-10 workers vs
+    /// the default sampler.
+    Train,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchKind::World => bench_world(args.scenes),
-        BenchKind::Recon => return crate::bench_recon::run_bench(),
+        BenchKind::Recon => return crate::bench_recon::run_bench(args.json.as_deref()),
+        BenchKind::Train => return crate::bench_train::run_bench(args.seconds, args.json.as_deref()),
     }
     Ok(())
 }

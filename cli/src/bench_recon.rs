@@ -1,9 +1,13 @@
-//! `diffvas bench recon`: reconstruction speed of the default CGM architecture (weights do not
-//! change timing, so a freshly initialised model is used), measured side by side with the
-//! machine's GEMM speed in the same backend, and the Zenoh round trip through a worker.
+//! `diffvas bench recon`: reconstruction speed of the default CGM architecture for each sampler
+//! (weights do not change timing, so a freshly initialised model is used), measured side by side
+//! with the machine's GEMM speed in the same backend, and the Zenoh round trip through a worker.
 
-use std::time::{Duration, Instant};
+use std::{
+    path::Path,
+    time::{Duration, Instant},
+};
 
+use crate::eval::write_json;
 use anyhow::Result;
 use burn::prelude::*;
 use diffvas_common::{
@@ -14,12 +18,41 @@ use diffvas_common::{
     transport::{Endpoints, ReconClient, listening_locators, open},
 };
 use diffvas_diffusion_worker::{
-    cgm::{Cgm, ReconInput, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    cgm::{Cgm, ReconInput, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{WorkerConfig, run},
 };
+use serde::Serialize;
 
 const SAMPLES: usize = 4;
-const STEPS: usize = 10;
+/// Batched throughput is measured with this many concurrent requests.
+const BATCH: usize = 32;
+
+/// One sampler's speed.
+#[derive(Serialize)]
+struct SamplerSpeed {
+    sampler: String,
+    steps: usize,
+    batch1_ms: f64,
+    batched_per_s: f64,
+    /// Model FLOP/s at batch 32 over measured GEMM FLOP/s.
+    gemm_fraction: f64,
+    /// (batch, requests/s) at every batch size measured.
+    per_batch: Vec<(usize, f64)>,
+}
+
+/// What `--json` writes: the default (distilled) sampler's figures at the top level, every
+/// sampler's beside them.
+#[derive(Serialize)]
+struct ReconBench {
+    sampler: String,
+    steps: usize,
+    batch1_ms: f64,
+    batched_per_s: f64,
+    gemm_gflops: f64,
+    gemm_fraction: f64,
+    zenoh_overhead: f64,
+    samplers: Vec<SamplerSpeed>,
+}
 
 /// Median wall time of `reps` runs of `f` (after one warm-up run).
 fn median(reps: usize, mut f: impl FnMut()) -> Duration {
@@ -69,51 +102,98 @@ fn requests(grid: GridSpec, px: usize, count: usize) -> Vec<ReconInput> {
         .collect()
 }
 
-pub fn run_bench() -> Result<()> {
+pub fn run_bench(json: Option<&Path>) -> Result<()> {
     let dev = device::cpu();
     let grid = GridSpec::new(5, 5);
     let ae = PatchAutoencoderConfig::new();
     let dn = DenoiserConfig::new(grid.cells(), ae.latent_dim);
-    let cgm = Cgm::untrained(grid, &ae, &dn, &dev);
+    let mut cgm = Cgm::untrained(grid, &ae, &dn, &dev);
     let gemm = gemm_flops(&dev);
-    let per_request = denoiser_flops(grid.cells(), ae.latent_dim, dn.d_model, dn.layers) * (SAMPLES * STEPS) as f64;
+    let per_step = denoiser_flops(grid.cells(), ae.latent_dim, dn.d_model, dn.layers) * SAMPLES as f64;
     println!(
-        "default CGM: 5x5 grid, latent {}, d_model {}, {} blocks; S = {SAMPLES}, {STEPS} DDIM steps",
+        "default CGM: 5x5 grid, latent {}, d_model {}, {} blocks; S = {SAMPLES} samples per request",
         ae.latent_dim, dn.d_model, dn.layers
     );
     println!(
-        "f32 GEMM (best of 256/512/1024): {:.1} GFLOP/s; denoiser work per request: {:.3} GFLOP",
+        "f32 GEMM (best of 256/512/1024): {:.1} GFLOP/s; denoiser work per request and step: {:.3} GFLOP",
         gemm / 1e9,
-        per_request / 1e9
+        per_step / 1e9
     );
-    println!("{:>6} {:>14} {:>14} {:>12} {:>10}", "batch", "ms/batch", "ms/request", "requests/s", "of GEMM");
-    let mut single_ms = 0.0;
-    for batch in [1usize, 4, 16, 32] {
-        let reqs = requests(grid, ae.patch_px, batch);
-        let t = median(if batch == 1 { 21 } else { 7 }, || {
-            std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES, STEPS));
-        });
-        let ms = t.as_secs_f64() * 1e3;
-        if batch == 1 {
-            single_ms = ms;
-        }
-        let rps = batch as f64 / t.as_secs_f64();
-        println!(
-            "{batch:>6} {ms:>14.2} {:>14.2} {rps:>12.1} {:>9.1}%",
-            ms / batch as f64,
-            100.0 * rps * per_request / gemm
-        );
-    }
-    let zenoh_ms = zenoh_round_trip(cgm, grid, ae.patch_px)?;
     println!(
-        "batch 1 through a worker over loopback Zenoh: {zenoh_ms:.2} ms vs {single_ms:.2} ms in process: overhead {:.2} ms ({:.1}%)",
-        zenoh_ms - single_ms,
-        100.0 * (zenoh_ms - single_ms) / single_ms
+        "{:>10} {:>6} {:>12} {:>12} {:>12} {:>8}",
+        "sampler", "batch", "ms/batch", "ms/request", "requests/s", "of GEMM"
     );
+    let mut speeds = Vec::new();
+    for sampler in [Sampler::Ddim { steps: 10 }, Sampler::Ddim { steps: 2 }, Sampler::Distilled] {
+        cgm.set_sampler(sampler)?;
+        let per_request = per_step * sampler.steps() as f64;
+        let mut speed = SamplerSpeed {
+            sampler: sampler.to_string(),
+            steps: sampler.steps(),
+            batch1_ms: 0.0,
+            batched_per_s: 0.0,
+            gemm_fraction: 0.0,
+            per_batch: Vec::new(),
+        };
+        for batch in [1usize, 4, 16, BATCH] {
+            let reqs = requests(grid, ae.patch_px, batch);
+            let t = median(if batch == 1 { 21 } else { 7 }, || {
+                std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
+            });
+            let ms = t.as_secs_f64() * 1e3;
+            let rps = batch as f64 / t.as_secs_f64();
+            let of_gemm = rps * per_request / gemm;
+            println!(
+                "{:>10} {batch:>6} {ms:>12.2} {:>12.2} {rps:>12.1} {:>7.1}%",
+                speed.sampler,
+                ms / batch as f64,
+                100.0 * of_gemm
+            );
+            speed.per_batch.push((batch, rps));
+            if batch == 1 {
+                speed.batch1_ms = ms;
+            }
+            if batch == BATCH {
+                (speed.batched_per_s, speed.gemm_fraction) = (rps, of_gemm);
+            }
+        }
+        speeds.push(speed);
+    }
+    let default = speeds.pop().expect("the distilled sampler was measured last");
+    let zenoh_ms = zenoh_round_trip(cgm, grid, ae.patch_px)?;
+    let overhead = (zenoh_ms - default.batch1_ms) / zenoh_ms;
+    println!(
+        "batch 1 ({}) through a worker over loopback Zenoh: {zenoh_ms:.2} ms vs {:.2} ms in process: overhead {:.2} ms ({:.1}% of the request)",
+        default.sampler,
+        default.batch1_ms,
+        zenoh_ms - default.batch1_ms,
+        100.0 * overhead
+    );
+    let ddim = &speeds[0];
+    println!(
+        "distilled vs {}: {:.1}x requests/s at batch {BATCH}, {:.1}x faster at batch 1",
+        ddim.sampler,
+        default.batched_per_s / ddim.batched_per_s,
+        ddim.batch1_ms / default.batch1_ms
+    );
+    if let Some(path) = json {
+        let out = ReconBench {
+            sampler: default.sampler.clone(),
+            steps: default.steps,
+            batch1_ms: default.batch1_ms,
+            batched_per_s: default.batched_per_s,
+            gemm_gflops: gemm / 1e9,
+            gemm_fraction: default.gemm_fraction,
+            zenoh_overhead: overhead,
+            samplers: speeds.into_iter().chain([default]).collect(),
+        };
+        write_json(path, &out)?;
+    }
     Ok(())
 }
 
-/// Median round trip of one request through a worker (max_batch 1, no batching wait).
+/// Median round trip of one request through a worker (max_batch 1, no batching wait), sampling
+/// as `cgm` does.
 fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let cgm_latent = cgm.latent_dim;
@@ -127,7 +207,6 @@ fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
             max_batch: 1,
             max_wait: Duration::ZERO,
             queue: 16,
-            steps: STEPS,
             checkpoint: "untrained".into(),
         };
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();

@@ -1,17 +1,19 @@
 //! The CGM commands: `train-cgm`, `eval-cgm`, `reconstruct` and `diffusion-worker`.
 
-use std::{path::PathBuf, time::Duration};
+use std::{
+    path::{Path, PathBuf},
+    time::Duration,
+};
 
 use anyhow::{Context, Result, ensure};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use diffvas_common::{
     keys::Keys,
     nn::device,
-    record::write_atomic,
     world::{Split, World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
-    cgm::{CgmMeta, load_cgm},
+    cgm::{Cgm, CgmMeta, Sampler, load_cgm},
     picture::reconstruction_panel,
     quality::{TerrainProbe, evaluate_quality, format_quality},
     service::{self, WorkerConfig},
@@ -19,6 +21,56 @@ use diffvas_diffusion_worker::{
 };
 
 use crate::zenoh_args::ZenohArgs;
+
+/// Which sampler reconstructs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplerChoice {
+    /// The distilled student where the checkpoint has one, DDIM otherwise.
+    Auto,
+    /// DDIM with the denoiser, --steps network evaluations per sample.
+    Ddim,
+    /// The distilled one-step student.
+    Distilled,
+}
+
+/// How the CGM samples: the flags of every command that reconstructs.
+#[derive(Args, Clone, Debug)]
+pub struct SamplerArgs {
+    /// Sampler of the CGM.
+    #[arg(long, value_enum, default_value_t = SamplerChoice::Auto)]
+    pub sampler: SamplerChoice,
+    /// DDIM steps (with the ddim sampler, or auto without a student).
+    #[arg(long, default_value_t = 10)]
+    pub steps: usize,
+}
+
+impl Default for SamplerArgs {
+    fn default() -> Self {
+        SamplerArgs { sampler: SamplerChoice::Auto, steps: 10 }
+    }
+}
+
+impl SamplerArgs {
+    /// Loads the CGM in `dir`, sampling as asked.
+    pub fn load(&self, dir: &Path) -> Result<(Cgm, CgmMeta)> {
+        let (mut cgm, meta) = load_cgm(dir, &device::cpu())?;
+        let ddim = Sampler::Ddim { steps: self.steps.max(1) };
+        let sampler = match self.sampler {
+            SamplerChoice::Auto if cgm.student.is_some() => Sampler::Distilled,
+            SamplerChoice::Auto | SamplerChoice::Ddim => ddim,
+            SamplerChoice::Distilled => Sampler::Distilled,
+        };
+        cgm.set_sampler(sampler).with_context(|| format!("{}", dir.display()))?;
+        tracing::info!(checkpoint = %meta.id, %sampler, "CGM loaded");
+        Ok((cgm, meta))
+    }
+
+    /// The same flags, for a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        let name = self.sampler.to_possible_value().expect("no skipped variants").get_name().to_string();
+        vec!["--sampler".into(), name, "--steps".into(), self.steps.to_string()]
+    }
+}
 
 /// Flags of `diffvas train-cgm`.
 #[derive(Args, Debug)]
@@ -38,6 +90,9 @@ pub struct TrainCgmArgs {
     /// Override: denoiser steps.
     #[arg(long)]
     dn_steps: Option<usize>,
+    /// Override: steps distilling the one-step student (0: none).
+    #[arg(long)]
+    distill_steps: Option<usize>,
 }
 
 pub fn train(args: TrainCgmArgs) -> Result<()> {
@@ -50,15 +105,17 @@ pub fn train(args: TrainCgmArgs) -> Result<()> {
     };
     cfg.ae_steps = args.ae_steps.unwrap_or(cfg.ae_steps);
     cfg.dn_steps = args.dn_steps.unwrap_or(cfg.dn_steps);
+    cfg.distill_steps = args.distill_steps.unwrap_or(cfg.distill_steps);
     let started = std::time::Instant::now();
     let report = train_cgm(&cfg, &args.out, args.resume)?;
     println!(
-        "{}: {} in {:.1} min (autoencoder loss {:?}, denoiser loss {:?}: first → last 10% of steps)",
+        "{}: {} in {:.1} min (losses, first → last 10% of steps: autoencoder {:?}, denoiser {:?}, student {:?})",
         args.out.display(),
         report.checkpoint,
         started.elapsed().as_secs_f64() / 60.0,
         report.ae_loss,
-        report.dn_loss
+        report.dn_loss,
+        report.distill_loss
     );
     Ok(())
 }
@@ -78,9 +135,8 @@ pub struct EvalCgmArgs {
     /// Samples per reconstruction.
     #[arg(long, default_value_t = 4)]
     samples: usize,
-    /// DDIM steps.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Also write the table as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -98,17 +154,21 @@ fn world_of(meta: &CgmMeta) -> Result<World> {
 }
 
 pub fn eval(args: EvalCgmArgs) -> Result<()> {
-    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let world = world_of(&meta)?;
     let train: Vec<_> = world.split(Split::Train).take(300).map(|i| world.gridded(i)).collect();
     let test: Vec<_> = world.split(Split::Test).take(args.scenes).map(|i| world.gridded(i)).collect();
     let probe = TerrainProbe::fit(&cgm, &train);
-    let rows = evaluate_quality(&cgm, &probe, &test, &args.observed, args.samples, args.steps, 0);
-    println!("checkpoint {} — unobserved cells of {} test scenes (MSE in whitened latent units)", meta.id, test.len());
+    let rows = evaluate_quality(&cgm, &probe, &test, &args.observed, args.samples, 0);
+    println!(
+        "checkpoint {}, sampler {} — unobserved cells of {} test scenes (MSE in whitened latent units)",
+        meta.id,
+        cgm.sampler(),
+        test.len()
+    );
     print!("{}", format_quality(&rows));
     if let Some(p) = &args.json {
-        write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())
-            .with_context(|| format!("writing {}", p.display()))?;
+        crate::eval::write_json(p, &rows)?;
     }
     Ok(())
 }
@@ -128,22 +188,21 @@ pub struct ReconstructArgs {
     /// Samples to draw.
     #[arg(long, default_value_t = 4)]
     samples: usize,
-    /// DDIM steps.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Output PNG.
     #[arg(long, default_value = "recon.png")]
     out: PathBuf,
 }
 
 pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
-    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let world = world_of(&meta)?;
     ensure!(args.seed < world.config.scenes, "--seed {} beyond the world's {} scenes", args.seed, world.config.scenes);
     let n = cgm.grid.cells();
     ensure!(args.observed.iter().all(|&c| c < n), "observed cells must be below {n}");
     let scene = world.gridded(args.seed);
-    let img = reconstruction_panel(&cgm, &scene, &args.observed, args.samples, args.steps, 4);
+    let img = reconstruction_panel(&cgm, &scene, &args.observed, args.samples, 4);
     img.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}: observed | {} samples | uncertainty | truth ({})", args.out.display(), args.samples, scene.name);
     Ok(())
@@ -164,15 +223,14 @@ pub struct WorkerArgs {
     /// Longest a batch waits for more requests, ms.
     #[arg(long, default_value_t = 5)]
     max_wait_ms: u64,
-    /// DDIM steps per reconstruction.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
 
 pub fn worker(args: WorkerArgs) -> Result<()> {
-    let (cgm, meta) = load_cgm(&args.checkpoint, &device::cpu())?;
+    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let keys = Keys::new(&args.zenoh.run)?;
     let cfg = WorkerConfig {
         id: args.id.clone(),
@@ -180,7 +238,6 @@ pub fn worker(args: WorkerArgs) -> Result<()> {
         max_batch: args.max_batch.max(1),
         max_wait: Duration::from_millis(args.max_wait_ms),
         queue: 1024,
-        steps: args.steps,
         checkpoint: meta.id,
     };
     crate::roles::run_role(&args.zenoh, |session| service::run(session, cfg, cgm, shutdown_signal()))

@@ -33,11 +33,11 @@ use diffvas_common::{
     scene::GriddedScene,
     text::TargetEncoder,
 };
-use diffvas_diffusion_worker::{cgm::load_cgm, local::LocalCgm};
+use diffvas_diffusion_worker::{cgm::Cgm, local::LocalCgm};
 use diffvas_learner::checkpoint::{load_policy, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::source::SourceArgs;
+use crate::{cgm::SamplerArgs, source::SourceArgs};
 
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
@@ -83,6 +83,8 @@ pub struct EvalArgs {
     /// CGM checkpoint whose reconstructions the learned policies use (run in this process).
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Episodes a learned policy runs at once (one reconstruction batch).
     #[arg(long, default_value_t = 32)]
     batch: usize,
@@ -132,7 +134,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
     if !checkpoints.is_empty() {
-        let learned = LearnedPolicies::load(&checkpoints, &args.cgm)?;
+        let learned = LearnedPolicies::load(&checkpoints, args.sampler.load(&args.cgm)?.0)?;
         reports.extend(learned.evaluate(&scenes, &cfg, args.batch, args.sample, &bar)?);
     }
     bar.finish_and_clear();
@@ -189,9 +191,9 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
     Ok((baselines, dirs))
 }
 
-/// Writes evaluation reports as JSON, atomically.
-pub fn write_json(path: &Path, reports: &[EvalReport]) -> Result<()> {
-    let text = serde_json::to_string_pretty(reports)?;
+/// Writes `value` as pretty JSON, atomically.
+pub fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
     diffvas_common::record::write_atomic(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     tracing::info!(path = %path.display(), "wrote JSON results");
@@ -224,8 +226,8 @@ impl Learned {
 }
 
 impl LearnedPolicies {
-    /// Loads every checkpoint and the CGM.
-    pub fn load(checkpoints: &[PathBuf], cgm: &Path) -> Result<Self> {
+    /// Loads every checkpoint, to plan with `cgm`.
+    pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
         let dev = device::cpu();
         let mut policies: Vec<Learned> = Vec::new();
         for dir in checkpoints {
@@ -242,8 +244,7 @@ impl LearnedPolicies {
                 policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
             });
         }
-        let (cgm, _) = load_cgm(cgm, &dev).with_context(|| format!("loading the CGM from {}", cgm.display()))?;
-        Ok(LearnedPolicies { policies, recon: LocalCgm { cgm, steps: CGM_STEPS } })
+        Ok(LearnedPolicies { policies, recon: LocalCgm { cgm } })
     }
 
     /// One report per policy, on the same episodes as the baselines; `sample` draws PPO
@@ -299,9 +300,6 @@ impl LearnedPolicies {
     }
 }
 
-/// DDIM steps of in-process reconstructions (the worker's default).
-const CGM_STEPS: usize = 10;
-
 #[cfg(test)]
 mod tests {
     use diffvas_common::world::{Split, World, WorldConfig};
@@ -328,8 +326,9 @@ mod tests {
         };
         let bar = ProgressBar::hidden();
         let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap().rows[0].ant;
-        let learned = LearnedPolicies::load(&dirs, &root.join("models/cgm")).unwrap();
-        let fullview_only = LearnedPolicies::load(&[models.join("fullview")], &root.join("models/cgm")).unwrap();
+        let cgm = || SamplerArgs::default().load(&root.join("models/cgm")).unwrap().0;
+        let learned = LearnedPolicies::load(&dirs, cgm()).unwrap();
+        let fullview_only = LearnedPolicies::load(&[models.join("fullview")], cgm()).unwrap();
         let names: Vec<&str> = learned.policies.iter().map(|p| p.name.as_str()).collect();
         assert_eq!(names, LEARNED);
         let fullview = fullview_only.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows[0].ant;

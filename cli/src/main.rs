@@ -6,7 +6,8 @@
 //! - `bench`: throughput benchmarks.
 //! - `text`: the target text-embedding table.
 //! - `cgm`: CGM training, quality, pictures, and the diffusion-worker role.
-//! - `bench_recon`: reconstruction throughput.
+//! - `bench_recon`, `bench_train`: reconstruction and training-system throughput.
+//! - `fleet`: the whole system as child processes, for `train` and `bench train`.
 //! - `train`: the whole system on one machine, then the results table.
 //! - `plot`: ANT vs training episodes as PNG.
 //! - `roles`: the actor, evaluator and learner processes.
@@ -16,8 +17,10 @@
 
 mod bench;
 mod bench_recon;
+mod bench_train;
 mod cgm;
 mod eval;
+mod fleet;
 mod plot;
 mod render;
 mod roles;

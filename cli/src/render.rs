@@ -7,7 +7,7 @@ use anyhow::{Context, Result, ensure};
 use clap::Args;
 use diffvas_common::{Category, category::WORLD_CATEGORIES};
 
-use crate::{eval::LearnedPolicies, source::SourceArgs, viz};
+use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
 
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]
@@ -34,6 +34,8 @@ pub struct RenderArgs {
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
     #[command(flatten)]
+    sampler: SamplerArgs,
+    #[command(flatten)]
     source: SourceArgs,
 }
 
@@ -57,20 +59,18 @@ pub fn run(args: RenderArgs) -> Result<()> {
         args.targets
     };
     let targets: Vec<Category> = names.iter().map(|t| Category::new(t)).collect();
-    let picture = match &args.checkpoint {
-        None => viz::draw_scene(&scene, &targets, args.zoom.max(1)),
-        Some(dir) => {
-            let queries = LearnedPolicies::load(std::slice::from_ref(dir), &args.cgm)?.episode(
-                &scene,
-                &targets[..1],
-                args.budget,
-            )?;
-            println!("queries (cell, hit): {queries:?}");
-            let mut revealed = vec![false; scene.grid.cells()];
-            queries.iter().for_each(|&(c, _)| revealed[c] = true);
-            viz::draw_episode(&scene, &targets[..1], &revealed, &queries, args.zoom.max(1))
-        }
-    };
+    let picture =
+        match &args.checkpoint {
+            None => viz::draw_scene(&scene, &targets, args.zoom.max(1)),
+            Some(dir) => {
+                let queries = LearnedPolicies::load(std::slice::from_ref(dir), args.sampler.load(&args.cgm)?.0)?
+                    .episode(&scene, &targets[..1], args.budget)?;
+                println!("queries (cell, hit): {queries:?}");
+                let mut revealed = vec![false; scene.grid.cells()];
+                queries.iter().for_each(|&(c, _)| revealed[c] = true);
+                viz::draw_episode(&scene, &targets[..1], &revealed, &queries, args.zoom.max(1))
+            }
+        };
     picture.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}: {}", args.out.display(), scene.name);
     for t in &targets {

@@ -6,10 +6,7 @@
 //! the baselines, and ANT vs training episodes is plotted.
 
 use std::{
-    fs::File,
-    net::{TcpListener, TcpStream},
     path::{Path, PathBuf},
-    process::{Child, Command, Stdio},
     time::{Duration, Instant},
 };
 
@@ -32,7 +29,9 @@ use diffvas_learner::checkpoint::{EvalPoint, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
+    cgm::SamplerArgs,
     eval::{LearnedPolicies, write_json},
+    fleet::{Fleet, FleetSpec, System, start},
     plot::plot_history,
     roles::load_config,
 };
@@ -69,6 +68,8 @@ pub struct TrainArgs {
     /// CGM checkpoint the workers serve.
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Test episodes per category and budget of the final evaluation (0: skip it).
     #[arg(long)]
     eval_episodes: Option<usize>,
@@ -78,57 +79,6 @@ pub struct TrainArgs {
     /// Print the resolved configuration and exit.
     #[arg(long)]
     print_config: bool,
-}
-
-/// The child processes of a run; dropping it stops them.
-struct Fleet {
-    children: Vec<(String, Child)>,
-}
-
-impl Fleet {
-    fn spawn(&mut self, id: &str, args: &[String], logs: &Path) -> Result<()> {
-        let log = logs.join(format!("{id}.log"));
-        let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(std::env::current_exe()?)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(out.try_clone()?)
-            .stderr(out)
-            .spawn()
-            .with_context(|| format!("starting {id}"))?;
-        self.children.push((id.to_string(), child));
-        Ok(())
-    }
-
-    /// SIGTERM to every child still running, then wait (SIGKILL after 10 s).
-    fn stop(&mut self) {
-        for (_, c) in &mut self.children {
-            if matches!(c.try_wait(), Ok(None)) {
-                let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
-            }
-        }
-        let deadline = Instant::now() + Duration::from_secs(10);
-        for (id, c) in &mut self.children {
-            while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            if matches!(c.try_wait(), Ok(None)) {
-                tracing::warn!(%id, "did not stop on SIGTERM; killing");
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-        }
-    }
-}
-
-impl Drop for Fleet {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
-fn free_port() -> Result<u16> {
-    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
@@ -157,7 +107,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
     diffvas_common::record::write_atomic(&config_path, cfg.to_toml().as_bytes())
         .with_context(|| format!("writing {}", config_path.display()))?;
     let policy_dir = args.out.join("policy");
-    let config_arg = config_path.display().to_string();
     let started = Instant::now();
 
     let done_already = args.resume && read_meta(&policy_dir).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes);
@@ -168,7 +117,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             cfg.schedule.total_episodes
         );
     } else {
-        train_fleet(&args, &cfg, &config_arg, &policy_dir, &logs)?;
+        train_fleet(&args, &cfg, &config_path, &policy_dir, &logs)?;
     }
     let minutes = started.elapsed().as_secs_f64() / 60.0;
     let meta = read_meta(&policy_dir)?;
@@ -215,61 +164,22 @@ fn history_table(history: &[EvalPoint], categories: &[String]) -> String {
     out
 }
 
-/// Starts the learner (the hub), the workers, the actors and the evaluator, and follows the
-/// learner's progress until it finishes.
-fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config_arg: &str, policy_dir: &Path, logs: &Path) -> Result<()> {
-    let run_name = format!("train-{}", std::process::id());
-    let port = free_port()?;
-    let hub = format!("tcp/127.0.0.1:{port}");
-    let common = |role: &str, id: &str| -> Vec<String> {
-        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
+/// Starts the system and follows the learner's progress until it finishes.
+fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config: &Path, policy_dir: &Path, logs: &Path) -> Result<()> {
+    let spec = FleetSpec {
+        actors: args.actors,
+        workers: args.workers,
+        cgm: &args.cgm,
+        sampler: &args.sampler,
+        resume: args.resume,
+        evaluator: cfg.schedule.eval_every > 0,
+        config,
+        policy_dir,
+        logs,
     };
-    let mut fleet = Fleet { children: Vec::new() };
-    let mut learner = common("learner", "learner-0");
-    learner.extend(["--config", config_arg, "--out", &policy_dir.display().to_string()].map(String::from));
-    learner.extend(["--cgm", &args.cgm.display().to_string(), "--listen", &hub].map(String::from));
-    if args.resume {
-        learner.push("--resume".into());
-    }
-    fleet.spawn("learner-0", &learner, logs)?;
-    // The hub is up when its port accepts connections.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
-            anyhow::ensure!(
-                status.success(),
-                "the learner exited ({status}) before listening; see {}",
-                logs.join("learner-0.log").display()
-            );
-            return Ok(());
-        }
-        if Instant::now() > deadline {
-            bail!("the learner did not listen on {hub} within 120 s");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let peer = ["--connect", &hub, "--listen", "tcp/127.0.0.1:0"].map(String::from);
-    for i in 0..args.workers {
-        let id = format!("diffusion-worker-{i}");
-        let mut a = common("diffusion-worker", &id);
-        a.extend(["--checkpoint", &args.cgm.display().to_string()].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn(&id, &a, logs)?;
-    }
-    // The evaluator before the actors, so that it is there when a short run finishes.
-    if cfg.schedule.eval_every > 0 {
-        let mut a = common("evaluator", "evaluator-0");
-        a.extend(["--config", config_arg].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn("evaluator-0", &a, logs)?;
-    }
-    for i in 0..args.actors {
-        let id = format!("actor-{i}");
-        let mut a = common("actor", &id);
-        a.extend(["--config", config_arg, "--seed", &(1000 + i).to_string()].map(String::from));
-        a.extend(peer.clone());
-        fleet.spawn(&id, &a, logs)?;
-    }
+    let Some(System { mut fleet, run: run_name, hub }) = start(&spec)? else {
+        return Ok(());
+    };
     tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
 
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
@@ -323,7 +233,7 @@ fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: 
     let world = World::new(cfg.world());
     let scenes: Vec<_> = world.gridded_split(Split::Test);
     let fit: Vec<_> = world.gridded_split(Split::Train);
-    let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], &args.cgm)?;
+    let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], args.sampler.load(&args.cgm)?.0)?;
     let mut all = Vec::new();
     for cat in &cfg.schedule.eval_categories {
         let targets = vec![Category::new(cat)];

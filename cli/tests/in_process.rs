@@ -23,7 +23,7 @@ use diffvas_common::{
     transport::{Endpoints, Session, alive, listening_locators, open, query_stats},
 };
 use diffvas_diffusion_worker::{
-    cgm::{Cgm, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{self as worker, WorkerConfig},
 };
 use diffvas_learner::{
@@ -62,7 +62,10 @@ fn tiny_cgm(latent_dim: usize) -> Cgm {
     let grid = GridSpec::new(5, 5);
     let ae = PatchAutoencoderConfig::new().with_latent_dim(latent_dim).with_channels(8);
     let dn = DenoiserConfig::new(grid.cells(), latent_dim).with_d_model(16).with_layers(1).with_heads(2);
-    Cgm::untrained(grid, &ae, &dn, &dev)
+    // The untrained CGM has a student: one network evaluation per sample keeps the test quick.
+    let mut cgm = Cgm::untrained(grid, &ae, &dn, &dev);
+    cgm.set_sampler(Sampler::Distilled).unwrap();
+    cgm
 }
 
 /// A role running as a task on its own session, stopped through `stop`.
@@ -125,7 +128,6 @@ fn worker_config(keys: &Keys, id: &str) -> WorkerConfig {
         max_batch: 16,
         max_wait: Duration::from_millis(2),
         queue: 256,
-        steps: 1,
         checkpoint: format!("tiny-{id}"),
     }
 }

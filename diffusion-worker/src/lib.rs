@@ -6,7 +6,8 @@
 //! - [`serve`]: the one place a request becomes a reply (checked against the model).
 //! - [`service`]: the worker process — queryable, dynamic batcher, stats, liveliness.
 //! - [`local`]: the CGM in process behind the actor's `Reconstruct` trait.
-//! - [`training`]: `diffvas train-cgm` — autoencoder then denoiser, checkpoints, resume.
+//! - [`training`]: `diffvas train-cgm` — autoencoder, denoiser, then the distilled one-step
+//!   student; checkpoints, resume.
 //! - [`quality`], [`picture`]: reconstruction quality against references; `diffvas reconstruct`.
 #![deny(missing_docs)]
 

@@ -9,17 +9,15 @@ use diffvas_common::{
 
 use crate::{cgm::Cgm, serve::answer};
 
-/// A CGM sampled here with `steps` DDIM steps.
+/// A CGM sampled here, by its sampler.
 pub struct LocalCgm {
     /// The model.
     pub cgm: Cgm,
-    /// DDIM steps per reconstruction.
-    pub steps: usize,
 }
 
 impl Reconstruct for LocalCgm {
     async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
-        answer(&self.cgm, self.steps, &requests)
+        answer(&self.cgm, &requests)
             .into_iter()
             .zip(&requests)
             .map(|(rec, req)| {

@@ -12,12 +12,11 @@ pub fn reconstruction_panel(
     scene: &GriddedScene,
     observed: &[usize],
     samples: usize,
-    steps: usize,
     zoom: u32,
 ) -> RgbImage {
     let (n, d) = (cgm.grid.cells(), cgm.latent_dim);
     let input = ReconInput { observed: observed.iter().map(|&c| (c, scene.patch(c))).collect() };
-    let out = cgm.reconstruct(&[input], samples, steps).remove(0);
+    let out = cgm.reconstruct(&[input], samples).remove(0);
     let cell = scene.cell_px;
     let mut seen = RgbImage::from_pixel(scene.image.width(), scene.image.height(), Rgb([0, 0, 0]));
     for &c in observed {

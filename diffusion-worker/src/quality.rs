@@ -102,7 +102,6 @@ pub fn evaluate_quality(
     scenes: &[GriddedScene],
     observed_counts: &[usize],
     samples: usize,
-    steps: usize,
     seed: u64,
 ) -> Vec<QualityRow> {
     let (n, d) = (cgm.grid.cells(), cgm.latent_dim);
@@ -121,7 +120,7 @@ pub fn evaluate_quality(
                 .collect();
             let mut outputs = Vec::with_capacity(inputs.len());
             for chunk in inputs.chunks(32) {
-                outputs.extend(cgm.reconstruct(chunk, samples, steps));
+                outputs.extend(cgm.reconstruct(chunk, samples));
             }
             let mut acc = [Accum::default(), Accum::default(), Accum::default()];
             let (mut u_obs, mut u_unobs, mut n_obs, mut n_unobs) = (0f64, 0f64, 0usize, 0usize);
@@ -280,7 +279,7 @@ mod tests {
         let world = World::new(WorldConfig { scenes: 20, grid, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| world.gridded(i)).collect();
         let probe = TerrainProbe::fit(&cgm, &scenes);
-        let rows = evaluate_quality(&cgm, &probe, &scenes, &[0, 8], 2, 2, 1);
+        let rows = evaluate_quality(&cgm, &probe, &scenes, &[0, 8], 2, 1);
         assert_eq!(rows.len(), 2);
         // The mean reference predicts 0 (whitened) everywhere: its MSE is the mean square latent.
         let truth: Vec<f32> = scenes.iter().flat_map(|s| scene_latents(&cgm, s)).collect();

@@ -17,8 +17,8 @@ pub fn shape(cgm: &Cgm) -> ReconShape {
 }
 
 /// Answers every request, in order: each is checked against the model; the valid ones run
-/// together, one batch per sample count (one denoiser forward per DDIM step each).
-pub fn answer(cgm: &Cgm, steps: usize, requests: &[ReconRequest]) -> Vec<Result<Reconstruction, Refusal>> {
+/// together, one batch per sample count (one network forward per sampler step each).
+pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction, Refusal>> {
     let shape = shape(cgm);
     let mut out: Vec<Option<Result<Reconstruction, Refusal>>> = vec![None; requests.len()];
     let mut groups: BTreeMap<u8, Vec<usize>> = BTreeMap::new();
@@ -35,7 +35,7 @@ pub fn answer(cgm: &Cgm, steps: usize, requests: &[ReconRequest]) -> Vec<Result<
                 observed: requests[i].observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect(),
             })
             .collect();
-        for (&i, o) in group.iter().zip(cgm.reconstruct(&inputs, samples as usize, steps)) {
+        for (&i, o) in group.iter().zip(cgm.reconstruct(&inputs, samples as usize)) {
             let rgb = requests[i].decode.then(|| cgm.decode_grid(&o.latents).into_raw());
             let rec = Reconstruction {
                 latent_dim: cgm.latent_dim as u16,

@@ -39,8 +39,6 @@ pub struct WorkerConfig {
     pub max_wait: Duration,
     /// Queued requests beyond which new ones are dropped.
     pub queue: usize,
-    /// DDIM steps per reconstruction.
-    pub steps: usize,
     /// Identifier of the loaded checkpoint, echoed in replies.
     pub checkpoint: String,
 }
@@ -60,7 +58,7 @@ struct Counters {
 const LATENCY_WINDOW: usize = 4096;
 
 impl Counters {
-    fn snapshot(&self, cfg: &WorkerConfig, started: Instant) -> RoleStats {
+    fn snapshot(&self, cfg: &WorkerConfig, sampler: &str, started: Instant) -> RoleStats {
         let served = self.served.load(Ordering::Relaxed);
         let rejected = self.rejected.load(Ordering::Relaxed);
         let batches = self.batches.load(Ordering::Relaxed);
@@ -78,6 +76,7 @@ impl Counters {
             .metric("recon/latency_p50_ms", pct(0.5))
             .metric("recon/latency_p99_ms", pct(0.99));
         s.labels.insert("checkpoint".into(), cfg.checkpoint.clone());
+        s.labels.insert("sampler".into(), sampler.to_string());
         s
     }
 
@@ -112,6 +111,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, WorkerError> {
     let started = Instant::now();
+    let sampler = cgm.sampler().to_string();
     let counters = Arc::new(Counters::default());
     let (queued, dropped) = (counters.clone(), counters.clone());
     let (queryable, rx) = serve_recon(
@@ -137,12 +137,14 @@ pub async fn run(
     };
     let batcher = tokio::task::spawn_blocking(move || batcher.join());
     let _stats = {
-        let (counters, cfg) = (counters.clone(), cfg.clone());
-        serve_stats(&session, cfg.keys.stats(Role::DiffusionWorker, &cfg.id)?, move || counters.snapshot(&cfg, started))
-            .await?
+        let (counters, cfg, sampler) = (counters.clone(), cfg.clone(), sampler.clone());
+        serve_stats(&session, cfg.keys.stats(Role::DiffusionWorker, &cfg.id)?, move || {
+            counters.snapshot(&cfg, &sampler, started)
+        })
+        .await?
     };
     let token = announce(&session, &cfg.keys, Role::DiffusionWorker, &cfg.id).await?;
-    tracing::info!(id = %cfg.id, checkpoint = %cfg.checkpoint, max_batch = cfg.max_batch, "diffusion worker serving");
+    tracing::info!(id = %cfg.id, checkpoint = %cfg.checkpoint, %sampler, max_batch = cfg.max_batch, "diffusion worker serving");
     tokio::pin!(shutdown);
     tokio::pin!(batcher);
     let died = tokio::select! {
@@ -163,7 +165,7 @@ pub async fn run(
         return Err(WorkerError::Batcher(why));
     }
     let _ = batcher.await;
-    let stats = counters.snapshot(&cfg, started);
+    let stats = counters.snapshot(&cfg, &sampler, started);
     tracing::info!(
         served = stats.get("recon/served"),
         batches = stats.get("recon/batches"),
@@ -207,7 +209,7 @@ fn serve_batch(batch: Vec<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counters
             Err(e) => refuse(p, &e.to_string(), cfg, counters),
         }
     }
-    for ((p, req), result) in pending.into_iter().zip(&requests).zip(answer(cgm, cfg.steps, &requests)) {
+    for ((p, req), result) in pending.into_iter().zip(&requests).zip(answer(cgm, &requests)) {
         match result {
             Err(e) => refuse(p, &e.to_string(), cfg, counters),
             Ok(rec) => {

@@ -13,7 +13,7 @@ use diffvas_common::{
     transport::{Endpoints, ReconClient, announce, listening_locators, open, query_stats},
 };
 use diffvas_diffusion_worker::{
-    cgm::{Cgm, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{WorkerConfig, run},
 };
 use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
@@ -29,7 +29,9 @@ fn tiny_cgm() -> Cgm {
     dev.seed(5);
     let ae = PatchAutoencoderConfig::new().with_patch_px(PX).with_latent_dim(4).with_channels(8);
     let dn = DenoiserConfig::new(GRID.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
-    Cgm::untrained(GRID, &ae, &dn, &dev)
+    let mut cgm = Cgm::untrained(GRID, &ae, &dn, &dev);
+    cgm.set_sampler(Sampler::Ddim { steps: 2 }).unwrap();
+    cgm
 }
 
 struct Worker {
@@ -47,7 +49,6 @@ async fn spawn_worker(id: &str, keys: &Keys, max_batch: usize, max_wait_ms: u64)
         max_batch,
         max_wait: Duration::from_millis(max_wait_ms),
         queue: 256,
-        steps: 2,
         checkpoint: format!("test-{id}"),
     };
     let (stop, stopped) = oneshot::channel::<()>();

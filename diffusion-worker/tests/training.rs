@@ -3,7 +3,7 @@
 
 use diffvas_common::nn::device;
 use diffvas_diffusion_worker::{
-    cgm::{checkpoint::Phase, load_cgm, read_meta},
+    cgm::{ReconInput, Sampler, checkpoint::Phase, load_cgm, read_meta},
     training::{CgmTrainingConfig, train_cgm},
 };
 
@@ -31,6 +31,10 @@ fn tiny() -> CgmTrainingConfig {
         dn_steps: 80,
         dn_batch: 32,
         dn_lr: 2e-3,
+        distill_steps: 40,
+        distill_batch: 32,
+        distill_lr: 2e-3,
+        teacher_steps: 4,
         checkpoint_every: 10,
         ..CgmTrainingConfig::default()
     }
@@ -47,20 +51,41 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     assert!(ae_last < 0.8 * ae_first, "autoencoder loss did not fall: {ae_first} → {ae_last}");
     let (dn_first, dn_last) = report.dn_loss.unwrap();
     assert!(dn_last.is_finite() && dn_last < dn_first, "denoiser loss did not fall: {dn_first} → {dn_last}");
+    // The student starts as the denoiser (its one step is the posterior mean) and learns to
+    // land where the teacher's chain does.
+    let (st_first, st_last) = report.distill_loss.unwrap();
+    assert!(st_last < 0.9 * st_first, "student loss did not fall: {st_first} → {st_last}");
     let meta = read_meta(dir.path()).unwrap();
-    assert_eq!((meta.phase, meta.autoencoder_steps, meta.denoiser_steps), (Phase::Done, 60, 80));
-    assert_eq!(report.checkpoint, "cgm-a60-d80");
+    assert_eq!(
+        (meta.phase, meta.autoencoder_steps, meta.denoiser_steps, meta.student_steps),
+        (Phase::Done, 60, 80, 40)
+    );
+    assert_eq!(report.checkpoint, "cgm-a60-d80-s40");
 
-    // A new run refuses to overwrite it; a resume with a higher target trains on.
+    // A new run refuses to overwrite it; a resume with a higher target trains on, and a
+    // further-trained denoiser gets a new student.
     assert!(train_cgm(&cfg, dir.path(), false).is_err());
-    let more = CgmTrainingConfig { dn_steps: 90, ..cfg };
+    let more = CgmTrainingConfig { dn_steps: 90, ..cfg.clone() };
     let resumed = train_cgm(&more, dir.path(), true).unwrap();
     assert!(resumed.ae_loss.is_none(), "the autoencoder is not retrained");
-    assert_eq!(read_meta(dir.path()).unwrap().denoiser_steps, 90);
+    assert!(resumed.distill_loss.is_some(), "the stale student is distilled again");
+    let meta = read_meta(dir.path()).unwrap();
+    assert_eq!((meta.denoiser_steps, meta.student_steps), (90, 40));
 
-    let (cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
-    assert_eq!(meta.id, "cgm-a60-d90");
+    let (mut cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
+    assert_eq!(meta.id, "cgm-a60-d90-s40");
     assert_eq!(cgm.grid.cells(), 9);
+    cgm.set_sampler(Sampler::Distilled).unwrap();
+    let out = cgm.reconstruct(&[ReconInput { observed: vec![(4, vec![90; 8 * 8 * 3])] }], 3);
+    assert!(out[0].uncertainty.iter().enumerate().all(|(c, &u)| (c == 4) == (u < 1e-6)), "{:?}", out[0].uncertainty);
+
+    // Without a student the distilled sampler is refused, by name.
+    let none = tempfile::tempdir().unwrap();
+    train_cgm(&CgmTrainingConfig { ae_steps: 5, dn_steps: 5, distill_steps: 0, ..cfg }, none.path(), false).unwrap();
+    let (mut plain, _) = load_cgm(none.path(), &device::cpu()).unwrap();
+    assert!(plain.student.is_none());
+    let e = plain.set_sampler(Sampler::Distilled).unwrap_err().to_string();
+    assert!(e.contains("student") && e.contains("--sampler ddim"), "{e}");
 }
 
 #[test]

@@ -1,5 +1,5 @@
-//! CGM checkpoints: a directory holding `autoencoder.bpk` and `denoiser.bpk` (burnpack records),
-//! `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
+//! CGM checkpoints: a directory holding `autoencoder.bpk`, `denoiser.bpk` and, once distilled,
+//! `student.bpk` (burnpack records), `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
 //! progress). Every file is written atomically and `cgm.json` last, so a crash mid-save leaves
 //! the previous checkpoint whole; loading checks every file and names the one that is wrong.
 
@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
     denoiser::{Denoiser, DenoiserConfig},
-    sampler::{Cgm, LatentNorm},
+    sampler::{Cgm, LatentNorm, Sampler},
 };
 
 /// Format version of `cgm.json`.
@@ -29,6 +29,8 @@ pub enum Phase {
     Autoencoder,
     /// Training the denoiser (the autoencoder is frozen).
     Denoiser,
+    /// Distilling the one-step student from the frozen denoiser.
+    Distill,
     /// Finished.
     Done,
 }
@@ -54,6 +56,9 @@ pub struct CgmMeta {
     pub autoencoder_steps: usize,
     /// Denoiser optimiser steps done.
     pub denoiser_steps: usize,
+    /// Student (distillation) optimiser steps done; 0: no student.
+    #[serde(default)]
+    pub student_steps: usize,
     /// The training configuration, verbatim, so a resumed run continues the same experiment.
     pub training: serde_json::Value,
 }
@@ -69,27 +74,42 @@ pub fn save(
     meta: &CgmMeta,
     autoencoder: &PatchAutoencoder,
     denoiser: &Denoiser,
+    student: Option<&Denoiser>,
     optimizer: &[u8],
 ) -> Result<(), CheckpointError> {
     std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
     write(&dir.join("autoencoder.bpk"), &module_bytes(autoencoder))?;
     write(&dir.join("denoiser.bpk"), &module_bytes(denoiser))?;
+    if let Some(student) = student {
+        write(&dir.join("student.bpk"), &module_bytes(student))?;
+    }
     write(&dir.join("optimizer.bin"), optimizer)?;
     let json = serde_json::to_vec_pretty(meta).expect("metadata serialises");
     write(&dir.join("cgm.json"), &json)
 }
 
-/// Loads both models of a checkpoint onto `device`.
-pub fn load_models(
-    dir: &Path,
-    meta: &CgmMeta,
-    device: &Device,
-) -> Result<(PatchAutoencoder, Denoiser), CheckpointError> {
+/// The models of a checkpoint.
+pub struct Models {
+    /// Patch codec.
+    pub autoencoder: PatchAutoencoder,
+    /// Latent denoiser.
+    pub denoiser: Denoiser,
+    /// One-step student, once distillation has taken a step.
+    pub student: Option<Denoiser>,
+}
+
+/// Loads the models of a checkpoint onto `device`.
+pub fn load_models(dir: &Path, meta: &CgmMeta, device: &Device) -> Result<Models, CheckpointError> {
+    let load = |name: &str| {
+        let path = dir.join(name);
+        load_module(meta.denoiser.init(device), read(&path)?, &path)
+    };
     let ae_path = dir.join("autoencoder.bpk");
-    let dn_path = dir.join("denoiser.bpk");
-    let ae = load_module(meta.autoencoder.init(device), read(&ae_path)?, &ae_path)?;
-    let dn = load_module(meta.denoiser.init(device), read(&dn_path)?, &dn_path)?;
-    Ok((ae, dn))
+    Ok(Models {
+        autoencoder: load_module(meta.autoencoder.init(device), read(&ae_path)?, &ae_path)?,
+        denoiser: load("denoiser.bpk")?,
+        student: if meta.student_steps > 0 { Some(load("student.bpk")?) } else { None },
+    })
 }
 
 /// The optimiser state of a checkpoint.
@@ -101,7 +121,7 @@ pub fn load_optimizer(dir: &Path) -> Result<Vec<u8>, CheckpointError> {
 pub fn load_cgm(dir: &Path, device: &Device) -> Result<(Cgm, CgmMeta), CheckpointError> {
     let meta = read_meta(dir)?;
     let norm = match (&meta.norm, meta.phase) {
-        (Some(norm), Phase::Denoiser | Phase::Done) => norm.clone(),
+        (Some(norm), Phase::Denoiser | Phase::Distill | Phase::Done) => norm.clone(),
         _ => {
             return Err(CheckpointError::Corrupt {
                 path: dir.join("cgm.json"),
@@ -116,15 +136,17 @@ pub fn load_cgm(dir: &Path, device: &Device) -> Result<(Cgm, CgmMeta), Checkpoin
         let msg = format!("latent normalisation must hold {d} finite means and positive deviations");
         return Err(CheckpointError::corrupt(&dir.join("cgm.json"), msg));
     }
-    let (autoencoder, denoiser) = load_models(dir, &meta, device)?;
+    let Models { autoencoder, denoiser, student } = load_models(dir, &meta, device)?;
     let cgm = Cgm {
         autoencoder,
         denoiser,
+        student,
         norm,
         grid: meta.grid,
         patch_px: meta.autoencoder.patch_px,
         latent_dim: meta.autoencoder.latent_dim,
         device: device.clone(),
+        sampler: Sampler::Ddim { steps: 10 },
     };
     Ok((cgm, meta))
 }

@@ -5,7 +5,7 @@
 //! - `autoencoder`: per-cell patch ↔ latent.
 //! - `denoiser`: transformer over the grid of cell latents.
 //! - `schedule`: cosine noise schedule, DDIM time steps.
-//! - `sampler`: [`Cgm`], observed patches → a reconstruction with uncertainty.
+//! - `sampler`: [`Cgm`], observed patches → a reconstruction with uncertainty, by a [`Sampler`].
 //! - `checkpoint`: atomic save and checked load of a CGM.
 
 pub mod autoencoder;
@@ -15,4 +15,4 @@ pub mod sampler;
 pub mod schedule;
 
 pub use checkpoint::{CgmMeta, load_cgm, read_meta};
-pub use sampler::{Cgm, ReconInput, ReconOutput};
+pub use sampler::{Cgm, NoStudent, ReconInput, ReconOutput, Sampler};

@@ -2,10 +2,12 @@
 //! whole scene as a grid of cell latents, with a per-cell uncertainty from S samples.
 //!
 //! The denoiser predicts v (Salimans & Ho 2022), which stays well conditioned at every noise
-//! level, so few-step sampling is stable. Sampling is DDIM (η = 0) in a few steps. Observed cells are *held*: after every step their
-//! noisy latent is reset to the true latent noised to the current level, and the final output
-//! carries their true latent exactly. All requests of a batch, times S samples, run as one
-//! denoiser forward per step.
+//! level, so few-step sampling is stable. Sampling is DDIM (η = 0): observed cells are *held*
+//! (after every step their noisy latent is reset to the true latent noised to the current
+//! level, and the final output carries their true latent exactly). A [`Sampler`] picks the
+//! network and the step count: the trained denoiser in several DDIM steps, or the distilled
+//! student, trained so that its single step lands where the denoiser's chain does. All
+//! requests of a batch, times S samples, run as one network forward per step.
 
 use burn::{prelude::*, tensor::Distribution};
 use image::RgbImage;
@@ -94,6 +96,45 @@ pub struct ReconOutput {
     pub samples: Vec<f32>,
 }
 
+/// How a reconstruction is sampled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sampler {
+    /// DDIM with the trained denoiser: `steps` network evaluations per sample.
+    Ddim {
+        /// Network evaluations per sample.
+        steps: usize,
+    },
+    /// The distilled student: one network evaluation per sample.
+    Distilled,
+}
+
+impl Sampler {
+    /// Network evaluations per sample.
+    pub fn steps(self) -> usize {
+        match self {
+            Sampler::Ddim { steps } => steps.max(1),
+            Sampler::Distilled => 1,
+        }
+    }
+}
+
+impl std::fmt::Display for Sampler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Sampler::Ddim { steps } => write!(f, "ddim-{steps}"),
+            Sampler::Distilled => f.write_str("distilled"),
+        }
+    }
+}
+
+/// A sampler the loaded CGM cannot run.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "this CGM has no distilled student (train one with `diffvas train-cgm --resume --distill-steps N`); use --sampler ddim"
+)]
+pub struct NoStudent;
+
 /// The trained CGM, ready to sample.
 #[derive(Debug)]
 pub struct Cgm {
@@ -101,6 +142,8 @@ pub struct Cgm {
     pub autoencoder: PatchAutoencoder,
     /// Latent-grid denoiser.
     pub denoiser: Denoiser,
+    /// The one-step student distilled from `denoiser`, where trained.
+    pub student: Option<Denoiser>,
     /// Latent whitening.
     pub norm: LatentNorm,
     /// Grid the denoiser was trained for.
@@ -111,11 +154,14 @@ pub struct Cgm {
     pub latent_dim: usize,
     /// Device the models live on.
     pub device: Device,
+    /// How [`Self::reconstruct`] samples; set through [`Self::set_sampler`].
+    pub(crate) sampler: Sampler,
 }
 
 impl Cgm {
-    /// A CGM with freshly initialised weights and identity whitening: for benchmarks (timing
-    /// does not depend on the weights) and service tests.
+    /// A CGM with freshly initialised weights (a student included) and identity whitening: for
+    /// benchmarks (timing does not depend on the weights) and service tests. It samples by DDIM
+    /// in 10 steps.
     pub fn untrained(
         grid: GridSpec,
         autoencoder: &PatchAutoencoderConfig,
@@ -126,12 +172,28 @@ impl Cgm {
         Cgm {
             autoencoder: autoencoder.init(device),
             denoiser: denoiser.init(device),
+            student: Some(denoiser.init(device)),
             norm: LatentNorm { mean: vec![0.0; d], std: vec![1.0; d] },
             grid,
             patch_px: autoencoder.patch_px,
             latent_dim: d,
             device: device.clone(),
+            sampler: Sampler::Ddim { steps: 10 },
         }
+    }
+
+    /// How reconstructions are sampled.
+    pub fn sampler(&self) -> Sampler {
+        self.sampler
+    }
+
+    /// Samples by `sampler` from now on; the distilled one needs a student.
+    pub fn set_sampler(&mut self, sampler: Sampler) -> Result<(), NoStudent> {
+        if sampler == Sampler::Distilled && self.student.is_none() {
+            return Err(NoStudent);
+        }
+        self.sampler = sampler;
+        Ok(())
     }
 
     /// Whitened latents of RGB patches.
@@ -160,9 +222,9 @@ impl Cgm {
         img
     }
 
-    /// Reconstructs every request with `samples` samples each and `steps` DDIM steps, as one
-    /// batch of `requests × samples` rows.
-    pub fn reconstruct(&self, requests: &[ReconInput], samples: usize, steps: usize) -> Vec<ReconOutput> {
+    /// Reconstructs every request with `samples` samples each, as one batch of
+    /// `requests × samples` rows, by [`Self::sampler`].
+    pub fn reconstruct(&self, requests: &[ReconInput], samples: usize) -> Vec<ReconOutput> {
         let (n, d) = (self.grid.cells(), self.latent_dim);
         let (r, s) = (requests.len(), samples.max(1));
         if r == 0 {
@@ -187,25 +249,13 @@ impl Cgm {
         };
         let obs = Tensor::<3>::from_data(TensorData::new(repeat(&obs, d), [rows, n, d]), &self.device);
         let mask = Tensor::<3>::from_data(TensorData::new(repeat(&mask, 1), [rows, n, 1]), &self.device);
-        let keep = mask.clone().ones_like() - mask.clone();
-        let hold_noise = Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
-        let mut x = Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
-        let ts = ddim_timesteps(steps);
-        for (i, &t) in ts.iter().enumerate() {
-            let ab = alpha_bar(t);
-            let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
-            let tt = Tensor::<1>::full([rows], t as f32 / TRAIN_STEPS as f32, &self.device);
-            // v-prediction: v = √ᾱ·ε − √(1−ᾱ)·z₀, so x̂₀ = √ᾱ·x − √(1−ᾱ)·v and ε̂ = √(1−ᾱ)·x + √ᾱ·v.
-            let v = self.denoiser.forward(x.clone(), obs.clone(), mask.clone(), tt);
-            let (sa, sb) = (ab.sqrt(), (1.0 - ab).sqrt());
-            // Whitened latents live within a few units of 0; clipping x̂₀ there keeps the first,
-            // noisiest steps from throwing samples far off.
-            let x0 = (x.clone().mul_scalar(sa) - v.clone().mul_scalar(sb)).clamp(-X0_CLIP, X0_CLIP);
-            let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
-            let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
-            let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
-            x = next * keep.clone() + held * mask.clone();
-        }
+        let noise = || Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
+        let net = match (self.sampler, &self.student) {
+            (Sampler::Ddim { .. }, _) => &self.denoiser,
+            (Sampler::Distilled, Some(student)) => student,
+            (Sampler::Distilled, None) => unreachable!("set_sampler admits the distilled sampler only with a student"),
+        };
+        let x = ddim(net, noise(), obs, mask, noise(), self.sampler.steps());
         let all = to_vec(x); // [R·S, N, D]
         (0..r)
             .map(|i| {
@@ -230,4 +280,39 @@ impl Cgm {
             })
             .collect()
     }
+}
+
+/// The DDIM chain (η = 0) of `net` from pure noise `x`, with observed cells held: their latent
+/// is reset after every step to the observed one noised by `hold_noise` to that step's level,
+/// and is exact at the end.
+///
+/// # Shapes
+/// `x`, `obs`, `hold_noise`: `[B, N, D]`; `mask`: `[B, N, 1]` (1 where observed) → `[B, N, D]`.
+pub(crate) fn ddim(
+    net: &Denoiser,
+    mut x: Tensor<3>,
+    obs: Tensor<3>,
+    mask: Tensor<3>,
+    hold_noise: Tensor<3>,
+    steps: usize,
+) -> Tensor<3> {
+    let rows = x.dims()[0];
+    let keep = mask.ones_like() - mask.clone();
+    let ts = ddim_timesteps(steps);
+    for (i, &t) in ts.iter().enumerate() {
+        let ab = alpha_bar(t);
+        let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
+        let tt = Tensor::<1>::full([rows], t as f32 / TRAIN_STEPS as f32, &x.device());
+        // v-prediction: v = √ᾱ·ε − √(1−ᾱ)·z₀, so x̂₀ = √ᾱ·x − √(1−ᾱ)·v and ε̂ = √(1−ᾱ)·x + √ᾱ·v.
+        let v = net.forward(x.clone(), obs.clone(), mask.clone(), tt);
+        let (sa, sb) = (ab.sqrt(), (1.0 - ab).sqrt());
+        // Whitened latents live within a few units of 0; clipping x̂₀ there keeps the first,
+        // noisiest steps from throwing samples far off.
+        let x0 = (x.clone().mul_scalar(sa) - v.clone().mul_scalar(sb)).clamp(-X0_CLIP, X0_CLIP);
+        let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
+        let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
+        let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
+        x = next * keep.clone() + held * mask.clone();
+    }
+    x
 }

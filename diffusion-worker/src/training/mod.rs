@@ -1,5 +1,6 @@
 //! Training the CGM: the patch autoencoder first, then the latent denoiser on the frozen
-//! autoencoder's latents, with periodic atomic checkpoints and `--resume`.
+//! autoencoder's latents, then the one-step student distilled from the denoiser
+//! ([`distill`]), with periodic atomic checkpoints and `--resume`.
 //!
 //! The denoiser learns what the paper's CGM learns: given a random set of k observed cells
 //! (k uniform over 0..N−1), reconstruct the rest. Its loss is the v-prediction MSE on the
@@ -19,21 +20,26 @@ use burn::{
 use diffvas_common::{
     GridSpec,
     nn::device,
-    record::{CheckpointError, to_vec},
+    record::CheckpointError,
     world::{World, WorldConfig},
 };
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng, seq::index::sample};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::cgm::{
-    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
-    checkpoint::{self, CgmMeta, FORMAT, Phase},
+    autoencoder::{PatchAutoencoder, PatchAutoencoderConfig},
+    checkpoint::{self, CgmMeta, FORMAT, Models, Phase},
     denoiser::{Denoiser, DenoiserConfig},
     sampler::LatentNorm,
     schedule::{TRAIN_STEPS, alpha_bar},
 };
+
+mod distill;
+mod pool;
+
+use pool::{Observed, PoolLatents, ScenePool, encode};
 
 /// Everything a CGM training run needs; saved inside every checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -75,6 +81,14 @@ pub struct CgmTrainingConfig {
     pub dn_batch: usize,
     /// Denoiser learning rate.
     pub dn_lr: f64,
+    /// Student optimiser steps (0: no student).
+    pub distill_steps: usize,
+    /// Scenes per student batch.
+    pub distill_batch: usize,
+    /// Student learning rate.
+    pub distill_lr: f64,
+    /// DDIM steps of the teacher chain the student learns to land on in one.
+    pub teacher_steps: usize,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
     /// Seed for initialisation, batches and noise.
@@ -102,6 +116,10 @@ impl Default for CgmTrainingConfig {
             dn_steps: 2500,
             dn_batch: 128,
             dn_lr: 5e-4,
+            distill_steps: 1500,
+            distill_batch: 128,
+            distill_lr: 2e-4,
+            teacher_steps: 10,
             checkpoint_every: 250,
             seed: 0,
         }
@@ -146,6 +164,8 @@ pub struct TrainingReport {
     pub ae_loss: Option<(f32, f32)>,
     /// The same for the denoiser.
     pub dn_loss: Option<(f32, f32)>,
+    /// The same for the student.
+    pub distill_loss: Option<(f32, f32)>,
     /// Id of the final checkpoint.
     pub checkpoint: String,
 }
@@ -166,64 +186,36 @@ pub enum TrainingError {
     },
 }
 
-/// Patches of a window of the train stream, `[slot][cell][patch bytes]`: stream scene `j` lives
-/// in slot `j % slots`, and the window `[next − slots, next)` moves on by [`Self::refresh`].
-struct ScenePool {
-    world: World,
-    scenes: Vec<Vec<Vec<u8>>>,
-    next: u64,
-    px: usize,
-}
-
-impl ScenePool {
-    /// The window of `size` stream scenes that starts at `start`.
-    fn new(world: World, size: usize, start: u64) -> Self {
-        let px = world.config.cell_px as usize;
-        let mut pool = ScenePool { world, scenes: vec![Vec::new(); size.max(1)], next: start, px };
-        pool.refresh(size.max(1));
-        pool
-    }
-
-    /// Replaces the `n` oldest scenes by the stream's next ones; returns the slots refilled.
-    fn refresh(&mut self, n: usize) -> Vec<usize> {
-        let slots = self.scenes.len() as u64;
-        (0..n.min(self.scenes.len()))
-            .map(|_| {
-                let g = self.world.gridded_train(self.next);
-                let slot = (self.next % slots) as usize;
-                self.scenes[slot] = (0..g.grid.cells()).map(|c| g.patch(c)).collect();
-                self.next += 1;
-                slot
-            })
-            .collect()
-    }
-
-    /// A `[B, 3, P, P]` batch of the given `(scene, cell)` patches.
-    fn batch(&self, picks: &[(usize, usize)], device: &Device) -> Tensor<4> {
-        let patches: Vec<&[u8]> = picks.iter().map(|&(s, c)| self.scenes[s][c].as_slice()).collect();
-        patch_tensor(&patches, self.px, device)
-    }
-}
-
 /// Trains (or resumes) a CGM into `dir`. With `resume`, the run continues from the checkpoint
 /// there with its saved configuration, except the step targets, which `cfg` may raise (a
 /// finished run then trains its denoiser further). Without it, `cfg` starts a new run, and an
 /// existing checkpoint in `dir` is refused rather than overwritten.
 pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<TrainingReport, TrainingError> {
     let dev = device::cpu_autodiff();
-    let (cfg, mut meta, models) = if resume {
+    let (cfg, mut meta, models, optimizer_state) = if resume {
         let mut meta = checkpoint::read_meta(dir)?;
         let mut saved: CgmTrainingConfig = serde_json::from_value(meta.training.clone())
             .map_err(|e| TrainingError::Config { path: dir.join("cgm.json"), msg: e.to_string() })?;
         saved.ae_steps = cfg.ae_steps.max(meta.autoencoder_steps);
         saved.dn_steps = cfg.dn_steps;
-        if meta.phase == Phase::Done && meta.denoiser_steps < saved.dn_steps {
-            meta.phase = Phase::Denoiser;
-        }
+        saved.distill_steps = cfg.distill_steps;
+        // A finished run has no optimiser state to go on with: a raised target starts its
+        // phase with a fresh one.
+        let optimizer_state = if meta.phase == Phase::Done {
+            if meta.denoiser_steps < saved.dn_steps {
+                // A further-trained denoiser makes the old student stale.
+                (meta.phase, meta.student_steps) = (Phase::Denoiser, 0);
+            } else if meta.student_steps < saved.distill_steps {
+                meta.phase = Phase::Distill;
+            }
+            None
+        } else {
+            Some(checkpoint::load_optimizer(dir)?)
+        };
         meta.training = serde_json::to_value(&saved).expect("config serialises");
         let models = checkpoint::load_models(dir, &meta, &dev)?;
-        tracing::info!(dir = %dir.display(), id = %meta.id, "resuming");
-        (saved, meta, Some(models))
+        tracing::info!(dir = %dir.display(), id = %meta.id, phase = ?meta.phase, "resuming");
+        (saved, meta, Some(models), optimizer_state)
     } else {
         if dir.join("cgm.json").exists() {
             return Err(TrainingError::Config {
@@ -242,18 +234,23 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
             phase: Phase::Autoencoder,
             autoencoder_steps: 0,
             denoiser_steps: 0,
+            student_steps: 0,
             training: serde_json::to_value(cfg).expect("config serialises"),
         };
-        (cfg.clone(), meta, None)
+        (cfg.clone(), meta, None, None)
     };
-    dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps) as u64);
-    let (mut ae, mut dn) = models.unwrap_or_else(|| (meta.autoencoder.init(&dev), meta.denoiser.init(&dev)));
+    dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps + meta.student_steps) as u64);
+    let Models { autoencoder: mut ae, denoiser: mut dn, mut student } = models.unwrap_or_else(|| Models {
+        autoencoder: meta.autoencoder.init(&dev),
+        denoiser: meta.denoiser.init(&dev),
+        student: None,
+    });
     // The window each step sees depends only on the steps taken, so a resumed run goes on where
     // the stopped one was.
-    let taken = (meta.autoencoder_steps + meta.denoiser_steps) as u64 * cfg.fresh_per_step as u64;
+    let taken = (meta.autoencoder_steps + meta.denoiser_steps + meta.student_steps) as u64 * cfg.fresh_per_step as u64;
     let mut pool = ScenePool::new(cfg.world(), cfg.pool_scenes, taken);
     let mut report = TrainingReport::default();
-    let mut optimizer_state = if resume { Some(checkpoint::load_optimizer(dir)?) } else { None };
+    let mut optimizer_state = optimizer_state;
 
     if meta.phase == Phase::Autoencoder {
         let (trained, losses) = train_autoencoder(&cfg, &mut meta, ae, &dn, &mut pool, optimizer_state.take(), dir)?;
@@ -261,31 +258,44 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
         report.ae_loss = summarize(&losses);
         meta.phase = Phase::Denoiser;
     }
-    if meta.phase == Phase::Denoiser {
+    if matches!(meta.phase, Phase::Denoiser | Phase::Distill) {
         // The frozen autoencoder's latents of the pool; the whitening is fitted once (a resumed
         // run keeps the saved one).
         let all: Vec<usize> = (0..pool.scenes.len()).collect();
         let raw = encode(&ae.valid(), &pool, &all, &dev);
         let norm = meta.norm.clone().unwrap_or_else(|| LatentNorm::fit(&raw, cfg.latent_dim));
         meta.norm = Some(norm.clone());
-        let latents = PoolLatents { values: norm.whiten_values(&raw), norm };
-        let (trained, losses) =
-            train_denoiser(&cfg, &mut meta, &ae, dn, &mut pool, latents, optimizer_state.take(), dir)?;
-        dn = trained;
-        report.dn_loss = summarize(&losses);
+        let mut latents = PoolLatents { values: norm.whiten_values(&raw), norm };
+        if meta.phase == Phase::Denoiser {
+            let (trained, losses) =
+                train_denoiser(&cfg, &mut meta, &ae, dn, &mut pool, &mut latents, optimizer_state.take(), dir)?;
+            dn = trained;
+            report.dn_loss = summarize(&losses);
+            (student, meta.phase) = (None, Phase::Distill);
+        }
+        if cfg.distill_steps > meta.student_steps {
+            let start = student.unwrap_or_else(|| dn.clone());
+            let run = distill::Distillation { ae: &ae, teacher: &dn, pool: &mut pool, latents: &mut latents, dir };
+            let (trained, losses) = run.train(&cfg, &mut meta, start, optimizer_state.take())?;
+            student = Some(trained);
+            report.distill_loss = summarize(&losses);
+        }
         meta.phase = Phase::Done;
     }
     meta.id = checkpoint_id(&meta);
-    checkpoint::save(dir, &meta, &ae, &dn, &[])?;
+    checkpoint::save(dir, &meta, &ae, &dn, student.as_ref(), &[])?;
     report.checkpoint = meta.id.clone();
     Ok(report)
 }
 
-fn checkpoint_id(meta: &CgmMeta) -> String {
-    format!("cgm-a{}-d{}", meta.autoencoder_steps, meta.denoiser_steps)
+pub(super) fn checkpoint_id(meta: &CgmMeta) -> String {
+    match meta.student_steps {
+        0 => format!("cgm-a{}-d{}", meta.autoencoder_steps, meta.denoiser_steps),
+        s => format!("cgm-a{}-d{}-s{s}", meta.autoencoder_steps, meta.denoiser_steps),
+    }
 }
 
-fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
+pub(super) fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64).with_position(done as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>11} [{bar:40}] {pos}/{len} steps, loss {prefix} ({eta})")
@@ -296,7 +306,7 @@ fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
 }
 
 /// A fresh Adam optimiser, or the one saved in a checkpoint when resuming.
-fn adam(saved: Option<Vec<u8>>, dir: &Path) -> Result<ModuleOptimizer, TrainingError> {
+pub(super) fn adam(saved: Option<Vec<u8>>, dir: &Path) -> Result<ModuleOptimizer, TrainingError> {
     let optim = AdamConfig::new().init();
     match saved.filter(|b| !b.is_empty()) {
         None => Ok(optim),
@@ -339,7 +349,7 @@ fn train_autoencoder(
         bar.inc(1);
         if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
-            checkpoint::save(dir, meta, &ae, dn, &optim.into_bytes().expect("optimiser state serialises"))?;
+            checkpoint::save(dir, meta, &ae, dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
         }
     }
     bar.finish_and_clear();
@@ -351,38 +361,13 @@ fn train_autoencoder(
     Ok((ae, losses))
 }
 
-/// Raw latents of the pool scenes in `slots`, `[slot][cell][dim]` flattened in `slots`' order.
-fn encode(ae: &PatchAutoencoder, pool: &ScenePool, slots: &[usize], dev: &Device) -> Vec<f32> {
-    let inference = dev.clone().without_autodiff();
-    let cells = pool.scenes.first().map_or(0, Vec::len);
-    let picks: Vec<(usize, usize)> = slots.iter().flat_map(|&s| (0..cells).map(move |c| (s, c))).collect();
-    picks.chunks(1024).flat_map(|chunk| to_vec(ae.encode(pool.batch(chunk, &inference)))).collect()
-}
-
-/// Whitened latents of every pool slot, `[slot][cell][dim]` flattened.
-struct PoolLatents {
-    values: Vec<f32>,
-    norm: LatentNorm,
-}
-
-impl PoolLatents {
-    /// Re-encodes the refilled `slots`.
-    fn update(&mut self, ae: &PatchAutoencoder, pool: &ScenePool, slots: &[usize], dev: &Device) {
-        let per_slot = self.values.len() / pool.scenes.len();
-        let fresh = self.norm.whiten_values(&encode(ae, pool, slots, dev));
-        for (&slot, row) in slots.iter().zip(fresh.chunks(per_slot)) {
-            self.values[slot * per_slot..][..per_slot].copy_from_slice(row);
-        }
-    }
-}
-
 fn train_denoiser(
     cfg: &CgmTrainingConfig,
     meta: &mut CgmMeta,
     ae: &PatchAutoencoder,
     mut dn: Denoiser,
     pool: &mut ScenePool,
-    mut latents: PoolLatents,
+    latents: &mut PoolLatents,
     optimizer_state: Option<Vec<u8>>,
     dir: &Path,
 ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
@@ -400,7 +385,7 @@ fn train_denoiser(
         let batch = DenoiserBatch::sample(&latents.values, scenes, n, d, b, &mut rng);
         let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
         let (noisy, observed, mask, target) =
-            (t(batch.noisy, d), t(batch.observed, d), t(batch.mask, 1), t(batch.target, d));
+            (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
         let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
         let unobserved = mask.clone().ones_like() - mask.clone();
         let pred = dn.forward(noisy, observed, mask, time);
@@ -415,7 +400,7 @@ fn train_denoiser(
         bar.inc(1);
         if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
-            checkpoint::save(dir, meta, ae, &dn, &optim.into_bytes().expect("optimiser state serialises"))?;
+            checkpoint::save(dir, meta, ae, &dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
         }
     }
     bar.finish_and_clear();
@@ -423,43 +408,30 @@ fn train_denoiser(
     Ok((dn, losses))
 }
 
-/// One denoiser training batch, built on the host: clean latents of random scenes, a random
-/// observed set of k ~ U{0..N−1} cells each, a random step t, and the v target.
+/// One denoiser training batch, built on the host: clean latents of random pool scenes,
+/// their observations, a random step t, and the v target.
 struct DenoiserBatch {
     noisy: Vec<f32>,
-    observed: Vec<f32>,
-    mask: Vec<f32>,
+    observed: Observed,
     target: Vec<f32>,
     t: Vec<f32>,
 }
 
 impl DenoiserBatch {
     fn sample(latents: &[f32], scenes: usize, n: usize, d: usize, b: usize, rng: &mut ChaCha8Rng) -> Self {
-        let mut out = DenoiserBatch {
-            noisy: Vec::with_capacity(b * n * d),
-            observed: vec![0.0; b * n * d],
-            mask: vec![0.0; b * n],
-            target: Vec::with_capacity(b * n * d),
-            t: Vec::with_capacity(b),
-        };
-        for i in 0..b {
-            let s = rng.random_range(0..scenes);
-            let z0 = &latents[s * n * d..(s + 1) * n * d];
-            let k = rng.random_range(0..n);
-            for c in sample(rng, n, k) {
-                out.mask[i * n + c] = 1.0;
-                out.observed[(i * n + c) * d..][..d].copy_from_slice(&z0[c * d..][..d]);
-            }
+        let observed = Observed::sample(latents, scenes, n, d, b, rng);
+        let (mut noisy, mut target, mut t) = (Vec::with_capacity(b * n * d), Vec::with_capacity(b * n * d), Vec::new());
+        for &s in &observed.scenes {
             let step = rng.random_range(0..TRAIN_STEPS);
             let ab = alpha_bar(step);
-            out.t.push(step as f32 / TRAIN_STEPS as f32);
-            for &z in z0 {
+            t.push(step as f32 / TRAIN_STEPS as f32);
+            for &z in &latents[s * n * d..(s + 1) * n * d] {
                 let e = gaussian(rng);
-                out.target.push(ab.sqrt() * e - (1.0 - ab).sqrt() * z);
-                out.noisy.push(ab.sqrt() * z + (1.0 - ab).sqrt() * e);
+                target.push(ab.sqrt() * e - (1.0 - ab).sqrt() * z);
+                noisy.push(ab.sqrt() * z + (1.0 - ab).sqrt() * e);
             }
         }
-        out
+        DenoiserBatch { noisy, observed, target, t }
     }
 }
 
@@ -470,7 +442,7 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
 }
 
-fn summarize(losses: &[f32]) -> Option<(f32, f32)> {
+pub(super) fn summarize(losses: &[f32]) -> Option<(f32, f32)> {
     if losses.is_empty() {
         return None;
     }

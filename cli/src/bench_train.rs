@@ -1,0 +1,149 @@
+//! `diffvas bench train`: episodes/s and reconstructions/s of the `diffvas train` system with the
+//! defaults (2 actors, 1 worker, the learner and the evaluator as processes, the default
+//! configuration), measured twice in one run — with the workers sampling by 10-step DDIM (the
+//! reconstruction path before the distilled student) and with the default sampler — so the
+//! ratio comes from one machine in one state. Each phase warms up until the learner has
+//! published its first update, then counts for `seconds`.
+
+use std::{
+    path::Path,
+    time::{Duration, Instant},
+};
+
+use anyhow::{Context, Result, bail};
+use diffvas_common::{
+    config::TrainConfig,
+    keys::{Keys, Role},
+    msg::RoleStats,
+    transport::{Endpoints, Session, open, query_stats},
+};
+use serde::Serialize;
+
+use crate::{
+    cgm::{SamplerArgs, SamplerChoice},
+    eval::write_json,
+    fleet::{FleetSpec, System, start},
+};
+
+/// One measured phase.
+#[derive(Serialize)]
+struct Phase {
+    sampler: String,
+    seconds: f64,
+    episodes_per_s: f64,
+    recons_per_s: f64,
+}
+
+/// What `--json` writes: the default sampler's figures at the top level.
+#[derive(Serialize)]
+struct TrainBench {
+    episodes_per_s: f64,
+    recons_per_s: f64,
+    /// The same figures with 10-step DDIM workers.
+    before: Phase,
+    after: Phase,
+    /// after / before.
+    episodes_ratio: f64,
+}
+
+pub fn run_bench(seconds: u64, json: Option<&Path>) -> Result<()> {
+    let root = std::env::temp_dir().join(format!("diffvas-bench-train-{}", std::process::id()));
+    let ddim = SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10 };
+    let phases = measure(&root, "ddim-10", &ddim, seconds)
+        .and_then(|before| Ok((before, measure(&root, "default", &SamplerArgs::default(), seconds)?)));
+    let _ = std::fs::remove_dir_all(&root);
+    let (before, after) = phases?;
+    println!("{:>10} {:>10} {:>12} {:>12}", "sampler", "seconds", "episodes/s", "recons/s");
+    for p in [&before, &after] {
+        println!("{:>10} {:>10.0} {:>12.2} {:>12.1}", p.sampler, p.seconds, p.episodes_per_s, p.recons_per_s);
+    }
+    let ratio = after.episodes_per_s / before.episodes_per_s.max(1e-9);
+    println!("default vs ddim-10 workers: {ratio:.2}x episodes/s");
+    if let Some(path) = json {
+        let out = TrainBench {
+            episodes_per_s: after.episodes_per_s,
+            recons_per_s: after.recons_per_s,
+            before,
+            after,
+            episodes_ratio: ratio,
+        };
+        write_json(path, &out)?;
+    }
+    Ok(())
+}
+
+/// Starts the default system in `root/<label>` with `sampler`, counts, and stops it.
+fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Result<Phase> {
+    let dir = root.join(label);
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs)?;
+    let mut cfg = TrainConfig::default();
+    // Never finishes on its own: the bench stops it.
+    cfg.schedule.total_episodes = 1 << 40;
+    let config = dir.join("train.toml");
+    std::fs::write(&config, cfg.to_toml())?;
+    let policy_dir = dir.join("policy");
+    let spec = FleetSpec {
+        actors: 2,
+        workers: 1,
+        cgm: Path::new("models/cgm"),
+        sampler,
+        resume: false,
+        evaluator: cfg.schedule.eval_every > 0,
+        config: &config,
+        policy_dir: &policy_dir,
+        logs: &logs,
+    };
+    let Some(System { mut fleet, run, hub }) = start(&spec)? else { bail!("the learner exited at once") };
+    tracing::info!(%label, seconds, "measuring the training system");
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let counted = rt.block_on(async {
+        let session = open(&Endpoints::connecting_to(&[hub])).await?;
+        let keys = Keys::new(&run)?;
+        let warm = Instant::now() + Duration::from_secs(300);
+        let (t0, first) = loop {
+            let s = snapshot(&session, &keys).await;
+            if s.as_ref().is_some_and(|s| s.version >= 1) {
+                break (Instant::now(), s.expect("checked"));
+            }
+            if Instant::now() > warm {
+                bail!("no learner update within 300 s; see {}", logs.display());
+            }
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        };
+        // A fixed measuring window, not a synchronisation.
+        tokio::time::sleep(Duration::from_secs(seconds)).await;
+        let last = snapshot(&session, &keys).await.context("the learner stopped answering")?;
+        let dt = t0.elapsed().as_secs_f64();
+        session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
+        Ok::<_, anyhow::Error>(Phase {
+            sampler: label.to_string(),
+            seconds: dt,
+            episodes_per_s: (last.episodes - first.episodes) / dt,
+            recons_per_s: (last.recons - first.recons) / dt,
+        })
+    });
+    for (id, child) in &mut fleet.children {
+        if let Ok(Some(code)) = child.try_wait() {
+            bail!("{id} exited ({code}) during the bench; see {}", logs.join(format!("{id}.log")).display());
+        }
+    }
+    fleet.stop();
+    counted
+}
+
+/// The counters a phase reads.
+struct Counts {
+    version: u64,
+    episodes: f64,
+    recons: f64,
+}
+
+/// The learner's episodes and every worker's served reconstructions now.
+async fn snapshot(session: &Session, keys: &Keys) -> Option<Counts> {
+    let all: Vec<RoleStats> = query_stats(session, &keys.stats_any(), Duration::from_secs(2)).await.ok()?;
+    let learner = all.iter().find(|s| s.role == Role::Learner.to_string())?;
+    let recons =
+        all.iter().filter(|s| s.role == Role::DiffusionWorker.to_string()).map(|s| s.get("recon/served")).sum();
+    Some(Counts { version: learner.version, episodes: learner.get("charts/episodes"), recons })
+}

@@ -1,0 +1,160 @@
+//! The whole system on this machine as child processes of this binary over loopback Zenoh:
+//! the learner listens on a free port (the hub), workers, the evaluator and actors connect to
+//! it and listen on their own ports, which Zenoh's gossip passes around so that every pair
+//! meshes directly. Used by `diffvas train` and `diffvas bench train`.
+
+use std::{
+    fs::File,
+    net::{TcpListener, TcpStream},
+    path::Path,
+    process::{Child, Command, Stdio},
+    time::{Duration, Instant},
+};
+
+use anyhow::{Context, Result, bail};
+
+use crate::cgm::SamplerArgs;
+
+/// What to start.
+pub struct FleetSpec<'a> {
+    /// Actor processes.
+    pub actors: usize,
+    /// Diffusion-worker processes.
+    pub workers: usize,
+    /// CGM checkpoint the workers serve.
+    pub cgm: &'a Path,
+    /// How the workers sample.
+    pub sampler: &'a SamplerArgs,
+    /// The learner continues the checkpoint in `policy_dir`.
+    pub resume: bool,
+    /// Start the evaluator too.
+    pub evaluator: bool,
+    /// The run's training configuration (TOML).
+    pub config: &'a Path,
+    /// The learner's checkpoint directory.
+    pub policy_dir: &'a Path,
+    /// One log file per process goes here.
+    pub logs: &'a Path,
+}
+
+/// A started system.
+pub struct System {
+    /// Its processes.
+    pub fleet: Fleet,
+    /// Run name (key prefix).
+    pub run: String,
+    /// The learner's listening endpoint.
+    pub hub: String,
+}
+
+/// The child processes of a run; dropping it stops them.
+pub struct Fleet {
+    /// Process id (learner-0, diffusion-worker-0, …) and handle, the learner first.
+    pub children: Vec<(String, Child)>,
+}
+
+impl Fleet {
+    fn spawn(&mut self, id: &str, args: &[String], logs: &Path) -> Result<()> {
+        let log = logs.join(format!("{id}.log"));
+        let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let child = Command::new(std::env::current_exe()?)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out.try_clone()?)
+            .stderr(out)
+            .spawn()
+            .with_context(|| format!("starting {id}"))?;
+        self.children.push((id.to_string(), child));
+        Ok(())
+    }
+
+    /// SIGTERM to every child still running, then wait (SIGKILL after 10 s).
+    pub fn stop(&mut self) {
+        for (_, c) in &mut self.children {
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for (id, c) in &mut self.children {
+            while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            if matches!(c.try_wait(), Ok(None)) {
+                tracing::warn!(%id, "did not stop on SIGTERM; killing");
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn free_port() -> Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// Starts the learner (the hub), the workers, the evaluator and the actors; `None` when the
+/// learner finished at once (a resumed run with nothing left to do).
+pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
+    let run_name = format!("train-{}-{}", std::process::id(), free_port()?);
+    let port = free_port()?;
+    let hub = format!("tcp/127.0.0.1:{port}");
+    let (config, cgm) = (spec.config.display().to_string(), spec.cgm.display().to_string());
+    let common = |role: &str, id: &str| -> Vec<String> {
+        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
+    };
+    let mut fleet = Fleet { children: Vec::new() };
+    let mut learner = common("learner", "learner-0");
+    learner.extend(["--config", &config, "--out", &spec.policy_dir.display().to_string()].map(String::from));
+    learner.extend(["--cgm", &cgm, "--listen", &hub].map(String::from));
+    if spec.resume {
+        learner.push("--resume".into());
+    }
+    fleet.spawn("learner-0", &learner, spec.logs)?;
+    // The hub is up when its port accepts connections.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
+            anyhow::ensure!(
+                status.success(),
+                "the learner exited ({status}) before listening; see {}",
+                spec.logs.join("learner-0.log").display()
+            );
+            return Ok(None);
+        }
+        if Instant::now() > deadline {
+            bail!("the learner did not listen on {hub} within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let peer = ["--connect", &hub, "--listen", "tcp/127.0.0.1:0"].map(String::from);
+    for i in 0..spec.workers {
+        let id = format!("diffusion-worker-{i}");
+        let mut a = common("diffusion-worker", &id);
+        a.extend(["--checkpoint".to_string(), cgm.clone()]);
+        a.extend(spec.sampler.to_args());
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, spec.logs)?;
+    }
+    // The evaluator before the actors, so that it is there when a short run finishes.
+    if spec.evaluator {
+        let mut a = common("evaluator", "evaluator-0");
+        a.extend(["--config".to_string(), config.clone()]);
+        a.extend(peer.clone());
+        fleet.spawn("evaluator-0", &a, spec.logs)?;
+    }
+    for i in 0..spec.actors {
+        let id = format!("actor-{i}");
+        let mut a = common("actor", &id);
+        a.extend(["--config", &config, "--seed", &(1000 + i).to_string()].map(String::from));
+        a.extend(peer.clone());
+        fleet.spawn(&id, &a, spec.logs)?;
+    }
+    Ok(Some(System { fleet, run: run_name, hub }))
+}
