@@ -6,7 +6,9 @@
 //! published its first update, then counts for `seconds`.
 
 use std::{
+    collections::BTreeMap,
     path::Path,
+    process::Child,
     time::{Duration, Instant},
 };
 
@@ -32,6 +34,8 @@ struct Phase {
     seconds: f64,
     episodes_per_s: f64,
     recons_per_s: f64,
+    /// CPU cores each process used over the window (user + system time / wall time).
+    cores: BTreeMap<String, f64>,
 }
 
 /// What `--json` writes: the default sampler's figures at the top level.
@@ -56,6 +60,11 @@ pub fn run_bench(seconds: u64, json: Option<&Path>) -> Result<()> {
     println!("{:>10} {:>10} {:>12} {:>12}", "sampler", "seconds", "episodes/s", "recons/s");
     for p in [&before, &after] {
         println!("{:>10} {:>10.0} {:>12.2} {:>12.1}", p.sampler, p.seconds, p.episodes_per_s, p.recons_per_s);
+    }
+    println!("CPU cores used per process over the window:");
+    for p in [&before, &after] {
+        let shares: Vec<String> = p.cores.iter().map(|(id, c)| format!("{id} {c:.2}")).collect();
+        println!("{:>10}: {}", p.sampler, shares.join(", "));
     }
     let ratio = after.episodes_per_s / before.episodes_per_s.max(1e-9);
     println!("default vs ddim-10 workers: {ratio:.2}x episodes/s");
@@ -97,14 +106,15 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
     let Some(System { mut fleet, run, hub }) = start(&spec)? else { bail!("the learner exited at once") };
     tracing::info!(%label, seconds, "measuring the training system");
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let children = &fleet.children;
     let counted = rt.block_on(async {
         let session = open(&Endpoints::connecting_to(&[hub])).await?;
         let keys = Keys::new(&run)?;
         let warm = Instant::now() + Duration::from_secs(300);
-        let (t0, first) = loop {
+        let (t0, (first, cpu0)) = loop {
             let s = snapshot(&session, &keys).await;
             if s.as_ref().is_some_and(|s| s.version >= 1) {
-                break (Instant::now(), s.expect("checked"));
+                break (Instant::now(), (s.expect("checked"), cpu_seconds(children)));
             }
             if Instant::now() > warm {
                 bail!("no learner update within 300 s; see {}", logs.display());
@@ -115,12 +125,17 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
         tokio::time::sleep(Duration::from_secs(seconds)).await;
         let last = snapshot(&session, &keys).await.context("the learner stopped answering")?;
         let dt = t0.elapsed().as_secs_f64();
+        let cores = cpu_seconds(children)
+            .into_iter()
+            .map(|(id, t)| (id.clone(), (t - cpu0.get(&id).copied().unwrap_or(0.0)) / dt))
+            .collect();
         session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
         Ok::<_, anyhow::Error>(Phase {
             sampler: label.to_string(),
             seconds: dt,
             episodes_per_s: (last.episodes - first.episodes) / dt,
             recons_per_s: (last.recons - first.recons) / dt,
+            cores,
         })
     });
     for (id, child) in &mut fleet.children {
@@ -146,4 +161,20 @@ async fn snapshot(session: &Session, keys: &Keys) -> Option<Counts> {
     let recons =
         all.iter().filter(|s| s.role == Role::DiffusionWorker.to_string()).map(|s| s.get("recon/served")).sum();
     Some(Counts { version: learner.version, episodes: learner.get("charts/episodes"), recons })
+}
+
+/// User + system CPU seconds of every child so far, from `/proc/<pid>/stat` (fields 14 and 15,
+/// in the kernel's fixed 100 Hz user-visible ticks).
+fn cpu_seconds(children: &[(String, Child)]) -> BTreeMap<String, f64> {
+    children
+        .iter()
+        .filter_map(|(id, child)| {
+            let stat = std::fs::read_to_string(format!("/proc/{}/stat", child.id())).ok()?;
+            // The command name (field 2) may hold spaces; the fields after it are plain.
+            let rest = &stat[stat.rfind(')')? + 2..];
+            let fields: Vec<&str> = rest.split(' ').collect();
+            let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+            Some((id.clone(), ticks / 100.0))
+        })
+        .collect()
 }
