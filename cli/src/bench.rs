@@ -21,9 +21,19 @@ pub struct BenchArgs {
     /// Also write the figures as JSON here (recon, train).
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Seconds each training phase is counted for (train).
-    #[arg(long, default_value_t = 120)]
-    seconds: u64,
+    /// Seconds each phase (train) or row (system) is counted for [default: 120 for train, 20
+    /// for system].
+    #[arg(long)]
+    seconds: Option<u64>,
+    /// Simulated actors per row (system).
+    #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
+    actors: Vec<usize>,
+    /// Diffusion workers (system).
+    #[arg(long, default_value_t = 1)]
+    workers: usize,
+    /// Simulated requests ask for decoded images, as a reward with w_gr ≠ 0 does (system).
+    #[arg(long)]
+    decode: bool,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -35,13 +45,25 @@ enum BenchKind {
     /// Episodes/s and reconstructions/s of `diffvas train` with the defaults, DDIM-10 workers vs
     /// the default sampler.
     Train,
+    /// Simulated actors (random policy, real messages, real Zenoh) against in-process workers.
+    System,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchKind::World => bench_world(args.scenes),
         BenchKind::Recon => return crate::bench_recon::run_bench(args.json.as_deref()),
-        BenchKind::Train => return crate::bench_train::run_bench(args.seconds, args.json.as_deref()),
+        BenchKind::Train => return crate::bench_train::run_bench(args.seconds.unwrap_or(120), args.json.as_deref()),
+        BenchKind::System => {
+            let seconds = args.seconds.unwrap_or(20);
+            return crate::bench_system::run_bench(
+                &args.actors,
+                args.workers,
+                seconds,
+                args.decode,
+                args.json.as_deref(),
+            );
+        }
     }
     Ok(())
 }

@@ -6,7 +6,8 @@
 //! - `bench`: throughput benchmarks.
 //! - `text`: the target text-embedding table.
 //! - `cgm`: CGM training, quality, pictures, and the diffusion-worker role.
-//! - `bench_recon`, `bench_train`: reconstruction and training-system throughput.
+//! - `bench_recon`, `bench_train`, `bench_system`: reconstruction, training-system and
+//!   many-actor throughput.
 //! - `fleet`: the whole system as child processes, for `train` and `bench train`.
 //! - `train`: the whole system on one machine, then the results table.
 //! - `plot`: ANT vs training episodes as PNG.
@@ -17,6 +18,7 @@
 
 mod bench;
 mod bench_recon;
+mod bench_system;
 mod bench_train;
 mod cgm;
 mod eval;

@@ -99,8 +99,7 @@ where
 }
 
 async fn peer(hub: &[String]) -> Session {
-    let ep = Endpoints { listen: vec!["tcp/127.0.0.1:0".into()], ..Endpoints::connecting_to(hub) };
-    timeout(T, open(&ep)).await.unwrap().unwrap()
+    timeout(T, open(&Endpoints::loopback_peer_of(hub))).await.unwrap().unwrap()
 }
 
 /// The learner, for a CGM of latent width 8, on the session the others connect to (the hub);

@@ -205,10 +205,12 @@ pub struct ScheduleConfig {
 impl Default for ScheduleConfig {
     fn default() -> Self {
         ScheduleConfig {
-            total_episodes: 3000,
+            // About 10 minutes of the default system with the distilled sampler (~35 episodes/s
+            // by `diffvas bench train`; 3000 took as long with 10-step DDIM).
+            total_episodes: 20_000,
             // 200 episodes give a 95% interval of about ±0.1 at B = 5, below the gains to see;
-            // fewer points keep the workers' time on training.
-            eval_every: 20,
+            // a point every ~3000 episodes keeps the workers' time on training.
+            eval_every: 40,
             eval_episodes: 200,
             eval_categories: ["ship", "plane", "large-vehicle"].map(String::from).to_vec(),
             eval_budget: 5,
@@ -245,8 +247,8 @@ impl TrainConfig {
     /// The longer preset behind the README's results (`diffvas train --full`).
     pub fn full() -> Self {
         let mut c = TrainConfig::default();
-        c.schedule.total_episodes = 8_000;
-        c.schedule.eval_every = 20;
+        c.schedule.total_episodes = 60_000;
+        c.schedule.eval_every = 80;
         c
     }
 

@@ -35,8 +35,17 @@ pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction
                 observed: requests[i].observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect(),
             })
             .collect();
-        for (&i, o) in group.iter().zip(cgm.reconstruct(&inputs, samples as usize)) {
-            let rgb = requests[i].decode.then(|| cgm.decode_grid(&o.latents).into_raw());
+        let outputs = cgm.reconstruct(&inputs, samples as usize);
+        // The images R^GR needs, decoded in one batch.
+        let wanted: Vec<&[f32]> = group
+            .iter()
+            .zip(&outputs)
+            .filter(|(i, _)| requests[**i].decode)
+            .map(|(_, o)| o.latents.as_slice())
+            .collect();
+        let mut images = cgm.decode_grids(&wanted).into_iter();
+        for (&i, o) in group.iter().zip(outputs) {
+            let rgb = if requests[i].decode { images.next().map(image::RgbImage::into_raw) } else { None };
             let rec = Reconstruction {
                 latent_dim: cgm.latent_dim as u16,
                 latents: o.latents,

@@ -40,6 +40,13 @@ impl Endpoints {
     pub fn connecting_to(locators: &[String]) -> Self {
         Endpoints { connect: locators.to_vec(), ..Endpoints::default() }
     }
+
+    /// A peer connecting to `locators` and listening on an ephemeral loopback port: peers do
+    /// not route for each other, so each one others must reach listens, and gossip passes its
+    /// address on.
+    pub fn loopback_peer_of(locators: &[String]) -> Self {
+        Endpoints { listen: vec!["tcp/127.0.0.1:0".into()], connect: locators.to_vec(), ..Endpoints::default() }
+    }
 }
 
 fn json_list(items: &[String]) -> String {

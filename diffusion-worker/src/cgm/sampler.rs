@@ -206,20 +206,35 @@ impl Cgm {
 
     /// RGB image of a latent grid (whitened, `[cell][latent_dim]` flattened).
     pub fn decode_grid(&self, latents: &[f32]) -> RgbImage {
+        self.decode_grids(&[latents]).remove(0)
+    }
+
+    /// RGB images of several latent grids, decoded as one batch.
+    pub fn decode_grids(&self, grids: &[&[f32]]) -> Vec<RgbImage> {
         let (n, d, p) = (self.grid.cells(), self.latent_dim, self.patch_px);
-        let z = Tensor::<2>::from_data(TensorData::new(latents.to_vec(), [n, d]), &self.device);
-        let rgb = to_vec(self.autoencoder.decode(self.norm.unwhiten(z))); // [N, 3, P, P]
-        let mut img = RgbImage::new((self.grid.cols * p) as u32, (self.grid.rows * p) as u32);
-        for cell in 0..n {
-            let (r, c) = self.grid.row_col(cell);
-            for y in 0..p {
-                for x in 0..p {
-                    let px = std::array::from_fn(|ch| (rgb[((cell * 3 + ch) * p + y) * p + x] * 255.0).round() as u8);
-                    img.put_pixel((c * p + x) as u32, (r * p + y) as u32, image::Rgb(px));
-                }
-            }
+        if grids.is_empty() {
+            return Vec::new();
         }
-        img
+        let all: Vec<f32> = grids.iter().flat_map(|g| g.iter().copied()).collect();
+        let z = Tensor::<2>::from_data(TensorData::new(all, [grids.len() * n, d]), &self.device);
+        let rgb = to_vec(self.autoencoder.decode(self.norm.unwhiten(z))); // [R·N, 3, P, P]
+        rgb.chunks(n * 3 * p * p)
+            .map(|one| {
+                let mut img = RgbImage::new((self.grid.cols * p) as u32, (self.grid.rows * p) as u32);
+                for cell in 0..n {
+                    let (r, c) = self.grid.row_col(cell);
+                    for y in 0..p {
+                        for x in 0..p {
+                            let px = std::array::from_fn(|ch| {
+                                (one[((cell * 3 + ch) * p + y) * p + x] * 255.0).round() as u8
+                            });
+                            img.put_pixel((c * p + x) as u32, (r * p + y) as u32, image::Rgb(px));
+                        }
+                    }
+                }
+                img
+            })
+            .collect()
     }
 
     /// Reconstructs every request with `samples` samples each, as one batch of
