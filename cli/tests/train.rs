@@ -96,10 +96,11 @@ fn two_actor_processes_train_the_policy_and_the_checkpoint_resumes() {
     let again = read_meta(&out.join("policy")).unwrap();
     assert_eq!((again.version, again.episodes), (meta.version, meta.episodes));
 
-    // A higher target: training continues from that version.
+    // A higher target: training continues, at versions past any the stopped learner could
+    // have published (it checkpointed every update, so up to one beyond its checkpoint).
     train(&out, &tiny_config(dir.path(), meta.episodes + 12), true);
     let more = read_meta(&out.join("policy")).unwrap();
-    assert!(more.version > meta.version, "version {} after resuming from {}", more.version, meta.version);
+    assert!(more.version > meta.version + 2, "version {} after resuming from {}", more.version, meta.version);
     assert!(more.episodes >= meta.episodes + 12);
 }
 

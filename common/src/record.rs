@@ -1,8 +1,9 @@
-//! Files and records every role writes or reads: atomic writes, size-bounded reads, burn
-//! modules ↔ burnpack bytes, and JSON metadata with a format check. The CGM checkpoints
+//! Files and records every role writes or reads: atomic writes, size-bounded reads, checksummed
+//! checkpoint files, burn modules ↔ burnpack bytes, and JSON metadata with a format check. The CGM checkpoints
 //! (diffusion worker) and the policy checkpoints (learner) are both built from these.
 
 use std::{
+    collections::BTreeMap,
     io::{Read, Write},
     path::{Path, PathBuf},
 };
@@ -73,6 +74,36 @@ pub fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
 /// [`write_atomic`] with the path in the error.
 pub fn write(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     write_atomic(path, bytes).map_err(|source| CheckpointError::Io { path: path.to_path_buf(), source })
+}
+
+/// CRC-32 of each data file of a checkpoint, by file name, kept in its JSON metadata (written
+/// last): a flipped bit or a partial copy is a clear error, not silently different weights.
+pub type Checksums = BTreeMap<String, u32>;
+
+/// Writes `dir/name` atomically and records its checksum in `sums`.
+pub fn write_summed(dir: &Path, name: &str, bytes: &[u8], sums: &mut Checksums) -> Result<(), CheckpointError> {
+    write(&dir.join(name), bytes)?;
+    sums.insert(name.to_string(), crc32fast::hash(bytes));
+    Ok(())
+}
+
+/// Reads `dir/name` and checks it against its checksum in `sums` (a checkpoint written before
+/// checksums existed has none, and its files are read as they are).
+pub fn read_summed(dir: &Path, name: &str, sums: &Checksums) -> Result<Vec<u8>, CheckpointError> {
+    let path = dir.join(name);
+    let bytes = read(&path)?;
+    match sums.get(name) {
+        Some(&want) if crc32fast::hash(&bytes) != want => Err(CheckpointError::corrupt(
+            &path,
+            format!(
+                "checksum mismatch ({} bytes, CRC-32 {:08x}, the metadata says {want:08x}): the file changed after \
+                 it was written (a flipped bit, a partial copy, or another checkpoint's file)",
+                bytes.len(),
+                crc32fast::hash(&bytes)
+            ),
+        )),
+        _ => Ok(bytes),
+    }
 }
 
 /// Serialises a module to burnpack bytes.
@@ -158,6 +189,21 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         assert!(write_atomic(&dir.path().join("missing/x"), b"z").is_err());
+    }
+
+    #[test]
+    fn a_flipped_bit_is_a_checksum_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut sums = Checksums::new();
+        write_summed(dir.path(), "w.bpk", &[7u8; 64], &mut sums).unwrap();
+        assert_eq!(read_summed(dir.path(), "w.bpk", &sums).unwrap(), [7u8; 64]);
+        let mut flipped = [7u8; 64];
+        flipped[40] ^= 0x10;
+        std::fs::write(dir.path().join("w.bpk"), flipped).unwrap();
+        let err = read_summed(dir.path(), "w.bpk", &sums).unwrap_err().to_string();
+        assert!(err.contains("w.bpk") && err.contains("checksum mismatch"), "{err}");
+        // A file the metadata has no checksum for (an older checkpoint) is read as it is.
+        assert_eq!(read_summed(dir.path(), "w.bpk", &Checksums::new()).unwrap(), flipped);
     }
 
     #[test]

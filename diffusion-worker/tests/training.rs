@@ -95,6 +95,12 @@ fn damaged_checkpoints_are_errors_naming_the_file() {
     train_cgm(&CgmTrainingConfig { ae_steps: 10, dn_steps: 10, ..tiny() }, dir.path(), false).unwrap();
     let bpk = dir.path().join("denoiser.bpk");
     let bytes = std::fs::read(&bpk).unwrap();
+    // One flipped bit in the middle of the weights: a checksum error, not other weights.
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x04;
+    std::fs::write(&bpk, &flipped).unwrap();
+    let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
+    assert!(e.contains("denoiser.bpk") && e.contains("checksum mismatch"), "{e}");
     std::fs::write(&bpk, &bytes[..bytes.len() / 2]).unwrap();
     let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
     assert!(e.contains("denoiser.bpk"), "{e}");

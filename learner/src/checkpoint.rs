@@ -12,7 +12,7 @@ use diffvas_common::{
     config::TrainConfig,
     msg::Evaluation,
     nn::tcpm::{Tcpm, TcpmConfig},
-    record::{CheckpointError, load_module, module_bytes, read, read_json_meta, write},
+    record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
 };
 
 /// Format version of `learner.json`.
@@ -43,7 +43,7 @@ impl From<&Evaluation> for EvalPoint {
 pub struct LearnerMeta {
     /// [`FORMAT`].
     pub format: u32,
-    /// Policy version (= PPO updates done).
+    /// Policy version (+1 per PPO update; a resume skips past what the stopped run published).
     pub version: u64,
     /// Episodes learned from.
     pub episodes: u64,
@@ -63,6 +63,9 @@ pub struct LearnerMeta {
     pub policy_file: String,
     /// Optimiser file, relative to the directory.
     pub optimizer_file: String,
+    /// CRC-32 of the weights and optimiser files.
+    #[serde(default)]
+    pub checksums: Checksums,
 }
 
 impl LearnerMeta {
@@ -80,6 +83,7 @@ impl LearnerMeta {
             history: Vec::new(),
             policy_file: String::new(),
             optimizer_file: String::new(),
+            checksums: Checksums::new(),
         }
     }
 }
@@ -92,8 +96,9 @@ pub fn save(dir: &Path, meta: &LearnerMeta, model: &Tcpm, optimizer: &[u8]) -> R
     let mut meta = meta.clone();
     meta.policy_file = format!("policy-v{}.bpk", meta.version);
     meta.optimizer_file = format!("optimizer-v{}.bin", meta.version);
-    write(&dir.join(&meta.policy_file), &module_bytes(model))?;
-    write(&dir.join(&meta.optimizer_file), optimizer)?;
+    meta.checksums.clear();
+    write_summed(dir, &meta.policy_file, &module_bytes(model), &mut meta.checksums)?;
+    write_summed(dir, &meta.optimizer_file, optimizer, &mut meta.checksums)?;
     write(&dir.join("learner.json"), &serde_json::to_vec_pretty(&meta).expect("metadata serialises"))?;
     if let Some(old) = previous {
         for f in [old.policy_file, old.optimizer_file] {
@@ -115,18 +120,27 @@ pub fn load_policy(dir: &Path, device: &Device) -> Result<(Tcpm, LearnerMeta), C
     let meta = read_meta(dir)?;
     let path = dir.join(&meta.policy_file);
     meta.model.check().map_err(|why| CheckpointError::corrupt(&meta_path(dir), format!("model: {why}")))?;
-    let model = load_module(meta.model.init(device), read(&path)?, &path)?;
+    let model = load_module(meta.model.init(device), read_summed(dir, &meta.policy_file, &meta.checksums)?, &path)?;
     Ok((model, meta))
 }
 
 /// The optimiser state of a checkpoint.
 pub fn load_optimizer(dir: &Path, meta: &LearnerMeta) -> Result<Vec<u8>, CheckpointError> {
-    read(&dir.join(&meta.optimizer_file))
+    read_summed(dir, &meta.optimizer_file, &meta.checksums)
 }
 
 /// Path of `learner.json` in `dir`, for messages.
 pub fn meta_path(dir: &Path) -> PathBuf {
     dir.join("learner.json")
+}
+
+/// The version a resumed learner continues at, from its checkpoint's `saved` version. The
+/// stopped run checkpointed every `checkpoint_every` updates and published each version before
+/// checkpointing it, so it may have published up to `saved + checkpoint_every` (a crash during
+/// the next checkpoint's write); starting one past that keeps the versions actors see going
+/// forward, so none of them ignores the resumed learner's weights as stale.
+pub fn version_after_resume(saved: u64, checkpoint_every: u64) -> u64 {
+    saved + checkpoint_every + 1
 }
 
 #[cfg(test)]
@@ -154,8 +168,23 @@ mod tests {
         assert_eq!(files, ["learner.json", "optimizer-v2.bin", "policy-v2.bpk"]);
         let weights = dir.path().join("policy-v2.bpk");
         let bytes = std::fs::read(&weights).unwrap();
+        let mut flipped = bytes.clone();
+        flipped[bytes.len() / 2] ^= 0x01;
+        std::fs::write(&weights, &flipped).unwrap();
+        let err = load_policy(dir.path(), &dev).unwrap_err().to_string();
+        assert!(err.contains("policy-v2.bpk") && err.contains("checksum mismatch"), "{err}");
         std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
         let err = load_policy(dir.path(), &dev).unwrap_err().to_string();
         assert!(err.contains("policy-v2.bpk"), "{err}");
+    }
+
+    #[test]
+    fn a_resumed_learner_starts_past_every_version_the_stopped_one_published() {
+        // Checkpoints at multiples of 5: the last complete one at 10; the run published up to
+        // 15 if it died writing the next one.
+        for published in 10..=15 {
+            assert!(version_after_resume(10, 5) > published);
+        }
+        assert_eq!(version_after_resume(0, 0), 1, "without periodic checkpoints, still newer");
     }
 }

@@ -80,8 +80,16 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
     let (model_cfg, model, optimizer, meta) = if cfg.resume && has_checkpoint {
         let (model, mut meta) = checkpoint::load_policy(&cfg.dir, &dev)?;
         let optimizer = checkpoint::load_optimizer(&cfg.dir, &meta)?;
+        let saved = meta.version;
+        meta.version = checkpoint::version_after_resume(saved, cfg.train.schedule.checkpoint_every);
         meta.train = cfg.train.clone();
-        tracing::info!(dir = %cfg.dir.display(), version = meta.version, episodes = meta.episodes, "resuming");
+        tracing::info!(
+            dir = %cfg.dir.display(),
+            saved_version = saved,
+            version = meta.version,
+            episodes = meta.episodes,
+            "resuming; versions skip past any the stopped run may have published"
+        );
         (meta.model.clone(), model, Some(optimizer), meta)
     } else {
         if has_checkpoint {

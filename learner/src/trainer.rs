@@ -29,7 +29,7 @@ use crate::{
 /// What the learner reports (as `RoleStats` metrics) and keeps in its checkpoint.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LearnerStatus {
-    /// Policy version (= updates done).
+    /// Policy version: +1 per update, and past every version published before a resume.
     pub version: u64,
     /// Episodes learned from.
     pub episodes: u64,

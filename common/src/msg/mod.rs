@@ -149,7 +149,8 @@ impl Message for Trajectory {
 /// Learner → actors and evaluators: the newest policy (build it with [`weights`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolicyWeights {
-    /// Monotonic policy version (= PPO updates done).
+    /// Monotonic policy version (+1 per PPO update; a resumed learner skips past the versions
+    /// its stopped run may have published).
     pub version: u64,
     /// Episodes the learner had learned from when it made this version.
     pub episodes: u64,

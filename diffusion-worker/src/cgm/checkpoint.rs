@@ -8,7 +8,7 @@ use std::path::Path;
 use burn::prelude::Device;
 use diffvas_common::{
     grid::GridSpec,
-    record::{CheckpointError, load_module, module_bytes, read, read_json_meta, write},
+    record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
 };
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +61,9 @@ pub struct CgmMeta {
     pub student_steps: usize,
     /// The training configuration, verbatim, so a resumed run continues the same experiment.
     pub training: serde_json::Value,
+    /// CRC-32 of each file written with this metadata.
+    #[serde(default)]
+    pub checksums: Checksums,
 }
 
 /// Reads `cgm.json` of a checkpoint directory.
@@ -78,13 +81,16 @@ pub fn save(
     optimizer: &[u8],
 ) -> Result<(), CheckpointError> {
     std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
-    write(&dir.join("autoencoder.bpk"), &module_bytes(autoencoder))?;
-    write(&dir.join("denoiser.bpk"), &module_bytes(denoiser))?;
+    let mut meta = meta.clone();
+    let sums = &mut meta.checksums;
+    sums.clear();
+    write_summed(dir, "autoencoder.bpk", &module_bytes(autoencoder), sums)?;
+    write_summed(dir, "denoiser.bpk", &module_bytes(denoiser), sums)?;
     if let Some(student) = student {
-        write(&dir.join("student.bpk"), &module_bytes(student))?;
+        write_summed(dir, "student.bpk", &module_bytes(student), sums)?;
     }
-    write(&dir.join("optimizer.bin"), optimizer)?;
-    let json = serde_json::to_vec_pretty(meta).expect("metadata serialises");
+    write_summed(dir, "optimizer.bin", optimizer, sums)?;
+    let json = serde_json::to_vec_pretty(&meta).expect("metadata serialises");
     write(&dir.join("cgm.json"), &json)
 }
 
@@ -102,19 +108,20 @@ pub struct Models {
 pub fn load_models(dir: &Path, meta: &CgmMeta, device: &Device) -> Result<Models, CheckpointError> {
     let load = |name: &str| {
         let path = dir.join(name);
-        load_module(meta.denoiser.init(device), read(&path)?, &path)
+        load_module(meta.denoiser.init(device), read_summed(dir, name, &meta.checksums)?, &path)
     };
     let ae_path = dir.join("autoencoder.bpk");
+    let ae_bytes = read_summed(dir, "autoencoder.bpk", &meta.checksums)?;
     Ok(Models {
-        autoencoder: load_module(meta.autoencoder.init(device), read(&ae_path)?, &ae_path)?,
+        autoencoder: load_module(meta.autoencoder.init(device), ae_bytes, &ae_path)?,
         denoiser: load("denoiser.bpk")?,
         student: if meta.student_steps > 0 { Some(load("student.bpk")?) } else { None },
     })
 }
 
 /// The optimiser state of a checkpoint.
-pub fn load_optimizer(dir: &Path) -> Result<Vec<u8>, CheckpointError> {
-    read(&dir.join("optimizer.bin"))
+pub fn load_optimizer(dir: &Path, meta: &CgmMeta) -> Result<Vec<u8>, CheckpointError> {
+    read_summed(dir, "optimizer.bin", &meta.checksums)
 }
 
 /// Loads a finished CGM for sampling.

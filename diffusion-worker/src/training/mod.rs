@@ -210,7 +210,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
             }
             None
         } else {
-            Some(checkpoint::load_optimizer(dir)?)
+            Some(checkpoint::load_optimizer(dir, &meta)?)
         };
         meta.training = serde_json::to_value(&saved).expect("config serialises");
         let models = checkpoint::load_models(dir, &meta, &dev)?;
@@ -236,6 +236,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
             denoiser_steps: 0,
             student_steps: 0,
             training: serde_json::to_value(cfg).expect("config serialises"),
+            checksums: Default::default(),
         };
         (cfg.clone(), meta, None, None)
     };
