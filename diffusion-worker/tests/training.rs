@@ -104,6 +104,14 @@ fn damaged_checkpoints_are_errors_naming_the_file() {
     std::fs::write(&bpk, &bytes[..bytes.len() / 2]).unwrap();
     let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
     assert!(e.contains("denoiser.bpk"), "{e}");
+    // Sizes no layer can be built with are refused by name.
+    let json = std::fs::read_to_string(dir.path().join("cgm.json")).unwrap();
+    std::fs::write(dir.path().join("cgm.json"), json.replace("\"heads\": 2", "\"heads\": 0")).unwrap();
+    let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
+    assert!(e.contains("cgm.json") && e.contains("denoiser.heads = 0"), "{e}");
+    let bad = CgmTrainingConfig { d_model: 15, ..tiny() };
+    let e = train_cgm(&bad, &dir.path().join("new"), false).unwrap_err().to_string();
+    assert!(e.contains("d_model = 15"), "{e}");
     std::fs::write(dir.path().join("cgm.json"), "{ not json").unwrap();
     let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
     assert!(e.contains("cgm.json"), "{e}");

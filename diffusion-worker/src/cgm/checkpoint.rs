@@ -66,9 +66,51 @@ pub struct CgmMeta {
     pub checksums: Checksums,
 }
 
-/// Reads `cgm.json` of a checkpoint directory.
+impl CgmMeta {
+    /// Every size the models are built from, checked, so a bad value is an error naming it
+    /// instead of a panic inside a layer.
+    pub fn check(&self) -> Result<(), String> {
+        let within = |name: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) { Ok(()) } else { Err(format!("{name} = {v} outside {lo}..={hi}")) }
+        };
+        let (ae, dn) = (&self.autoencoder, &self.denoiser);
+        within("grid rows", self.grid.rows, 1, 64)?;
+        within("grid cols", self.grid.cols, 1, 64)?;
+        within("autoencoder.patch_px", ae.patch_px, 8, 256)?;
+        if !ae.patch_px.is_multiple_of(4) {
+            return Err(format!("autoencoder.patch_px = {} is not a multiple of 4", ae.patch_px));
+        }
+        within("autoencoder.latent_dim", ae.latent_dim, 1, 256)?;
+        within("autoencoder.channels", ae.channels, 2, 512)?;
+        within("denoiser.d_model", dn.d_model, 2, 1024)?;
+        within("denoiser.heads", dn.heads, 1, 64)?;
+        within("denoiser.layers", dn.layers, 0, 32)?;
+        // The time embedding is half cosines, half sines; attention splits d_model by head.
+        if !dn.d_model.is_multiple_of(2) || !dn.d_model.is_multiple_of(dn.heads) {
+            return Err(format!(
+                "denoiser.d_model = {} must be even and a multiple of heads = {}",
+                dn.d_model, dn.heads
+            ));
+        }
+        if dn.cells != self.grid.cells() || dn.latent_dim != ae.latent_dim {
+            return Err(format!(
+                "denoiser.cells = {} and latent_dim = {} must match the grid's {} cells and the autoencoder's {}",
+                dn.cells,
+                dn.latent_dim,
+                self.grid.cells(),
+                ae.latent_dim
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Reads `cgm.json` of a checkpoint directory, its sizes checked.
 pub fn read_meta(dir: &Path) -> Result<CgmMeta, CheckpointError> {
-    read_json_meta(&dir.join("cgm.json"), "CGM", |m: &CgmMeta| m.format, FORMAT)
+    let path = dir.join("cgm.json");
+    let meta = read_json_meta(&path, "CGM", |m: &CgmMeta| m.format, FORMAT)?;
+    meta.check().map_err(|why| CheckpointError::corrupt(&path, why))?;
+    Ok(meta)
 }
 
 /// Writes a checkpoint: models and optimiser state first, `cgm.json` last.

@@ -238,6 +238,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
             training: serde_json::to_value(cfg).expect("config serialises"),
             checksums: Default::default(),
         };
+        meta.check().map_err(|msg| TrainingError::Config { path: PathBuf::from("the training configuration"), msg })?;
         (cfg.clone(), meta, None, None)
     };
     dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps + meta.student_steps) as u64);
