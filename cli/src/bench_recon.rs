@@ -124,7 +124,8 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
         "sampler", "batch", "ms/batch", "ms/request", "requests/s", "of GEMM"
     );
     let mut speeds = Vec::new();
-    for sampler in [Sampler::Ddim { steps: 10 }, Sampler::Ddim { steps: 2 }, Sampler::Distilled] {
+    for sampler in [Sampler::Ddim { steps: 10 }, Sampler::Ddim { steps: 2 }, Sampler::DistilledMean, Sampler::Distilled]
+    {
         cgm.set_sampler(sampler)?;
         let per_request = per_step * sampler.steps() as f64;
         let mut speed = SamplerSpeed {

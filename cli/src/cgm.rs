@@ -31,6 +31,8 @@ pub enum SamplerChoice {
     Ddim,
     /// The distilled one-step student.
     Distilled,
+    /// The student's samples for the spread, the denoiser's one-step posterior mean as the grid.
+    DistilledMean,
 }
 
 /// How the CGM samples: the flags of every command that reconstructs.
@@ -59,6 +61,7 @@ impl SamplerArgs {
             SamplerChoice::Auto if cgm.student.is_some() => Sampler::Distilled,
             SamplerChoice::Auto | SamplerChoice::Ddim => ddim,
             SamplerChoice::Distilled => Sampler::Distilled,
+            SamplerChoice::DistilledMean => Sampler::DistilledMean,
         };
         cgm.set_sampler(sampler).with_context(|| format!("{}", dir.display()))?;
         tracing::info!(checkpoint = %meta.id, %sampler, "CGM loaded");

@@ -75,9 +75,19 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     let (mut cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
     assert_eq!(meta.id, "cgm-a60-d90-s40");
     assert_eq!(cgm.grid.cells(), 9);
+    let input = [ReconInput { observed: vec![(4, vec![90; 8 * 8 * 3])] }];
     cgm.set_sampler(Sampler::Distilled).unwrap();
-    let out = cgm.reconstruct(&[ReconInput { observed: vec![(4, vec![90; 8 * 8 * 3])] }], 3);
-    assert!(out[0].uncertainty.iter().enumerate().all(|(c, &u)| (c == 4) == (u < 1e-6)), "{:?}", out[0].uncertainty);
+    let out = cgm.reconstruct(&input, 3).remove(0);
+    assert!(out.uncertainty.iter().enumerate().all(|(c, &u)| (c == 4) == (u < 1e-6)), "{:?}", out.uncertainty);
+    // With the posterior mean as the grid, the observed cell still carries its own latent, and
+    // the unobserved ones are not the samples' average.
+    cgm.set_sampler(Sampler::DistilledMean).unwrap();
+    let with_mean = cgm.reconstruct(&input, 3).remove(0);
+    let d = cgm.latent_dim;
+    assert_eq!(with_mean.latents[4 * d..5 * d], out.latents[4 * d..5 * d]);
+    let samples_mean: Vec<f32> =
+        (0..9 * d).map(|j| with_mean.samples.chunks(9 * d).map(|s| s[j]).sum::<f32>() / 3.0).collect();
+    assert!(with_mean.latents.iter().zip(&samples_mean).any(|(a, b)| (a - b).abs() > 1e-4));
 
     // Without a student the distilled sampler is refused, by name.
     let none = tempfile::tempdir().unwrap();

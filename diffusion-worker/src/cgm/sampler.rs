@@ -107,6 +107,9 @@ pub enum Sampler {
     },
     /// The distilled student: one network evaluation per sample.
     Distilled,
+    /// The student's samples for the spread, and the denoiser's one-step posterior mean (the
+    /// MSE-optimal guess, one more evaluation per request) as the reconstructed grid.
+    DistilledMean,
 }
 
 impl Sampler {
@@ -114,7 +117,7 @@ impl Sampler {
     pub fn steps(self) -> usize {
         match self {
             Sampler::Ddim { steps } => steps.max(1),
-            Sampler::Distilled => 1,
+            Sampler::Distilled | Sampler::DistilledMean => 1,
         }
     }
 }
@@ -124,6 +127,7 @@ impl std::fmt::Display for Sampler {
         match self {
             Sampler::Ddim { steps } => write!(f, "ddim-{steps}"),
             Sampler::Distilled => f.write_str("distilled"),
+            Sampler::DistilledMean => f.write_str("distilled-mean"),
         }
     }
 }
@@ -189,7 +193,7 @@ impl Cgm {
 
     /// Samples by `sampler` from now on; the distilled one needs a student.
     pub fn set_sampler(&mut self, sampler: Sampler) -> Result<(), NoStudent> {
-        if sampler == Sampler::Distilled && self.student.is_none() {
+        if matches!(sampler, Sampler::Distilled | Sampler::DistilledMean) && self.student.is_none() {
             return Err(NoStudent);
         }
         self.sampler = sampler;
@@ -262,15 +266,22 @@ impl Cgm {
         let repeat = |v: &[f32], width: usize| -> Vec<f32> {
             v.chunks(n * width).flat_map(|one| std::iter::repeat_n(one, s).flatten().copied()).collect()
         };
-        let obs = Tensor::<3>::from_data(TensorData::new(repeat(&obs, d), [rows, n, d]), &self.device);
-        let mask = Tensor::<3>::from_data(TensorData::new(repeat(&mask, 1), [rows, n, 1]), &self.device);
-        let noise = || Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
+        let noise = |rows: usize| Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
+        let on_device = |v: Vec<f32>, rows: usize, width: usize| {
+            Tensor::<3>::from_data(TensorData::new(v, [rows, n, width]), &self.device)
+        };
+        // One step from pure noise is the posterior mean: one row per request.
+        let posterior_mean = (self.sampler == Sampler::DistilledMean).then(|| {
+            let (o, m) = (on_device(obs.clone(), r, d), on_device(mask.clone(), r, 1));
+            to_vec(ddim(&self.denoiser, noise(r), o, m, noise(r), 1))
+        });
+        let (obs, mask) = (on_device(repeat(&obs, d), rows, d), on_device(repeat(&mask, 1), rows, 1));
         let net = match (self.sampler, &self.student) {
             (Sampler::Ddim { .. }, _) => &self.denoiser,
-            (Sampler::Distilled, Some(student)) => student,
-            (Sampler::Distilled, None) => unreachable!("set_sampler admits the distilled sampler only with a student"),
+            (Sampler::Distilled | Sampler::DistilledMean, Some(student)) => student,
+            (_, None) => unreachable!("set_sampler admits the distilled samplers only with a student"),
         };
-        let x = ddim(net, noise(), obs, mask, noise(), self.sampler.steps());
+        let x = ddim(net, noise(rows), obs, mask, noise(rows), self.sampler.steps());
         let all = to_vec(x); // [R·S, N, D]
         (0..r)
             .map(|i| {
@@ -291,7 +302,8 @@ impl Cgm {
                         var.sqrt()
                     })
                     .collect();
-                ReconOutput { latents: mean, uncertainty, samples: block.to_vec() }
+                let latents = posterior_mean.as_ref().map_or(mean, |pm| pm[i * n * d..(i + 1) * n * d].to_vec());
+                ReconOutput { latents, uncertainty, samples: block.to_vec() }
             })
             .collect()
     }
