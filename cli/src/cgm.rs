@@ -262,3 +262,20 @@ pub async fn shutdown_signal() {
     }
     tracing::info!("shutting down");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_picks_the_shipped_student_and_the_flags_pass_to_a_child_unchanged() {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/cgm");
+        let (cgm, _) = SamplerArgs::default().load(&shipped).unwrap();
+        assert_eq!(cgm.sampler(), Sampler::Distilled);
+        let ddim = SamplerArgs { sampler: SamplerChoice::Ddim, steps: 3 };
+        assert_eq!(ddim.load(&shipped).unwrap().0.sampler(), Sampler::Ddim { steps: 3 });
+        assert_eq!(ddim.to_args(), ["--sampler", "ddim", "--steps", "3"]);
+        let mean = SamplerArgs { sampler: SamplerChoice::DistilledMean, steps: 10 };
+        assert_eq!(mean.to_args()[1], "distilled-mean");
+    }
+}
