@@ -13,9 +13,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{
-    CgmTrainingConfig, TrainingError, adam, checkpoint_id,
+    CgmTrainingConfig, LossLog, TrainingError, adam, checkpoint_id,
     pool::{Observed, PoolLatents, ScenePool},
-    progress,
+    unobserved_mse,
 };
 use crate::cgm::{autoencoder::PatchAutoencoder, checkpoint, checkpoint::CgmMeta, denoiser::Denoiser, sampler::ddim};
 
@@ -50,8 +50,7 @@ impl Distillation<'_> {
         let scenes = self.pool.scenes.len();
         let (frozen_ae, teacher) = (self.ae.valid(), self.teacher.valid());
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5D ^ meta.student_steps as u64);
-        let bar = progress(cfg.distill_steps, meta.student_steps, "student");
-        let mut losses = Vec::new();
+        let mut log = LossLog::new(cfg.distill_steps, meta.student_steps, "student");
         while meta.student_steps < cfg.distill_steps {
             let fresh = self.pool.refresh(cfg.fresh_per_step);
             self.latents.update(&frozen_ae, self.pool, &fresh, &dev);
@@ -65,30 +64,20 @@ impl Distillation<'_> {
             let target = ddim(&teacher, x.clone(), obs.clone(), mask.clone(), noise(&inference), cfg.teacher_steps);
             let move_to = |t: Tensor<3>| Tensor::<3>::from_data(t.into_data(), &dev);
             let (x, obs, mask, target) = (move_to(x), move_to(obs), move_to(mask), move_to(target));
-            let unobserved = mask.ones_like() - mask.clone();
             // One step lands on clean latents, so the hold noise plays no part.
-            let pred = ddim(&student, x, obs.clone(), mask, obs.zeros_like(), 1);
-            let err = (pred - target).powi_scalar(2) * unobserved.clone();
-            let loss = err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6);
+            let pred = ddim(&student, x, obs.clone(), mask.clone(), obs.zeros_like(), 1);
+            let loss = unobserved_mse(pred, target, mask);
             let value = loss.clone().into_scalar();
             let grads = GradientsParams::from_grads(loss.backward(), &student);
             student = optim.step(cfg.distill_lr, student, grads);
-            losses.push(value);
+            log.record(value);
             meta.student_steps += 1;
-            bar.set_prefix(format!("{value:.4}"));
-            bar.inc(1);
             if meta.student_steps.is_multiple_of(cfg.checkpoint_every) {
                 meta.id = checkpoint_id(meta);
                 let state = optim.into_bytes().expect("optimiser state serialises");
                 checkpoint::save(self.dir, meta, self.ae, self.teacher, Some(&student), &state)?;
             }
         }
-        bar.finish_and_clear();
-        tracing::info!(
-            steps = meta.student_steps,
-            loss = losses.last().copied().unwrap_or(f32::NAN),
-            "student distilled"
-        );
-        Ok((student, losses))
+        Ok((student, log.finish("student distilled", meta.student_steps)))
     }
 }

@@ -297,14 +297,49 @@ pub(super) fn checkpoint_id(meta: &CgmMeta) -> String {
     }
 }
 
-pub(super) fn progress(len: usize, done: usize, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len as u64).with_position(done as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>11} [{bar:40}] {pos}/{len} steps, loss {prefix} ({eta})")
-            .expect("valid template"),
-    );
-    bar.set_message(what.to_string());
-    bar
+/// The losses of one phase, shown on a progress bar as they come.
+pub(super) struct LossLog {
+    bar: ProgressBar,
+    losses: Vec<f32>,
+}
+
+impl LossLog {
+    /// A bar for `what`'s `len` steps, `done` of them already taken.
+    pub(super) fn new(len: usize, done: usize, what: &str) -> Self {
+        let bar = ProgressBar::new(len as u64).with_position(done as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{msg:>11} [{bar:40}] {pos}/{len} steps, loss {prefix} ({eta})")
+                .expect("valid template"),
+        );
+        bar.set_message(what.to_string());
+        LossLog { bar, losses: Vec::new() }
+    }
+
+    /// One step's loss.
+    pub(super) fn record(&mut self, value: f32) {
+        self.losses.push(value);
+        self.bar.set_prefix(format!("{value:.4}"));
+        self.bar.inc(1);
+    }
+
+    /// Closes the bar, logs `what` with its step count and last loss, and returns the losses.
+    pub(super) fn finish(self, what: &str, steps: usize) -> Vec<f32> {
+        self.bar.finish_and_clear();
+        tracing::info!(steps, loss = self.losses.last().copied().unwrap_or(f32::NAN), "{what}");
+        self.losses
+    }
+}
+
+/// Mean squared error of `pred` against `target` over the unobserved cells only (observed
+/// cells are given, so nothing is learned from them).
+///
+/// # Shapes
+/// `pred`, `target`: `[B, N, D]`; `mask`: `[B, N, 1]`, 1 where observed → a scalar.
+pub(super) fn unobserved_mse(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<3>) -> Tensor<1> {
+    let d = pred.dims()[2];
+    let unobserved = mask.ones_like() - mask;
+    let err = (pred - target).powi_scalar(2) * unobserved.clone();
+    err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6)
 }
 
 /// A fresh Adam optimiser, or the one saved in a checkpoint when resuming.
@@ -333,8 +368,7 @@ fn train_autoencoder(
     let dev = device::cpu_autodiff();
     let mut optim = adam(optimizer_state, dir)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE ^ meta.autoencoder_steps as u64);
-    let bar = progress(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
-    let mut losses = Vec::new();
+    let mut log = LossLog::new(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
     let cells = cfg.grid().cells();
     while meta.autoencoder_steps < cfg.ae_steps {
         pool.refresh(cfg.fresh_per_step);
@@ -345,22 +379,14 @@ fn train_autoencoder(
         let value = loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(loss.backward(), &ae);
         ae = optim.step(cfg.ae_lr, ae, grads);
-        losses.push(value);
+        log.record(value);
         meta.autoencoder_steps += 1;
-        bar.set_prefix(format!("{value:.5}"));
-        bar.inc(1);
         if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
             checkpoint::save(dir, meta, &ae, dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
         }
     }
-    bar.finish_and_clear();
-    tracing::info!(
-        steps = meta.autoencoder_steps,
-        loss = losses.last().copied().unwrap_or(f32::NAN),
-        "autoencoder trained"
-    );
-    Ok((ae, losses))
+    Ok((ae, log.finish("autoencoder trained", meta.autoencoder_steps)))
 }
 
 fn train_denoiser(
@@ -379,8 +405,7 @@ fn train_denoiser(
     let scenes = pool.scenes.len();
     let frozen = ae.valid();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
-    let bar = progress(cfg.dn_steps, meta.denoiser_steps, "denoiser");
-    let mut losses = Vec::new();
+    let mut log = LossLog::new(cfg.dn_steps, meta.denoiser_steps, "denoiser");
     while meta.denoiser_steps < cfg.dn_steps {
         let fresh = pool.refresh(cfg.fresh_per_step);
         latents.update(&frozen, pool, &fresh, &dev);
@@ -389,25 +414,19 @@ fn train_denoiser(
         let (noisy, observed, mask, target) =
             (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
         let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
-        let unobserved = mask.clone().ones_like() - mask.clone();
-        let pred = dn.forward(noisy, observed, mask, time);
-        let err = (pred - target).powi_scalar(2) * unobserved.clone();
-        let loss = err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6);
+        let pred = dn.forward(noisy, observed, mask.clone(), time);
+        let loss = unobserved_mse(pred, target, mask);
         let value = loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(loss.backward(), &dn);
         dn = optim.step(cfg.dn_lr, dn, grads);
-        losses.push(value);
+        log.record(value);
         meta.denoiser_steps += 1;
-        bar.set_prefix(format!("{value:.4}"));
-        bar.inc(1);
         if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
             checkpoint::save(dir, meta, ae, &dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
         }
     }
-    bar.finish_and_clear();
-    tracing::info!(steps = meta.denoiser_steps, loss = losses.last().copied().unwrap_or(f32::NAN), "denoiser trained");
-    Ok((dn, losses))
+    Ok((dn, log.finish("denoiser trained", meta.denoiser_steps)))
 }
 
 /// One denoiser training batch, built on the host: clean latents of random pool scenes,
