@@ -34,7 +34,7 @@ use rand::{Rng, SeedableRng, seq::IndexedRandom};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::eval::write_json;
+use crate::{cpu_time::cpu_seconds, eval::write_json};
 
 /// Budget of every simulated episode.
 const BUDGET: usize = 7;
@@ -340,13 +340,8 @@ struct Cpu {
 }
 
 fn cpu() -> Cpu {
-    let ticks = |stat: &str| -> Option<f64> {
-        let rest = &stat[stat.rfind(')')? + 2..];
-        let f: Vec<&str> = rest.split(' ').collect();
-        Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / 100.0)
-    };
     let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_default().trim().to_string();
-    let total = ticks(&read(Path::new("/proc/self/stat"))).unwrap_or(0.0);
+    let total = cpu_seconds(Path::new("/proc/self/stat")).unwrap_or(0.0);
     let own_name = read(Path::new("/proc/self/comm"));
     let pid = std::process::id().to_string();
     let mut model = 0.0;
@@ -354,7 +349,7 @@ fn cpu() -> Cpu {
         let name = read(&task.path().join("comm"));
         let pool = name == own_name && task.file_name().to_string_lossy() != pid;
         if (name.ends_with("-batcher") || pool)
-            && let Some(t) = ticks(&read(&task.path().join("stat")))
+            && let Some(t) = cpu_seconds(&task.path().join("stat"))
         {
             model += t;
         }

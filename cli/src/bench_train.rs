@@ -23,6 +23,7 @@ use serde::Serialize;
 
 use crate::{
     cgm::{SamplerArgs, SamplerChoice},
+    cpu_time::cpu_seconds,
     eval::write_json,
     fleet::{FleetSpec, System, start},
 };
@@ -114,7 +115,7 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
         let (t0, (first, cpu0)) = loop {
             let s = snapshot(&session, &keys).await;
             if s.as_ref().is_some_and(|s| s.version >= 1) {
-                break (Instant::now(), (s.expect("checked"), cpu_seconds(children)));
+                break (Instant::now(), (s.expect("checked"), children_cpu(children)));
             }
             if Instant::now() > warm {
                 bail!("no learner update within 300 s; see {}", logs.display());
@@ -125,7 +126,7 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
         tokio::time::sleep(Duration::from_secs(seconds)).await;
         let last = snapshot(&session, &keys).await.context("the learner stopped answering")?;
         let dt = t0.elapsed().as_secs_f64();
-        let cores = cpu_seconds(children)
+        let cores = children_cpu(children)
             .into_iter()
             .map(|(id, t)| (id.clone(), (t - cpu0.get(&id).copied().unwrap_or(0.0)) / dt))
             .collect();
@@ -163,18 +164,10 @@ async fn snapshot(session: &Session, keys: &Keys) -> Option<Counts> {
     Some(Counts { version: learner.version, episodes: learner.get("charts/episodes"), recons })
 }
 
-/// User + system CPU seconds of every child so far, from `/proc/<pid>/stat` (fields 14 and 15,
-/// in the kernel's fixed 100 Hz user-visible ticks).
-fn cpu_seconds(children: &[(String, Child)]) -> BTreeMap<String, f64> {
+/// CPU seconds of every child so far.
+fn children_cpu(children: &[(String, Child)]) -> BTreeMap<String, f64> {
     children
         .iter()
-        .filter_map(|(id, child)| {
-            let stat = std::fs::read_to_string(format!("/proc/{}/stat", child.id())).ok()?;
-            // The command name (field 2) may hold spaces; the fields after it are plain.
-            let rest = &stat[stat.rfind(')')? + 2..];
-            let fields: Vec<&str> = rest.split(' ').collect();
-            let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
-            Some((id.clone(), ticks / 100.0))
-        })
+        .filter_map(|(id, child)| Some((id.clone(), cpu_seconds(Path::new(&format!("/proc/{}/stat", child.id())))?)))
         .collect()
 }

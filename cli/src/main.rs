@@ -9,6 +9,7 @@
 //! - `bench_recon`, `bench_train`, `bench_system`: reconstruction, training-system and
 //!   many-actor throughput.
 //! - `fleet`: the whole system as child processes, for `train` and `bench train`.
+//! - `cpu_time`: CPU seconds of processes and threads, for the benches.
 //! - `train`: the whole system on one machine, then the results table.
 //! - `plot`: ANT vs training episodes as PNG.
 //! - `roles`: the actor, evaluator and learner processes.
@@ -21,6 +22,7 @@ mod bench_recon;
 mod bench_system;
 mod bench_train;
 mod cgm;
+mod cpu_time;
 mod eval;
 mod fleet;
 mod plot;
