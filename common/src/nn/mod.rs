@@ -5,7 +5,14 @@
 //!   of its per-cell input.
 //! - `block`: the transformer block it stacks (the worker's denoiser stacks it too).
 //! - `device`: which burn device to run on.
+//! - [`size_within`]: the range check every network's configured sizes go through.
 
 pub mod block;
 pub mod device;
 pub mod tcpm;
+
+/// `Ok` when the size `name = v` lies in `range`, else a message naming both: configured sizes
+/// are checked before a layer is built from them, so a bad one is an error, not a panic.
+pub fn size_within(name: &str, v: usize, range: std::ops::RangeInclusive<usize>) -> Result<(), String> {
+    if range.contains(&v) { Ok(()) } else { Err(format!("{name} = {v} outside {}..={}", range.start(), range.end())) }
+}

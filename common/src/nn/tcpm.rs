@@ -148,13 +148,8 @@ impl TcpmConfig {
     /// a message or a file cannot make a receiver panic in [`Self::init`] or allocate without
     /// bound. The error names the field and its allowed range.
     pub fn check(&self) -> Result<(), TcpmConfigError> {
-        let within = |name: &str, v: usize, lo: usize, hi: usize| {
-            if (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(TcpmConfigError(format!("{name} = {v} outside {lo}..={hi}")))
-            }
-        };
+        let within =
+            |name: &str, v: usize, lo: usize, hi: usize| super::size_within(name, v, lo..=hi).map_err(TcpmConfigError);
         within("cells", self.cells, 1, 4096)?;
         within("features", self.features, 1, 4096)?;
         within("text_dim", self.text_dim, 1, 4096)?;

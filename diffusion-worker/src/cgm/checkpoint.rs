@@ -8,6 +8,7 @@ use std::path::Path;
 use burn::prelude::Device;
 use diffvas_common::{
     grid::GridSpec,
+    nn::size_within,
     record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
 };
 use serde::{Deserialize, Serialize};
@@ -70,9 +71,7 @@ impl CgmMeta {
     /// Every size the models are built from, checked, so a bad value is an error naming it
     /// instead of a panic inside a layer.
     pub fn check(&self) -> Result<(), String> {
-        let within = |name: &str, v: usize, lo: usize, hi: usize| {
-            if (lo..=hi).contains(&v) { Ok(()) } else { Err(format!("{name} = {v} outside {lo}..={hi}")) }
-        };
+        let within = |name: &str, v: usize, lo: usize, hi: usize| size_within(name, v, lo..=hi);
         let (ae, dn) = (&self.autoencoder, &self.denoiser);
         within("grid rows", self.grid.rows, 1, 64)?;
         within("grid cols", self.grid.cols, 1, 64)?;
