@@ -127,7 +127,9 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
     for sampler in [Sampler::Ddim { steps: 10 }, Sampler::Ddim { steps: 2 }, Sampler::DistilledMean, Sampler::Distilled]
     {
         cgm.set_sampler(sampler)?;
-        let per_request = per_step * sampler.steps() as f64;
+        // distilled-mean runs one more row per request: the posterior mean's.
+        let mean_row = if sampler == Sampler::DistilledMean { per_step / SAMPLES as f64 } else { 0.0 };
+        let per_request = per_step * sampler.steps() as f64 + mean_row;
         let mut speed = SamplerSpeed {
             sampler: sampler.to_string(),
             steps: sampler.steps(),
