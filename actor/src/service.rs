@@ -125,9 +125,11 @@ impl Follower {
         CurrentPolicy::following(feed, self.shape.clone(), self.weights.refusals.clone(), &device::cpu()).await
     }
 
-    /// Refusal counts for the stats.
+    /// Refusal and sequence-gap counts for the stats.
     pub fn refusal_metrics(&self, s: RoleStats) -> RoleStats {
         s.metric("weights/refused", self.weights.refusals.total() as f64)
+            .metric("weights/gaps", self.weights.sequences.gaps() as f64)
+            .metric("weights/restarts", self.weights.sequences.restarts() as f64)
             .metric("recon/refused", self.client.refusals.total() as f64)
     }
 }

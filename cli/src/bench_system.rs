@@ -159,7 +159,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     let refusals = Arc::new(Refusals::default());
     let full = Arc::new(AtomicU64::new(0));
     let on_full = full.clone();
-    let intake = trajectory_intake(&hub, &keys, 1024, refusals.clone(), move |_| {
+    let intake = trajectory_intake(&hub, &keys, 1024, refusals.clone(), Arc::default(), move |_| {
         on_full.fetch_add(1, Ordering::Relaxed);
     })
     .await?;
@@ -167,7 +167,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     let undecodable = Arc::new(AtomicU64::new(0));
     let (a, u) = (arrived.clone(), undecodable.clone());
     let sink = std::thread::spawn(move || {
-        while let Ok(arrival) = intake.queue.recv() {
+        while let Some(arrival) = intake.queue.recv() {
             match arrival.decode() {
                 Ok(_) => a.fetch_add(1, Ordering::Relaxed),
                 Err(_) => u.fetch_add(1, Ordering::Relaxed),

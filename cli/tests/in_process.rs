@@ -18,7 +18,7 @@ use diffvas_common::{
     GridSpec,
     config::TrainConfig,
     keys::{Keys, Role},
-    msg::{PolicyWeights, RoleStats, Trajectory, TrajectoryStep, encode},
+    msg::{PolicyWeights, RoleStats, Stamp, Trajectory, TrajectoryStep, encode},
     nn::device,
     transport::{Endpoints, Session, alive, listening_locators, open, query_stats},
 };
@@ -165,7 +165,14 @@ fn hostile_trajectories() -> Vec<Trajectory> {
     ]
 }
 
-async fn publish_when_matched(session: &Session, key: String, payloads: Vec<Vec<u8>>) {
+/// A rogue's stamp (the attachment every publication carries): well formed, so that what it
+/// sends is judged on its content.
+fn stamp(seq: u64) -> Vec<u8> {
+    encode(&Stamp { incarnation: 0xbad, seq })
+}
+
+/// Publishes `payloads` with the given stamps (`None`: no attachment) once someone listens.
+async fn publish_when_matched(session: &Session, key: String, payloads: Vec<(Vec<u8>, Option<Vec<u8>>)>) {
     let publisher =
         session.declare_publisher(key).congestion_control(zenoh::qos::CongestionControl::Block).await.unwrap();
     timeout(T, async {
@@ -175,8 +182,11 @@ async fn publish_when_matched(session: &Session, key: String, payloads: Vec<Vec<
     })
     .await
     .expect("the learner subscribes");
-    for p in payloads {
-        publisher.put(p).await.unwrap();
+    for (p, stamp) in payloads {
+        match stamp {
+            Some(a) => publisher.put(p).attachment(a).await.unwrap(),
+            None => publisher.put(p).await.unwrap(),
+        }
     }
 }
 
@@ -191,7 +201,12 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     let rogue = peer(&hub).await;
     let mut payloads: Vec<Vec<u8>> = hostile_trajectories().iter().map(encode).collect();
     payloads.push(b"not a frame".to_vec());
-    publish_when_matched(&rogue, keys.trajectories("rogue").unwrap(), payloads).await;
+    let n = payloads.len() as u64;
+    let mut stamped: Vec<_> = payloads.into_iter().zip(0..).map(|(p, i)| (p, Some(stamp(i)))).collect();
+    // A replay of the last one, and one without a stamp.
+    stamped.push((stamped[0].0.clone(), Some(stamp(n - 1))));
+    stamped.push((stamped[0].0.clone(), None));
+    publish_when_matched(&rogue, keys.trajectories("rogue").unwrap(), stamped).await;
 
     let wcfg = worker_config(&keys, "diffusion-worker-0");
     let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(8), async move { drop(stop.await) }));
@@ -216,7 +231,8 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     let meta = diffvas_learner::checkpoint::read_meta(dir.path()).unwrap();
     assert!(meta.episodes >= 200 && meta.version >= 2, "{} episodes, version {}", meta.episodes, meta.version);
     assert_eq!(stats.version, meta.version);
-    assert_eq!(stats.get("intake/refused"), 6.0, "five misfits and one undecodable frame: {stats:?}");
+    assert_eq!(stats.get("intake/refused"), 8.0, "five misfits, an undecodable frame, a replay, no stamp: {stats:?}");
+    assert_eq!(stats.get("intake/gaps"), 0.0, "nothing lost on loopback: {stats:?}");
     for i in 0..2 {
         assert!(stats.get(&format!("intake/episodes/actor-{i}")) > 0.0, "actor-{i} contributed: {stats:?}");
     }
@@ -275,11 +291,13 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let watcher = peer(&hub).await;
     let key = keys.stats(Role::Actor, "actor-0").unwrap();
     let rogue = watcher.declare_publisher(keys.weights()).await.unwrap();
+    let mut seq = 0;
     let refused = timeout(T, async {
         loop {
             // Offered again and again: the learner's own publication may land in between.
             for w in hostile_weights(&train) {
-                rogue.put(w).await.unwrap();
+                seq += 1;
+                rogue.put(w).attachment(stamp(seq)).await.unwrap();
             }
             let s = query_stats(&watcher, &key, Duration::from_secs(2)).await.unwrap();
             if let Some(s) = s.first()

@@ -120,6 +120,9 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
         .metric("intake/dropped_stale", st.dropped_stale as f64)
         .metric("intake/dropped_full", st.dropped_full.values().sum::<u64>() as f64)
         .metric("intake/refused", shared.refusals.total() as f64)
+        .metric("intake/gaps", shared.sequences.gaps() as f64)
+        .metric("intake/restarts", shared.sequences.restarts() as f64)
+        .metric("intake/queued", st.queued as f64)
         .metric("losses/policy_loss", u.policy_loss)
         .metric("losses/value_loss", u.value_loss)
         .metric("losses/entropy", u.entropy)
@@ -128,6 +131,12 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
     s.version = st.version;
     for (actor, n) in &st.per_actor {
         s.metrics.insert(format!("intake/episodes/{actor}"), *n as f64);
+    }
+    for (actor, n) in &st.dropped_full {
+        s.metrics.insert(format!("intake/dropped_full/{actor}"), *n as f64);
+    }
+    for (actor, seq) in shared.sequences.per_sender().into_iter().filter(|(_, q)| q.gaps > 0) {
+        s.metrics.insert(format!("intake/gaps/{actor}"), seq.gaps as f64);
     }
     match st.history.last() {
         Some(p) => s.with_ant(categories, &p.ant).metric("eval/version", p.version as f64),
@@ -139,7 +148,7 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
 async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recorded: watch::Sender<Option<u64>>) {
     while let Some((peer, e)) = inbox.recv().await {
         let version = shared.status.lock().expect("status lock").version;
-        let e = match e.map_err(|e| e.to_string()) {
+        let e = match e {
             Ok(e) => match validate::evaluation(&e, 0..=version) {
                 Ok(()) => e,
                 Err(r) => {
@@ -181,6 +190,7 @@ pub async fn run(
             ..LearnerStatus::default()
         }),
         refusals: Arc::default(),
+        sequences: Arc::default(),
         stop: Default::default(),
     });
     let finished_already = trainer.meta.episodes >= cfg.train.schedule.total_episodes;
@@ -191,7 +201,8 @@ pub async fn run(
 
     let intake = {
         let shared = shared.clone();
-        trajectory_intake(&session, &cfg.keys, cfg.queue, shared.refusals.clone(), move |sender| {
+        let (refusals, sequences) = (shared.refusals.clone(), shared.sequences.clone());
+        trajectory_intake(&session, &cfg.keys, cfg.queue, refusals, sequences, move |sender| {
             *shared.status.lock().expect("status lock").dropped_full.entry(sender.to_string()).or_default() += 1;
         })
         .await?

@@ -9,7 +9,7 @@ use std::{
     sync::{
         Arc, Mutex,
         atomic::{AtomicBool, Ordering},
-        mpsc::{Receiver, RecvTimeoutError},
+        mpsc::RecvTimeoutError,
     },
     time::{Duration, Instant},
 };
@@ -17,7 +17,7 @@ use std::{
 use diffvas_common::{
     msg::{PolicyWeights, Trajectory, encode, validate},
     record::CheckpointError,
-    transport::{Arrival, Refusals},
+    transport::{Arrival, FairReceiver, Refusals, Sequences},
 };
 use tokio::sync::watch;
 
@@ -41,6 +41,8 @@ pub struct LearnerStatus {
     pub dropped_stale: u64,
     /// Trajectories dropped because the intake queue was full, per sender.
     pub dropped_full: BTreeMap<String, u64>,
+    /// Arrivals waiting in the intake queue (as the trainer last saw it).
+    pub queued: usize,
     /// Mean targets found by the last 100 training episodes (sampled actions).
     pub recent_found: f64,
     /// Episodes learned from, per actor.
@@ -70,6 +72,8 @@ pub struct Shared {
     pub status: Mutex<LearnerStatus>,
     /// Refused trajectories and evaluations, per sender.
     pub refusals: Arc<Refusals>,
+    /// The actors' trajectory sequences (gaps: trajectories lost on the way).
+    pub sequences: Arc<Sequences>,
     /// Set to stop the trainer early.
     pub stop: AtomicBool,
 }
@@ -114,7 +118,7 @@ impl Trainer {
     /// `weights`. Returns the trainer for the final checkpoint.
     pub fn run(
         mut self,
-        queue: Receiver<Arrival>,
+        queue: FairReceiver<Arrival>,
         shared: Arc<Shared>,
         weights: watch::Sender<Arc<Vec<u8>>>,
     ) -> Result<Self, CheckpointError> {
@@ -145,6 +149,7 @@ impl Trainer {
             {
                 let mut st = shared.status.lock().expect("status lock");
                 *st.per_actor.entry(t.actor.clone()).or_default() += 1;
+                st.queued = queue.len();
                 st.recent_found = recent.iter().sum::<f64>() / recent.len() as f64;
             }
             if batch.len < p.steps_per_update {
@@ -187,7 +192,7 @@ impl Trainer {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::mpsc::sync_channel;
+    use diffvas_common::transport::fair_queue;
 
     use diffvas_common::{
         config::TrainConfig,
@@ -244,11 +249,17 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         // Two steps per episode, four per update: every second fitting episode is a version.
         let t = trainer(dir.path(), 4, 8);
-        let shared =
-            Arc::new(Shared { status: Mutex::default(), refusals: Arc::default(), stop: AtomicBool::new(false) });
-        let (tx, rx) = sync_channel(64);
+        let shared = Arc::new(Shared {
+            status: Mutex::default(),
+            refusals: Arc::default(),
+            sequences: Arc::default(),
+            stop: AtomicBool::new(false),
+        });
+        let (tx, rx) = fair_queue(64);
         let (weights_tx, weights_rx) = watch::channel(Arc::new(t.weights(false)));
-        let send = |t: &Trajectory| tx.send(Arrival::new(&t.actor, encode(t))).unwrap();
+        // One queue key for all: the fair queue then keeps the order this contract is written in.
+        let push = |a: Arrival| tx.push("in-order", a).unwrap();
+        let send = |t: &Trajectory| push(Arrival::new(&t.actor, encode(t)));
         let mut wide = episode("actor-0", 0);
         wide.steps[0].inputs.push(0.0);
         let mut spoofed = episode("actor-0", 0);
@@ -257,8 +268,8 @@ mod tests {
         send(&episode("actor-0", 0));
         send(&wide);
         send(&episode("actor-1", 7)); // a version never published
-        tx.send(Arrival::new("actor-0", spoofed.steps.len().to_le_bytes().to_vec())).unwrap(); // garbage
-        tx.send(Arrival::new("actor-0", encode(&spoofed))).unwrap(); // another actor's name
+        push(Arrival::new("actor-0", spoofed.steps.len().to_le_bytes().to_vec())); // garbage
+        push(Arrival::new("actor-0", encode(&spoofed))); // another actor's name
         send(&episode("actor-1", 0));
         // Version 1: one lagging by two versions is impossible yet; fitting ones advance it.
         send(&episode("actor-0", 1));

@@ -197,6 +197,24 @@ impl Message for Evaluation {
     const NAME: &'static str = "Evaluation";
 }
 
+/// Every publication's Zenoh attachment: which run of its sender made it and its place in
+/// that run's sequence, so receivers count what Zenoh lost (a `Block` put that gave up after
+/// 5 s still returns Ok) and refuse replays instead of trusting every arrival.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stamp {
+    /// Random per sender process start: a new value means the sender restarted.
+    pub incarnation: u64,
+    /// 0, 1, 2, … per publisher of that incarnation.
+    pub seq: u64,
+}
+
+impl Message for Stamp {
+    const KIND: u8 = 6;
+    const VERSION: u16 = 1;
+    const MAX_BYTES: usize = 64;
+    const NAME: &'static str = "Stamp";
+}
+
 /// Any process → monitors: one snapshot of its state, the same shape for every role, served
 /// as JSON on `diffvas/<run>/stats/<role>/<id>`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

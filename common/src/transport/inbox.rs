@@ -1,20 +1,36 @@
 //! A typed subscription: Zenoh's ring handler keeps the newest `capacity` samples (the
-//! callback only stores them), and [`Inbox::recv`] size-checks and decodes each on the
-//! receiving task.
+//! callback only stores them), and [`Inbox::recv`] checks each one's stamp, size-checks and
+//! decodes it on the receiving task.
 
-use std::marker::PhantomData;
+use std::{marker::PhantomData, sync::Arc};
 
 use zenoh::{Session, handlers::RingChannel, handlers::RingChannelHandler, pubsub::Subscriber, sample::Sample};
 
-use super::error::{TransportError, ctx};
+use super::{
+    error::{TransportError, ctx},
+    sequence::Sequences,
+};
 use crate::{
     keys::last_chunk,
     msg::{Message, MsgError, decode},
 };
 
+/// Why an arrival was refused before anything could use it.
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    /// Not a valid message of the expected type.
+    #[error(transparent)]
+    Msg(#[from] MsgError),
+    /// Its stamp is missing, undecodable or replayed.
+    #[error("{0}")]
+    Sequence(String),
+}
+
 /// Messages of type `M` arriving on one key expression, newest kept when the reader lags.
 pub struct Inbox<M> {
     sub: Subscriber<RingChannelHandler<Sample>>,
+    /// The senders' sequences (gaps, restarts).
+    pub sequences: Arc<Sequences>,
     _m: PhantomData<fn() -> M>,
 }
 
@@ -26,20 +42,20 @@ impl<M: Message> Inbox<M> {
             .with(RingChannel::new(capacity.max(1)))
             .await
             .map_err(ctx("declaring a subscriber"))?;
-        Ok(Inbox { sub, _m: PhantomData })
+        Ok(Inbox { sub, sequences: Arc::default(), _m: PhantomData })
     }
 
     /// The next message and the last chunk of its key (its sender's id); `None` once the
     /// subscription has closed.
-    pub async fn recv(&self) -> Option<(String, Result<M, MsgError>)> {
+    pub async fn recv(&self) -> Option<(String, Result<M, Refusal>)> {
         let s = self.sub.recv_async().await.ok()?;
-        Some((last_chunk(s.key_expr().as_str()).to_string(), decode_sample(&s)))
+        let sender = last_chunk(s.key_expr().as_str()).to_string();
+        let m = match self.sequences.observe(&sender, s.attachment()) {
+            Ok(()) => decode_payload(s.payload()).map_err(Refusal::from),
+            Err(why) => Err(Refusal::Sequence(why)),
+        };
+        Some((sender, m))
     }
-}
-
-/// Decodes a sample's payload, refusing an oversized one before copying it.
-pub(crate) fn decode_sample<M: Message>(s: &Sample) -> Result<M, MsgError> {
-    decode_payload(s.payload())
 }
 
 /// Decodes `payload`, refusing an oversized one before copying it.

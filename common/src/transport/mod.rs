@@ -14,17 +14,22 @@
 //! - `weights`: [`WeightsOut`] (learner: publish and serve the newest) and [`WeightsIn`]
 //!   (actors, evaluators: the newest arrival).
 //! - `outbox`: [`Outbox`], a typed `Block` publisher (trajectories, evaluations).
-//! - `trajectories`: [`trajectory_intake`] (learner), a bounded queue for the trainer thread.
+//! - `trajectories`: [`trajectory_intake`] (learner), a bounded queue for the trainer thread,
+//!   fair across senders (`fair_queue`).
 //! - `stats`: [`serve_stats`] (every process, replying on its own key) and [`query_stats`].
 //! - `presence`: liveliness tokens and who joined or left.
 //! - `refusals`: [`Refusals`], counts of refused messages with rate-limited logs.
+//! - `sequence`: every publication's [`crate::msg::Stamp`] and the receivers' [`Sequences`]
+//!   (gaps counted, replays refused).
 
 mod error;
+mod fair_queue;
 mod inbox;
 mod outbox;
 mod presence;
 mod recon;
 mod refusals;
+mod sequence;
 mod session;
 mod stats;
 mod tasks;
@@ -32,11 +37,13 @@ mod trajectories;
 mod weights;
 
 pub use error::TransportError;
-pub use inbox::Inbox;
+pub use fair_queue::{FairReceiver, FairSender, fair_queue};
+pub use inbox::{Inbox, Refusal};
 pub use outbox::Outbox;
 pub use presence::{Members, alive, announce, watch_members};
 pub use recon::{PendingRecon, ReconClient, serve_recon};
-pub use refusals::Refusals;
+pub use refusals::{MAX_PEERS, OTHER_PEERS, Refusals};
+pub use sequence::{SenderSequence, Sequences};
 pub use session::{Endpoints, Mode, listening_locators, open};
 pub use stats::{StatsServer, query_stats, serve_stats};
 pub use trajectories::{Arrival, TrajectoryIntake, trajectory_intake};

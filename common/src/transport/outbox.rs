@@ -1,17 +1,21 @@
 //! A typed publisher: messages of one type out on one key, with `CongestionControl::Block`
 //! (trajectories and evaluations must not vanish under load, as they would with Zenoh's
-//! default `Drop`).
+//! default `Drop`). Each put carries its [`crate::msg::Stamp`], so receivers see what was lost.
 
 use std::marker::PhantomData;
 
 use zenoh::{Session, pubsub::Publisher, qos::CongestionControl};
 
-use super::error::{TransportError, ctx};
+use super::{
+    error::{TransportError, ctx},
+    sequence::Stamper,
+};
 use crate::msg::{Message, encode};
 
 /// Publishes messages of type `M` on one key.
 pub struct Outbox<M> {
     publisher: Publisher<'static>,
+    stamper: Stamper,
     _m: PhantomData<fn(M)>,
 }
 
@@ -23,11 +27,15 @@ impl<M: Message> Outbox<M> {
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(ctx("declaring a publisher"))?;
-        Ok(Outbox { publisher, _m: PhantomData })
+        Ok(Outbox { publisher, stamper: Stamper::new(), _m: PhantomData })
     }
 
     /// Publishes `m`.
     pub async fn put(&self, m: &M) -> Result<(), TransportError> {
-        self.publisher.put(encode(m)).await.map_err(|e| TransportError::new(format!("publishing a {}", M::NAME), e))
+        self.publisher
+            .put(encode(m))
+            .attachment(self.stamper.next())
+            .await
+            .map_err(|e| TransportError::new(format!("publishing a {}", M::NAME), e))
     }
 }

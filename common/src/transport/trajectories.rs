@@ -1,20 +1,20 @@
 //! Trajectories into the learner (actors publish them through an [`super::Outbox`], with
 //! `CongestionControl::Block`: a slow learner slows actors instead of losing data). The
-//! learner's callback checks the size and
-//! `try_send`s the payload (a cheap, reference-counted handle) into a bounded queue, never
-//! blocking Zenoh. The trainer thread decodes and checks each one.
+//! learner's callback checks the size and the sender's sequence stamp and pushes the payload
+//! (a cheap, reference-counted handle) into a bounded [`FairReceiver`] queue, never blocking
+//! Zenoh: a flooding sender loses its own oldest arrivals, not the others'. The trainer
+//! thread decodes and checks each one.
 
-use std::sync::{
-    Arc,
-    mpsc::{Receiver, TrySendError, sync_channel},
-};
+use std::sync::Arc;
 
 use zenoh::{Session, bytes::ZBytes, pubsub::Subscriber, sample::Sample};
 
 use super::{
     error::{TransportError, ctx},
+    fair_queue::{FairReceiver, fair_queue},
     inbox::decode_payload,
     refusals::Refusals,
+    sequence::Sequences,
 };
 use crate::{
     keys::{Keys, last_chunk},
@@ -44,21 +44,23 @@ impl Arrival {
 /// The learner's side: the subscription and the queue it fills.
 pub struct TrajectoryIntake {
     _sub: Subscriber<()>,
-    /// Arrivals, in order, for the trainer thread.
-    pub queue: Receiver<Arrival>,
+    /// Arrivals, in turn across senders, for the trainer thread.
+    pub queue: FairReceiver<Arrival>,
 }
 
-/// Subscribes to every actor's trajectories into a queue of `capacity`; a full queue drops
-/// the arrival and calls `on_full` with its sender; oversized payloads are refused into
-/// `refusals` without being copied.
+/// Subscribes to every actor's trajectories into a fair queue of `capacity`; when it is full
+/// the sender with the most queued loses its oldest and `on_full` is called with that sender;
+/// every arrival's stamp goes through `sequences` (gaps counted); oversized, unstamped and
+/// replayed payloads are refused into `refusals` without being copied.
 pub async fn trajectory_intake(
     session: &Session,
     keys: &Keys,
     capacity: usize,
     refusals: Arc<Refusals>,
+    sequences: Arc<Sequences>,
     on_full: impl Fn(&str) + Send + Sync + 'static,
 ) -> Result<TrajectoryIntake, TransportError> {
-    let (tx, queue) = sync_channel::<Arrival>(capacity.max(1));
+    let (tx, queue) = fair_queue::<Arrival>(capacity);
     let sub = session
         .declare_subscriber(keys.trajectories_any())
         .callback(move |s: Sample| {
@@ -68,9 +70,13 @@ pub async fn trajectory_intake(
                 refusals.refuse(&sender, Trajectory::NAME, &format!("{len} bytes, over the limit"));
                 return;
             }
-            // After training ends the trainer is gone (Disconnected): nothing to count.
-            if let Err(TrySendError::Full(a)) = tx.try_send(Arrival { sender, payload: s.payload().clone() }) {
-                on_full(&a.sender);
+            if let Err(why) = sequences.observe(&sender, s.attachment()) {
+                refusals.refuse(&sender, Trajectory::NAME, &why);
+                return;
+            }
+            let arrival = Arrival { sender: sender.clone(), payload: s.payload().clone() };
+            if let Err(victim) = tx.push(&sender, arrival) {
+                on_full(&victim);
             }
         })
         .await

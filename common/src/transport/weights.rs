@@ -13,8 +13,9 @@ use zenoh::{Session, qos::CongestionControl, query::ConsolidationMode};
 
 use super::{
     error::{TransportError, ctx},
-    inbox::{Inbox, decode_payload},
+    inbox::{Inbox, Refusal, decode_payload},
     refusals::Refusals,
+    sequence::{Sequences, Stamper},
     tasks::AbortOnDrop,
 };
 use crate::{
@@ -43,10 +44,11 @@ impl WeightsOut {
         let queryable =
             session.declare_queryable(keys.weights()).await.map_err(ctx("declaring the weights queryable"))?;
         let mut rx = newest.clone();
+        let stamper = Stamper::new();
         let publishing = tokio::spawn(async move {
             loop {
                 let bytes = rx.borrow_and_update().clone();
-                if let Err(e) = publisher.put(bytes.as_ref().clone()).await {
+                if let Err(e) = publisher.put(bytes.as_ref().clone()).attachment(stamper.next()).await {
                     tracing::warn!(error = %e, "publishing weights failed");
                 }
                 if rx.changed().await.is_err() {
@@ -75,8 +77,11 @@ const FEED_CAPACITY: usize = 16;
 
 /// Actor side: the subscription and the task that decodes arrivals into the feed.
 pub struct WeightsIn {
-    /// Undecodable weights messages, and arrivals dropped for a full feed, per sender.
+    /// Undecodable, unstamped or replayed weights messages, and arrivals dropped for a full
+    /// feed, per sender.
     pub refusals: Arc<Refusals>,
+    /// The publications' sequence: gaps are weights Zenoh lost on the way.
+    pub sequences: Arc<Sequences>,
     _task: AbortOnDrop,
 }
 
@@ -90,11 +95,12 @@ impl WeightsIn {
         retry: Duration,
     ) -> Result<(Self, WeightsFeed), TransportError> {
         let inbox = Inbox::<PolicyWeights>::subscribe(session, keys.weights(), FEED_CAPACITY).await?;
+        let sequences = inbox.sequences.clone();
         let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
         let (session, key, r) = (session.clone(), keys.weights(), refusals.clone());
         let task = tokio::spawn(async move {
-            let offer = |peer: &str, w: Result<PolicyWeights, MsgError>| match w {
+            let offer = |peer: &str, w: Result<PolicyWeights, Refusal>| match w {
                 Ok(w) => {
                     if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
                         r.refuse(peer, PolicyWeights::NAME, &"the feed is full; dropped");
@@ -119,7 +125,7 @@ impl WeightsIn {
                     }
                 };
                 answered = !replies.is_empty();
-                replies.into_iter().for_each(|w| offer("learner", w));
+                replies.into_iter().for_each(|w| offer("learner", w.map_err(Refusal::from)));
                 if !answered {
                     tokio::time::sleep(retry).await;
                 }
@@ -128,7 +134,7 @@ impl WeightsIn {
                 offer(&peer, w);
             }
         });
-        Ok((WeightsIn { refusals, _task: AbortOnDrop(vec![task]) }, feed))
+        Ok((WeightsIn { refusals, sequences, _task: AbortOnDrop(vec![task]) }, feed))
     }
 }
 
