@@ -16,7 +16,7 @@ use diffvas_common::{
     msg::{RoleStats, Trajectory, weights::PolicyShape},
     nn::device,
     text::TargetEncoder,
-    transport::{Outbox, ReconClient, TransportError, WeightsFeed, WeightsIn, announce, serve_stats},
+    transport::{Outbox, ReconClient, TransportError, WeightsFeed, WeightsIn, announce, serve_stats, watch_members},
     world::World,
 };
 use rand::SeedableRng;
@@ -129,6 +129,7 @@ impl Follower {
     pub fn refusal_metrics(&self, s: RoleStats) -> RoleStats {
         s.metric("weights/refused", self.weights.refusals.total() as f64)
             .metric("weights/gaps", self.weights.sequences.gaps() as f64)
+            .metric("weights/skipped", self.weights.skipped.load(std::sync::atomic::Ordering::Relaxed) as f64)
             .metric("weights/restarts", self.weights.sequences.restarts() as f64)
             .metric("recon/refused", self.client.refusals.total() as f64)
     }
@@ -155,6 +156,8 @@ pub async fn run(
     };
     let publisher = Outbox::<Trajectory>::declare(&session, cfg.keys.trajectories(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
+    // What the actor depends on: one log line per change (e.g. the learner away and back).
+    let _members = watch_members(&session, &cfg.keys, &[Role::Learner, Role::DiffusionWorker]).await?;
     tracing::info!(id = %cfg.id, categories = sampler.categories().len(), "actor waiting for weights and a diffusion worker");
 
     tokio::pin!(shutdown);

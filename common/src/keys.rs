@@ -25,6 +25,11 @@ pub enum Role {
     Learner,
 }
 
+impl Role {
+    /// Every role.
+    pub const ALL: [Role; 4] = [Role::Actor, Role::Evaluator, Role::DiffusionWorker, Role::Learner];
+}
+
 impl fmt::Display for Role {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {

@@ -207,7 +207,7 @@ pub async fn run(
         })
         .await?
     };
-    let _members = watch_members(&session, &cfg.keys).await?;
+    let _members = watch_members(&session, &cfg.keys, &Role::ALL).await?;
     let _weights = WeightsOut::declare(&session, &cfg.keys, weights_rx).await?;
     let categories = cfg.train.schedule.eval_categories.clone();
     let _stats = {

@@ -16,16 +16,25 @@ pub async fn announce(session: &Session, keys: &Keys, role: Role, id: &str) -> R
     session.liveliness().declare_token(key).await.map_err(ctx("declaring a liveliness token"))
 }
 
-/// Logs every process of the run joining or leaving while it is held.
+/// Logs processes of the run joining or leaving while it is held: one line per process per
+/// change, whatever the network does in between (Zenoh itself retries links with backoff).
 pub struct Members {
-    _sub: Subscriber<()>,
+    _subs: Vec<Subscriber<()>>,
 }
 
-/// Starts logging the run's joins and departures.
-pub async fn watch_members(session: &Session, keys: &Keys) -> Result<Members, TransportError> {
-    let sub = session
+/// Starts logging the joins and departures of the processes of `roles`.
+pub async fn watch_members(session: &Session, keys: &Keys, roles: &[Role]) -> Result<Members, TransportError> {
+    let mut subs = Vec::new();
+    for role in roles {
+        subs.push(watch_role(session, keys, *role).await?);
+    }
+    Ok(Members { _subs: subs })
+}
+
+async fn watch_role(session: &Session, keys: &Keys, role: Role) -> Result<Subscriber<()>, TransportError> {
+    session
         .liveliness()
-        .declare_subscriber(keys.alive_any())
+        .declare_subscriber(keys.alive_role(role))
         .history(true)
         .callback(|s: Sample| {
             // `diffvas/<run>/alive/<role>/<id>` → `<role>/<id>`.
@@ -36,8 +45,7 @@ pub async fn watch_members(session: &Session, keys: &Keys) -> Result<Members, Tr
             }
         })
         .await
-        .map_err(ctx("watching the run's members"))?;
-    Ok(Members { _sub: sub })
+        .map_err(ctx("watching the run's members"))
 }
 
 /// Ids of the processes of `role` alive now.

@@ -1,12 +1,14 @@
 //! Reconstructions over Zenoh. [`ReconClient`] (actors) spreads requests over the live
 //! workers (liveliness tokens), bounds each attempt by a timeout, checks every reply against
-//! its request and moves on to another worker after a silent, failed or misfitting one.
+//! its request and moves on to another worker after a silent, failed or misfitting one, or
+//! at once when the worker it waits on leaves (a killed worker's token vanishes with its
+//! link, long before a timeout).
 //! [`serve_recon`] (workers) hands each query to the batcher through a bounded queue.
 
 use std::{
     collections::BTreeSet,
     sync::{
-        Arc, Mutex,
+        Arc,
         atomic::{AtomicUsize, Ordering},
         mpsc::{Receiver, TrySendError, sync_channel},
     },
@@ -36,8 +38,8 @@ use crate::{
 pub struct ReconClient {
     session: Session,
     keys: Keys,
-    live: Arc<Mutex<BTreeSet<String>>>,
-    count: watch::Receiver<usize>,
+    /// The live workers, as their liveliness tokens say.
+    live: watch::Receiver<BTreeSet<String>>,
     next: AtomicUsize,
     attempt_timeout: Duration,
     /// Replies that did not fit their request, and refusals by workers, per worker.
@@ -49,9 +51,7 @@ impl ReconClient {
     /// Starts watching the run's workers. Each attempt waits at most `attempt_timeout` before
     /// the next worker is tried.
     pub async fn new(session: &Session, keys: &Keys, attempt_timeout: Duration) -> Result<Self, TransportError> {
-        let live = Arc::new(Mutex::new(BTreeSet::new()));
-        let (tx, count) = watch::channel(0usize);
-        let set = live.clone();
+        let (tx, live) = watch::channel(BTreeSet::new());
         // The callback only updates a set: it never blocks Zenoh's receive path.
         let watch = session
             .liveliness()
@@ -59,12 +59,12 @@ impl ReconClient {
             .history(true)
             .callback(move |s: Sample| {
                 let id = last_chunk(s.key_expr().as_str()).to_string();
-                let mut set = set.lock().expect("worker set lock");
-                match s.kind() {
-                    SampleKind::Put => set.insert(id),
-                    SampleKind::Delete => set.remove(&id),
-                };
-                tx.send_replace(set.len());
+                tx.send_modify(|set| {
+                    match s.kind() {
+                        SampleKind::Put => set.insert(id),
+                        SampleKind::Delete => set.remove(&id),
+                    };
+                });
             })
             .await
             .map_err(ctx("watching diffusion workers"))?;
@@ -72,7 +72,6 @@ impl ReconClient {
             session: session.clone(),
             keys: keys.clone(),
             live,
-            count,
             next: AtomicUsize::new(0),
             attempt_timeout,
             refusals: Refusals::default(),
@@ -82,14 +81,14 @@ impl ReconClient {
 
     /// Live workers, sorted.
     pub fn workers(&self) -> Vec<String> {
-        self.live.lock().expect("worker set lock").iter().cloned().collect()
+        self.live.borrow().iter().cloned().collect()
     }
 
     /// Waits until at least `n` workers are alive, or `timeout` passes; returns how many are.
     pub async fn wait_for_workers(&self, n: usize, timeout: Duration) -> usize {
-        let mut rx = self.count.clone();
-        let _ = tokio::time::timeout(timeout, rx.wait_for(|&c| c >= n)).await;
-        *rx.borrow()
+        let mut rx = self.live.clone();
+        let _ = tokio::time::timeout(timeout, rx.wait_for(|set| set.len() >= n)).await;
+        rx.borrow().len()
     }
 
     /// Reconstructs `req` on some live worker, moving on to the next after a timeout, a
@@ -137,16 +136,22 @@ impl ReconClient {
             .get(key)
             .payload(payload.to_vec())
             .consolidation(ConsolidationMode::None)
-            .timeout(self.attempt_timeout)
+            // Past our own timeout: Zenoh's would arrive as an error reply, which reads like
+            // a refusal by the worker.
+            .timeout(self.attempt_timeout + Duration::from_secs(1))
             .await
         {
             Ok(r) => r,
             Err(e) => return Attempt::Done(Err(TransportError::new("sending a reconstruction query", e).into())),
         };
-        let reply = match tokio::time::timeout(self.attempt_timeout, replies.recv_async()).await {
-            Err(_) => return Attempt::Retry(format!("no reply within {:?}", self.attempt_timeout)),
-            Ok(Err(_)) => return Attempt::Retry("query ended without a reply".into()),
-            Ok(Ok(reply)) => reply,
+        let mut live = self.live.clone();
+        let reply = tokio::select! {
+            r = tokio::time::timeout(self.attempt_timeout, replies.recv_async()) => match r {
+                Err(_) => return Attempt::Retry(format!("no reply within {:?}", self.attempt_timeout)),
+                Ok(Err(_)) => return Attempt::Retry("query ended without a reply".into()),
+                Ok(Ok(reply)) => reply,
+            },
+            _ = live.wait_for(|set| !set.contains(worker)) => return Attempt::Retry("the worker left".into()),
         };
         let refused = |why: String| {
             self.refusals.refuse(worker, ReconReply::NAME, &why);

@@ -6,7 +6,13 @@
 //! highest version seen means one message with an absurd version, or a hostile one arriving
 //! after the learner's, cannot hide the real weights.
 
-use std::{sync::Arc, time::Duration};
+use std::{
+    sync::{
+        Arc,
+        atomic::{AtomicU64, Ordering},
+    },
+    time::Duration,
+};
 
 use tokio::sync::{mpsc, watch};
 use zenoh::{Session, qos::CongestionControl, query::ConsolidationMode};
@@ -77,9 +83,10 @@ const FEED_CAPACITY: usize = 16;
 
 /// Actor side: the subscription and the task that decodes arrivals into the feed.
 pub struct WeightsIn {
-    /// Undecodable, unstamped or replayed weights messages, and arrivals dropped for a full
-    /// feed, per sender.
+    /// Undecodable, unstamped or replayed weights messages, per sender.
     pub refusals: Arc<Refusals>,
+    /// Arrivals dropped because the feed was full (the policy had not taken the earlier ones).
+    pub skipped: Arc<AtomicU64>,
     /// The publications' sequence: gaps are weights Zenoh lost on the way.
     pub sequences: Arc<Sequences>,
     _task: AbortOnDrop,
@@ -98,12 +105,16 @@ impl WeightsIn {
         let sequences = inbox.sequences.clone();
         let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
-        let (session, key, r) = (session.clone(), keys.weights(), refusals.clone());
+        let skipped = Arc::new(AtomicU64::new(0));
+        let (session, key, r, skips) = (session.clone(), keys.weights(), refusals.clone(), skipped.clone());
         let task = tokio::spawn(async move {
+            let skipped = skips;
             let offer = |peer: &str, w: Result<PolicyWeights, Refusal>| match w {
                 Ok(w) => {
                     if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
-                        r.refuse(peer, PolicyWeights::NAME, &"the feed is full; dropped");
+                        // The policy was busy (a long round): newer versions follow, so this
+                        // one is only skipped, not refused.
+                        skipped.fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 Err(e) => r.refuse(peer, PolicyWeights::NAME, &e),
@@ -134,7 +145,7 @@ impl WeightsIn {
                 offer(&peer, w);
             }
         });
-        Ok((WeightsIn { refusals, sequences, _task: AbortOnDrop(vec![task]) }, feed))
+        Ok((WeightsIn { refusals, skipped, sequences, _task: AbortOnDrop(vec![task]) }, feed))
     }
 }
 

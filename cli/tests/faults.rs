@@ -1,0 +1,273 @@
+//! Crashes as a cluster has them, on real processes over loopback Zenoh: the learner, two
+//! diffusion workers and two actors run as separate `diffvas` processes, and the test
+//! `kill -9`s one of each role while training runs. It asserts on behaviour only (no timed
+//! asserts): every await is bounded, and the recovery times are printed for the README's
+//! fault table (`cargo test --test faults -- --nocapture`).
+//!
+//! - a worker killed under load: the actors keep completing rounds on the other one;
+//! - an actor killed mid-episode: the learner logs its departure and keeps training, nothing
+//!   partial is refused or trained on, and a new actor acts with the newest weights;
+//! - the learner killed (it checkpoints every update, so a kill often lands mid-write) and
+//!   restarted with `--resume`, twice: each resumes from a complete checkpoint, its versions
+//!   are newer than any published before the crash, and the actors follow without a restart;
+//!   while it is away (it is also the run's rendezvous) the actors' logs stay short.
+
+use std::{
+    fs::File,
+    net::TcpListener,
+    path::{Path, PathBuf},
+    process::{Child, Command, Stdio},
+    time::{Duration, Instant},
+};
+
+use diffvas_common::{
+    msg::RoleStats,
+    nn::device,
+    record::first_non_finite,
+    transport::{Endpoints, Session, open, query_stats},
+};
+use diffvas_learner::checkpoint::{load_policy, read_meta};
+use tokio::time::{sleep, timeout};
+
+/// Bound on every wait for the system to reach a state.
+const T: Duration = Duration::from_secs(120);
+/// How often the test looks at the stats while it waits.
+const POLL: Duration = Duration::from_millis(100);
+const RUN: &str = "faults";
+
+fn repo(path: &str) -> String {
+    format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// One `diffvas` role process, its stderr in `<dir>/<id>.log`.
+struct Role {
+    id: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Role {
+    fn start(dir: &Path, id: &str, args: &[String]) -> Role {
+        let log = dir.join(format!("{id}.log"));
+        let child = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        Role { id: id.to_string(), child, log }
+    }
+
+    fn kill_9(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn log_lines(&self) -> usize {
+        self.log().lines().count()
+    }
+
+    /// SIGTERM, then waits for a clean exit.
+    fn stop(mut self) {
+        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
+        let started = Instant::now();
+        while self.child.try_wait().unwrap().is_none() {
+            if started.elapsed() > T {
+                let _ = self.child.kill();
+                panic!("{} did not stop on SIGTERM; log:\n{}", self.id, self.log());
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+}
+
+/// The run's processes and where they meet.
+struct Cluster {
+    dir: PathBuf,
+    hub: String,
+    config: PathBuf,
+}
+
+impl Cluster {
+    fn net(&self, listen_on_hub: bool) -> Vec<String> {
+        let mut a = vec!["--run".into(), RUN.into()];
+        if listen_on_hub {
+            a.extend(["--listen".into(), self.hub.clone()]);
+        } else {
+            a.extend(["--connect".into(), self.hub.clone(), "--listen".into(), "tcp/127.0.0.1:0".into()]);
+        }
+        a
+    }
+
+    fn learner(&self, resume: bool) -> Role {
+        let mut a: Vec<String> = vec!["learner".into(), "--cgm".into(), repo("models/cgm")];
+        a.extend(["--config".into(), self.config.display().to_string()]);
+        a.extend(["--out".into(), self.dir.join("policy").display().to_string()]);
+        if resume {
+            a.push("--resume".into());
+        }
+        a.extend(self.net(true));
+        Role::start(&self.dir, "learner-0", &a)
+    }
+
+    fn worker(&self, id: &str) -> Role {
+        let mut a: Vec<String> = vec!["diffusion-worker".into(), "--checkpoint".into(), repo("models/cgm")];
+        a.extend(["--id".into(), id.into()]);
+        a.extend(self.net(false));
+        Role::start(&self.dir, id, &a)
+    }
+
+    fn actor(&self, id: &str, seed: u64) -> Role {
+        let mut a: Vec<String> = vec!["actor".into(), "--id".into(), id.into(), "--seed".into(), seed.to_string()];
+        a.extend(["--config".into(), self.config.display().to_string()]);
+        a.extend(self.net(false));
+        Role::start(&self.dir, id, &a)
+    }
+}
+
+/// Every process's stats now.
+async fn stats(watcher: &Session) -> Vec<RoleStats> {
+    timeout(T, query_stats(watcher, &format!("diffvas/{RUN}/stats/**"), Duration::from_secs(1)))
+        .await
+        .expect("stats answer in time")
+        .unwrap()
+}
+
+fn of<'a>(all: &'a [RoleStats], id: &str) -> Option<&'a RoleStats> {
+    all.iter().find(|s| s.id == id)
+}
+
+/// Polls the stats until `done` holds; returns them and how long it took.
+async fn until(watcher: &Session, what: &str, done: impl Fn(&[RoleStats]) -> bool) -> (Vec<RoleStats>, Duration) {
+    let started = Instant::now();
+    let got = timeout(T, async {
+        loop {
+            let all = stats(watcher).await;
+            if done(&all) {
+                return all;
+            }
+            sleep(POLL).await;
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("timed out waiting until {what}"));
+    (got, started.elapsed())
+}
+
+fn metric(all: &[RoleStats], id: &str, name: &str) -> f64 {
+    of(all, id).map_or(0.0, |s| s.get(name))
+}
+
+fn version(all: &[RoleStats], id: &str) -> u64 {
+    of(all, id).map_or(0, |s| s.version)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.toml");
+    eprintln!("DIR {}", dir.path().display());
+    let dir = Box::leak(Box::new(dir));
+    std::fs::write(
+        &config,
+        "[episodes]\nconcurrent = 4\nrecon_samples = 2\n\
+         [ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
+         [schedule]\ntotal_episodes = 1000000\neval_every = 0\ncheckpoint_every = 1\n",
+    )
+    .unwrap();
+    let cluster = Cluster { dir: dir.path().to_path_buf(), hub: format!("tcp/127.0.0.1:{}", free_port()), config };
+    let mut learner = cluster.learner(false);
+    let workers = [cluster.worker("diffusion-worker-0"), cluster.worker("diffusion-worker-1")];
+    let [w0, w1] = workers;
+    let a0 = cluster.actor("actor-0", 0);
+    let a1 = cluster.actor("actor-1", 1);
+    let watcher =
+        timeout(T, open(&Endpoints::loopback_peer_of(std::slice::from_ref(&cluster.hub)))).await.unwrap().unwrap();
+
+    let (all, _) = until(&watcher, "the learner has trained two versions", |s| version(s, "learner-0") >= 2).await;
+    assert_eq!(metric(&all, "learner-0", "intake/refused"), 0.0);
+
+    // A worker killed under load: both actors go on completing rounds on the other one.
+    let rounds = |all: &[RoleStats], id| metric(all, id, "actor/rounds");
+    let before = [rounds(&all, "actor-0"), rounds(&all, "actor-1")];
+    w1.kill_9();
+    let (_, took) = until(&watcher, "both actors complete rounds after a worker died", |s| {
+        rounds(s, "actor-0") > before[0] + 2.0 && rounds(s, "actor-1") > before[1] + 2.0
+    })
+    .await;
+    println!("worker kill -9: both actors two rounds further after {took:?}");
+
+    // An actor killed mid-episode: the learner says so and trains on.
+    let (all, _) =
+        until(&watcher, "actor-1 has contributed", |s| metric(s, "learner-0", "intake/episodes/actor-1") > 0.0).await;
+    let v = version(&all, "learner-0");
+    a1.kill_9();
+    until(&watcher, "the learner trains on without actor-1", |s| version(s, "learner-0") >= v + 2).await;
+    assert!(learner.log().contains("actor/actor-1") && learner.log().contains("left"), "{}", learner.log());
+    let a2 = cluster.actor("actor-2", 2);
+    let (all, took) = until(&watcher, "a new actor acts with trained weights", |s| {
+        version(s, "actor-2") >= 1 && metric(s, "actor-2", "charts/episodes") > 0.0
+    })
+    .await;
+    println!("new actor: acting with version {} after {took:?}", version(&all, "actor-2"));
+    assert_eq!(metric(&all, "learner-0", "intake/refused"), 0.0, "no partial trajectory arrived");
+
+    // The learner killed and resumed, twice: each time mid-training (checkpointing every update).
+    for crash in 0..2 {
+        let v = version(&stats(&watcher).await, "learner-0");
+        until(&watcher, "the learner makes a version", |s| version(s, "learner-0") > v).await;
+        let lines = [a0.log_lines(), a2.log_lines()];
+        learner.kill_9();
+        let policy = cluster.dir.join("policy");
+        let saved = read_meta(&policy).expect("the last complete checkpoint's meta loads");
+        let (model, _) = load_policy(&policy, &device::cpu()).expect("the last complete checkpoint loads");
+        assert_eq!(first_non_finite(&model), None);
+        // The newest version anyone may hold (it publishes a version before checkpointing it,
+        // and some may still be on the way): the resumed learner must publish past it.
+        let all = stats(&watcher).await;
+        let held = version(&all, "actor-0").max(version(&all, "actor-2")).max(saved.version + 1);
+        // While the rendezvous is gone, the others keep their policy and log little.
+        sleep(Duration::from_secs(3)).await;
+        learner = cluster.learner(true);
+        let (all, took) = until(&watcher, "both actors follow the resumed learner", |s| {
+            version(s, "actor-0") > held && version(s, "actor-2") > held
+        })
+        .await;
+        println!(
+            "learner kill -9 #{crash}: checkpoint at version {}, actors held {held}, on {} after {took:?}",
+            saved.version,
+            version(&all, "actor-0")
+        );
+        assert!(version(&all, "learner-0") >= version(&all, "actor-0"), "versions went backwards: {all:?}");
+        for (actor, before) in [(&a0, lines[0]), (&a2, lines[1])] {
+            let added = actor.log_lines() - before;
+            assert!(added <= 20, "{} wrote {added} log lines through the outage:\n{}", actor.id, actor.log());
+        }
+        assert!(learner.log().contains("resuming"), "{}", learner.log());
+        let log = a0.log();
+        assert!(log.contains("left who=learner/learner-0") && log.contains("joined who=learner/learner-0"), "{log}");
+    }
+    let (all, _) = until(&watcher, "actor-0 is counted by the resumed learner", |s| {
+        metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+    })
+    .await;
+    assert_eq!(metric(&all, "learner-0", "intake/refused"), 0.0);
+    assert!(metric(&all, "actor-0", "weights/restarts") >= 1.0, "the actor saw the learner restart");
+
+    learner.stop();
+    let meta = read_meta(&cluster.dir.join("policy")).unwrap();
+    assert!(meta.version > v, "the final checkpoint holds version {}", meta.version);
+    for r in [a0, a2, w0] {
+        r.stop();
+    }
+    timeout(T, watcher.close()).await.unwrap().unwrap();
+}
