@@ -80,6 +80,19 @@ enum Command {
     Evaluator(roles::ActorArgs),
 }
 
+/// A panic anywhere (any thread, any tokio task) is a bug: it is logged, and the process
+/// exits non-zero at once so that its supervisor restarts it, rather than running on with a
+/// dead task (tokio would otherwise swallow a task's panic). Checkpoints are written
+/// atomically, so exiting mid-write loses nothing saved.
+fn exit_on_panic() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        tracing::error!(%info, "panicked: exiting so that a supervisor can restart this process");
+        report(info);
+        std::process::exit(101);
+    }));
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
@@ -87,6 +100,7 @@ fn main() -> ExitCode {
         // Colour only on a terminal: role logs usually go to files and journald.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
+    exit_on_panic();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(a) => train::run(a),

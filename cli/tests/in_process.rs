@@ -8,132 +8,24 @@
 //! - an actor served by a worker whose CGM has another latent width, and offered weights of
 //!   another network or with NaNs, keeps running on what it has and reports the refusals.
 
-use std::{future::Future, path::Path, time::Duration};
+mod support;
 
-use diffvas_actor::{
-    evaluator,
-    service::{self as actor, ActorConfig},
-};
+use std::time::Duration;
+
+use diffvas_actor::{evaluator, service as actor};
 use diffvas_common::{
-    GridSpec,
     config::TrainConfig,
     keys::{Keys, Role},
-    msg::{PolicyWeights, RoleStats, Stamp, Trajectory, TrajectoryStep, encode},
+    msg::{PolicyWeights, Trajectory, TrajectoryStep, encode},
     nn::device,
-    transport::{Endpoints, Session, alive, listening_locators, open, query_stats},
+    transport::{Session, alive, query_stats},
 };
-use diffvas_diffusion_worker::{
-    cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
-    service::{self as worker, WorkerConfig},
+use diffvas_diffusion_worker::service as worker;
+use diffvas_learner::checkpoint::load_policy;
+use support::{
+    T, actor_config, matched_publisher, peer, spawn, stamp, start_learner, tiny_cgm, tiny_train, worker_config,
 };
-use diffvas_learner::{
-    checkpoint::load_policy,
-    service::{self as learner, LearnerConfig},
-};
-use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
-
-/// Bound on every await.
-const T: Duration = Duration::from_secs(300);
-
-fn tiny_train(total: u64) -> TrainConfig {
-    let mut c = TrainConfig::default();
-    c.episodes.world_scenes = 80;
-    c.episodes.concurrent = 4;
-    c.episodes.recon_samples = 2;
-    c.episodes.budget_min = 2;
-    c.episodes.budget_max = 4;
-    c.ppo.steps_per_update = 24;
-    c.ppo.minibatch = 12;
-    c.ppo.epochs = 1;
-    c.model.d_model = 16;
-    c.model.layers = 1;
-    c.model.heads = 2;
-    c.schedule.total_episodes = total;
-    c.schedule.eval_every = 2;
-    c.schedule.eval_episodes = 2;
-    c.schedule.checkpoint_every = 1;
-    c.validate().unwrap();
-    c
-}
-
-fn tiny_cgm(latent_dim: usize) -> Cgm {
-    let dev = device::cpu();
-    dev.seed(3);
-    let grid = GridSpec::new(5, 5);
-    let ae = PatchAutoencoderConfig::new().with_latent_dim(latent_dim).with_channels(8);
-    let dn = DenoiserConfig::new(grid.cells(), latent_dim).with_d_model(16).with_layers(1).with_heads(2);
-    // The untrained CGM has a student: one network evaluation per sample keeps the test quick.
-    let mut cgm = Cgm::untrained(grid, &ae, &dn, &dev);
-    cgm.set_sampler(Sampler::Distilled).unwrap();
-    cgm
-}
-
-/// A role running as a task on its own session, stopped through `stop`.
-struct Running {
-    stop: Option<oneshot::Sender<()>>,
-    done: JoinHandle<RoleStats>,
-}
-
-impl Running {
-    async fn stop(mut self) -> RoleStats {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        timeout(T, self.done).await.expect("the role stops").expect("the role task ends")
-    }
-}
-
-fn spawn<F, E>(session: Session, role: impl FnOnce(Session, oneshot::Receiver<()>) -> F) -> Running
-where
-    F: Future<Output = Result<RoleStats, E>> + Send + 'static,
-    E: std::fmt::Debug,
-{
-    let (stop, stopped) = oneshot::channel();
-    let fut = role(session.clone(), stopped);
-    let done = tokio::spawn(async move {
-        let stats = fut.await.expect("the role runs without error");
-        session.close().await.expect("the session closes");
-        stats
-    });
-    Running { stop: Some(stop), done }
-}
-
-async fn peer(hub: &[String]) -> Session {
-    timeout(T, open(&Endpoints::loopback_peer_of(hub))).await.unwrap().unwrap()
-}
-
-/// The learner, for a CGM of latent width 8, on the session the others connect to (the hub);
-/// returns it and the hub's locators.
-async fn start_learner(keys: &Keys, train: &TrainConfig, dir: &Path) -> (Running, Vec<String>) {
-    let session = timeout(T, open(&Endpoints::loopback_listener())).await.unwrap().unwrap();
-    let hub = listening_locators(&session).await;
-    let cfg = LearnerConfig {
-        id: "learner-0".into(),
-        keys: keys.clone(),
-        train: train.clone(),
-        dir: dir.to_path_buf(),
-        resume: false,
-        latent_dim: 8,
-        queue: 1024,
-        final_eval_timeout: T,
-    };
-    (spawn(session, |s, stop| learner::run(s, cfg, async move { drop(stop.await) })), hub)
-}
-
-fn worker_config(keys: &Keys, id: &str) -> WorkerConfig {
-    WorkerConfig {
-        id: id.into(),
-        keys: keys.clone(),
-        max_batch: 16,
-        max_wait: Duration::from_millis(2),
-        queue: 256,
-        checkpoint: format!("tiny-{id}"),
-    }
-}
-
-fn actor_config(keys: &Keys, train: &TrainConfig, id: &str, seed: u64) -> ActorConfig {
-    ActorConfig { id: id.into(), keys: keys.clone(), train: train.clone(), seed }
-}
+use tokio::time::timeout;
 
 /// Trajectories no learner may train on, each from the rogue's own key.
 fn hostile_trajectories() -> Vec<Trajectory> {
@@ -165,23 +57,9 @@ fn hostile_trajectories() -> Vec<Trajectory> {
     ]
 }
 
-/// A rogue's stamp (the attachment every publication carries): well formed, so that what it
-/// sends is judged on its content.
-fn stamp(seq: u64) -> Vec<u8> {
-    encode(&Stamp { incarnation: 0xbad, seq })
-}
-
 /// Publishes `payloads` with the given stamps (`None`: no attachment) once someone listens.
 async fn publish_when_matched(session: &Session, key: String, payloads: Vec<(Vec<u8>, Option<Vec<u8>>)>) {
-    let publisher =
-        session.declare_publisher(key).congestion_control(zenoh::qos::CongestionControl::Block).await.unwrap();
-    timeout(T, async {
-        while !publisher.matching_status().await.unwrap().matching() {
-            tokio::task::yield_now().await;
-        }
-    })
-    .await
-    .expect("the learner subscribes");
+    let publisher = matched_publisher(session, key).await;
     for (p, stamp) in payloads {
         match stamp {
             Some(a) => publisher.put(p).attachment(a).await.unwrap(),

@@ -310,6 +310,35 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&p.gamma) || !(0.0..=1.0).contains(&p.gae_lambda) {
             return bad(format!("ppo: gamma = {} and gae_lambda = {} must lie in 0..=1", p.gamma, p.gae_lambda));
         }
+        if !(p.clip.is_finite() && p.clip > 0.0 && p.clip < 1.0) {
+            return bad(format!("ppo.clip = {} must lie in (0, 1)", p.clip));
+        }
+        if !(p.max_grad_norm.is_finite() && p.max_grad_norm > 0.0) {
+            return bad(format!("ppo.max_grad_norm = {} must be finite and > 0", p.max_grad_norm));
+        }
+        if e.world_scenes < 3 {
+            return bad(format!(
+                "episodes.world_scenes = {} must be >= 3 (train, val and test splits)",
+                e.world_scenes
+            ));
+        }
+        let r = &self.reward;
+        if let Some((name, v)) =
+            [("w_as", r.w_as), ("w_gr", r.w_gr), ("w_lu", r.w_lu)].into_iter().find(|(_, v)| !v.is_finite())
+        {
+            return bad(format!("reward.{name} = {v} must be finite"));
+        }
+        let s = &self.schedule;
+        if s.total_episodes == 0 {
+            return bad("schedule.total_episodes must be >= 1".into());
+        }
+        if s.eval_every > 0 && (s.eval_episodes == 0 || s.eval_budget == 0 || s.eval_categories.is_empty()) {
+            return bad(format!(
+                "schedule: evaluating every {} versions needs eval_episodes >= 1 (is {}), eval_budget >= 1 (is {}) \
+                 and eval_categories (is {:?}); set eval_every = 0 to evaluate never",
+                s.eval_every, s.eval_episodes, s.eval_budget, s.eval_categories
+            ));
+        }
         // Any grid and latent width will do: the check is about the network's own sizes.
         if let Err(why) = self.tcpm(1, 1, 1).check() {
             return bad(format!("model: {why}"));
@@ -371,6 +400,28 @@ mod tests {
         std::fs::write(&path, "[episodes]\ncategories = [\"zebra\"]\n").unwrap();
         let msg = TrainConfig::load(&path).unwrap_err().to_string();
         assert!(msg.contains("zebra"), "{msg}");
+    }
+
+    #[test]
+    fn values_that_make_training_impossible_are_named_with_their_range() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.toml");
+        for (text, expected) in [
+            ("[model]\nheads = 0\n", "heads"),
+            ("[model]\nd_model = 0\n", "d_model"),
+            ("[model]\nlayers = 33\n", "layers"),
+            ("[ppo]\nclip = -0.2\n", "ppo.clip = -0.2 must lie in (0, 1)"),
+            ("[ppo]\nmax_grad_norm = 0.0\n", "ppo.max_grad_norm"),
+            ("[ppo]\nlr = 0.0\n", "lr must be positive"),
+            ("[episodes]\nworld_scenes = 0\n", "episodes.world_scenes = 0 must be >= 3"),
+            ("[episodes]\nbudget_min = 0\n", "budget_min"),
+            ("[schedule]\neval_budget = 0\n", "eval_budget >= 1 (is 0)"),
+            ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
+        ] {
+            std::fs::write(&path, text).unwrap();
+            let msg = TrainConfig::load(&path).unwrap_err().to_string();
+            assert!(msg.contains("train.toml") && msg.contains(expected), "{text:?}: {msg}");
+        }
     }
 
     #[test]

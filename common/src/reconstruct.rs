@@ -42,4 +42,7 @@ pub enum ReconError {
     /// The transport failed locally.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The request's task was cancelled (the runtime is shutting down).
+    #[error("reconstruction cancelled: {0}")]
+    Cancelled(String),
 }

@@ -21,7 +21,7 @@ use diffvas_common::{
     config::PpoConfig,
     msg::{Trajectory, validate::TrajectoryShape},
     nn::tcpm::Tcpm,
-    record::to_vec,
+    record::{first_non_finite, to_vec},
 };
 use rand::{SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
@@ -126,6 +126,16 @@ pub struct UpdateStats {
     pub steps: usize,
 }
 
+/// Adam with global-norm gradient clipping, resumed from `bytes` when given.
+fn optimizer_from(cfg: &PpoConfig, bytes: Option<Vec<u8>>) -> Result<ModuleOptimizer, String> {
+    let clip = GradientClippingConfig::Norm(cfg.max_grad_norm);
+    let optim = AdamConfig::new().with_grad_clipping(Some(clip)).init();
+    match bytes {
+        Some(b) => optim.from_bytes(Bytes::from_bytes_vec(b)).map_err(|e| format!("not an optimiser state: {e}")),
+        None => Ok(optim),
+    }
+}
+
 /// The policy under training and its optimiser.
 pub struct Ppo {
     /// The network (on an autodiff device).
@@ -148,16 +158,10 @@ impl Ppo {
         optimizer: Option<Vec<u8>>,
         device: &Device,
     ) -> Result<Self, String> {
-        let clip = GradientClippingConfig::Norm(cfg.max_grad_norm);
-        let mut optim = AdamConfig::new().with_grad_clipping(Some(clip)).init();
-        if let Some(bytes) = optimizer {
-            optim =
-                optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("not an optimiser state: {e}"))?;
-        }
         let (cells, features, text_dim) = shape;
         Ok(Ppo {
             model,
-            optim,
+            optim: optimizer_from(cfg, optimizer)?,
             cfg: cfg.clone(),
             cells,
             features,
@@ -165,6 +169,28 @@ impl Ppo {
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             device: device.clone(),
         })
+    }
+
+    /// [`Ppo::update`], undone when it leaves a non-finite loss or parameter (a poisoned batch
+    /// the validators let through, or a numerical blow-up): the network and the optimiser are
+    /// then as before, and `Err` names what went non-finite.
+    pub fn update_finite(&mut self, batch: &Batch) -> Result<UpdateStats, String> {
+        let (model, optimizer) = (self.model.clone(), self.optimizer_bytes());
+        let stats = self.update(batch);
+        let losses = [stats.policy_loss, stats.value_loss, stats.entropy, stats.presence_loss, stats.approx_kl];
+        let bad = if losses.iter().all(|l| l.is_finite()) {
+            first_non_finite(&self.model)
+        } else {
+            Some(format!("losses {losses:?}"))
+        };
+        match bad {
+            None => Ok(stats),
+            Some(what) => {
+                self.model = model;
+                self.optim = optimizer_from(&self.cfg, Some(optimizer)).expect("its own state restores");
+                Err(what)
+            }
+        }
     }
 
     /// The optimiser state, for checkpoints.
@@ -317,6 +343,30 @@ mod tests {
         assert!(gap(&next, &from_restored) < 1e-5, "restored Adam diverged: {}", gap(&next, &from_restored));
         assert!(gap(&next, &from_fresh) > 1e-4, "Adam's moments made no difference: {}", gap(&next, &from_fresh));
         assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
+    }
+
+    #[test]
+    fn an_update_that_goes_non_finite_is_undone() {
+        let dev = device::cpu_autodiff();
+        dev.seed(5);
+        let cfg = TcpmConfig::new(9, 4).with_text_dim(8).with_d_model(16);
+        let mut ppo = Ppo::new(cfg.init(&dev), (9, 4, 8), &PpoConfig::default(), None, &dev).unwrap();
+        let mut poisoned = one_step(3, 1.0, -2.0);
+        poisoned.steps[0].inputs = vec![f32::MAX; 9 * 4];
+        let mut batch = Batch::default();
+        batch.push(&poisoned, 0.99, 0.95);
+        let before = burn::module::Module::into_record(ppo.model.clone());
+        let optimizer = ppo.optimizer_bytes();
+        let why = ppo.update_finite(&batch).unwrap_err();
+        assert!(why.contains("losses") || why.contains("non-finite"), "{why}");
+        assert_eq!(first_non_finite(&ppo.model), None);
+        assert_eq!(ppo.optimizer_bytes(), optimizer, "the optimiser is as before");
+        let after = burn::module::Module::into_record(ppo.model.clone());
+        assert_eq!(format!("{before:?}"), format!("{after:?}"), "the network is as before");
+        // A sound batch still trains.
+        let mut batch = Batch::default();
+        batch.push(&one_step(3, 1.0, -2.0), 0.99, 0.95);
+        assert!(ppo.update_finite(&batch).is_ok());
     }
 
     #[test]

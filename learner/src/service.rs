@@ -117,6 +117,7 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
         .metric("charts/recent_found", st.recent_found)
         .metric("learner/total_episodes", st.total_episodes as f64)
         .metric("learner/finished", f64::from(u8::from(st.finished)))
+        .metric("learner/undone_updates", st.undone_updates as f64)
         .metric("intake/dropped_stale", st.dropped_stale as f64)
         .metric("intake/dropped_full", st.dropped_full.values().sum::<u64>() as f64)
         .metric("intake/refused", shared.refusals.total() as f64)
@@ -131,6 +132,9 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
     s.version = st.version;
     for (actor, n) in &st.per_actor {
         s.metrics.insert(format!("intake/episodes/{actor}"), *n as f64);
+    }
+    for (peer, n) in shared.refusals.per_peer() {
+        s.metrics.insert(format!("intake/refused/{peer}"), n as f64);
     }
     for (actor, n) in &st.dropped_full {
         s.metrics.insert(format!("intake/dropped_full/{actor}"), *n as f64);

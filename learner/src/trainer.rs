@@ -41,6 +41,8 @@ pub struct LearnerStatus {
     pub dropped_stale: u64,
     /// Trajectories dropped because the intake queue was full, per sender.
     pub dropped_full: BTreeMap<String, u64>,
+    /// PPO updates undone because they went non-finite.
+    pub undone_updates: u64,
     /// Arrivals waiting in the intake queue (as the trainer last saw it).
     pub queued: usize,
     /// Mean targets found by the last 100 training episodes (sampled actions).
@@ -155,7 +157,17 @@ impl Trainer {
             if batch.len < p.steps_per_update {
                 continue;
             }
-            let stats = self.ppo.update(&batch);
+            let stats = match self.ppo.update_finite(&batch) {
+                Ok(stats) => stats,
+                Err(what) => {
+                    // The batch is dropped with the update; the next one starts afresh.
+                    tracing::error!(%what, steps = batch.len, "a PPO update went non-finite: undone, batch dropped");
+                    shared.status.lock().expect("status lock").undone_updates += 1;
+                    batch = Batch::default();
+                    batch_episodes = 0;
+                    continue;
+                }
+            };
             self.meta.version += 1;
             self.meta.episodes += batch_episodes;
             self.meta.steps += batch.len as u64;

@@ -231,6 +231,8 @@ pub struct RoleStats {
     pub version: u64,
     /// Counters, gauges and latencies under namespaced names (`charts/episodes`,
     /// `recon/latency_p99_ms`, `losses/approx_kl`, …), so monitors need no per-role parsing.
+    /// JSON has no NaN: a non-finite value goes out as `null` and reads back as NaN.
+    #[serde(deserialize_with = "nullable_metrics")]
     pub metrics: BTreeMap<String, f64>,
     /// Text facts, e.g. the CGM checkpoint a worker serves.
     pub labels: BTreeMap<String, String>,
@@ -267,6 +269,11 @@ impl RoleStats {
     pub fn get(&self, name: &str) -> f64 {
         self.metrics.get(name).copied().unwrap_or(0.0)
     }
+}
+
+fn nullable_metrics<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
+    let m = BTreeMap::<String, Option<f64>>::deserialize(d)?;
+    Ok(m.into_iter().map(|(k, v)| (k, v.unwrap_or(f64::NAN))).collect())
 }
 
 /// Largest JSON stats reply a reader accepts.

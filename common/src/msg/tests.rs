@@ -98,3 +98,119 @@ fn oversized_and_hostile_lengths_are_refused() {
         let _ = decode::<ReconRequest>(&junk);
     }
 }
+
+/// A seeded malformed variant of `valid`: random bytes, a truncation, one to three flipped
+/// bytes, a foreign version, or extra bytes.
+fn mangled(valid: &[u8], rng: &mut rand_chacha::ChaCha8Rng) -> Vec<u8> {
+    use rand::Rng;
+    let mut v = valid.to_vec();
+    match rng.random_range(0..5) {
+        0 => return (0..rng.random_range(0..512)).map(|_| rng.random()).collect(),
+        1 => v.truncate(rng.random_range(0..valid.len())),
+        2 => {
+            for _ in 0..rng.random_range(1..=3) {
+                let i = rng.random_range(0..v.len());
+                v[i] ^= rng.random_range(1..=255u8);
+            }
+        }
+        3 => v[3] = v[3].wrapping_add(rng.random_range(1..=255u8)),
+        _ => v.extend((0..rng.random_range(1..16)).map(|_| rng.random::<u8>())),
+    }
+    v
+}
+
+/// Property: whatever bytes arrive, every decoder and then every validator (and the weights'
+/// network loader) returns a verdict; none panics. 3,000 seeded manglings per message type.
+#[test]
+fn every_decoder_and_validator_survives_mangled_input() {
+    use rand::SeedableRng;
+
+    use crate::{
+        msg::{validate, weights::PolicyShape},
+        nn::{device, tcpm::TcpmConfig},
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xdec0de);
+    const N: usize = 3000;
+    let recon_shape = validate::ReconShape { grid: GridSpec::new(5, 5), cell_px: 16, latent_dim: 8 };
+    let req = request();
+    for _ in 0..N {
+        if let Ok(r) = decode::<ReconRequest>(&mangled(&encode(&req), &mut rng)) {
+            let _ = validate::recon_request(&r, &recon_shape);
+        }
+    }
+    let rec = Reconstruction { latent_dim: 8, latents: vec![0.1; 200], uncertainty: vec![0.2; 25], rgb: None };
+    let reply = ReconReply { request_id: 42, result: Ok(rec), checkpoint: "c".into() };
+    for _ in 0..N {
+        if let Ok(ReconReply { result: Ok(r), .. }) = decode::<ReconReply>(&mangled(&encode(&reply), &mut rng)) {
+            let _ = validate::reconstruction(&req, &r);
+        }
+    }
+    let step = TrajectoryStep {
+        inputs: vec![0.5; 8],
+        legal: vec![true; 4],
+        action: 1,
+        log_prob: -1.0,
+        value: 0.1,
+        reward: 1.0,
+        done: true,
+    };
+    let traj = Trajectory {
+        actor: "actor-0".into(),
+        policy_version: 1,
+        targets: vec!["ship".into()],
+        target_embedding: vec![0.1; 3],
+        budget: 2,
+        found: 1,
+        target_cells: vec![false, true, false, false],
+        steps: vec![step],
+    };
+    let traj_shape = validate::TrajectoryShape { cells: 4, features: 2, text_dim: 3 };
+    for _ in 0..N {
+        if let Ok(t) = decode::<Trajectory>(&mangled(&encode(&traj), &mut rng)) {
+            let _ = validate::trajectory(&t, &traj_shape, 0..=3);
+        }
+    }
+    let dev = device::cpu();
+    let net = TcpmConfig::new(4, 2).with_text_dim(3).with_d_model(8).with_heads(2).with_layers(1);
+    let weights = encode(&PolicyWeights::from_model(2, 10, false, &net, &net.init(&dev)));
+    let weights_shape = PolicyShape { cells: 4, text_dim: 3, adopted: None };
+    for _ in 0..N / 10 {
+        // Loading a network is the slow part: a tenth as many.
+        if let Ok(w) = decode::<PolicyWeights>(&mangled(&weights, &mut rng)) {
+            let _ = validate::weights_version(w.version, Some(2));
+            let _ = w.to_model(&weights_shape, &dev);
+        }
+    }
+    let eval = Evaluation {
+        evaluator: "evaluator-0".into(),
+        version: 1,
+        episodes: 4,
+        budget: 5,
+        episodes_per_category: 2,
+        categories: vec!["ship".into()],
+        ant: vec![1.0],
+        ant_ci95: vec![0.2],
+    };
+    for _ in 0..N {
+        if let Ok(e) = decode::<Evaluation>(&mangled(&encode(&eval), &mut rng)) {
+            let _ = validate::evaluation(&e, 0..=3);
+        }
+    }
+    for _ in 0..N {
+        let _ = decode::<Stamp>(&mangled(&encode(&Stamp { incarnation: 7, seq: 9 }), &mut rng));
+    }
+    let stats = serde_json::to_vec(&RoleStats::default().metric("losses/entropy", 1.5)).unwrap();
+    for _ in 0..N {
+        let _ = serde_json::from_slice::<RoleStats>(&mangled(&stats, &mut rng));
+    }
+}
+
+#[test]
+fn non_finite_stats_travel_as_null_and_read_back_as_nan() {
+    let s = RoleStats::default().metric("losses/entropy", f64::NAN).metric("charts/episodes", 3.0);
+    let json = serde_json::to_string(&s).unwrap();
+    assert!(json.contains("\"losses/entropy\":null"), "{json}");
+    let back: RoleStats = serde_json::from_str(&json).unwrap();
+    assert!(back.get("losses/entropy").is_nan());
+    assert_eq!(back.get("charts/episodes"), 3.0);
+}

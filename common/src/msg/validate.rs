@@ -29,8 +29,14 @@ fn refuse(what: &'static str, why: impl Into<String>) -> Refusal {
     Refusal { what, why: why.into() }
 }
 
-fn finite(xs: &[f32]) -> bool {
-    xs.iter().all(|v| v.is_finite())
+/// Largest magnitude a network input, embedding, latent or value estimate may have: all are
+/// normalised or small counts, so anything bigger is an attack or a bug, and finite but huge
+/// inputs would still turn a PPO update into NaN.
+pub const MAX_MAGNITUDE: f32 = 1e3;
+
+/// Finite and within ±[`MAX_MAGNITUDE`].
+fn plausible(xs: &[f32]) -> bool {
+    xs.iter().all(|v| v.is_finite() && v.abs() <= MAX_MAGNITUDE)
 }
 
 /// What a diffusion worker serves: its grid, patch size and latent width.
@@ -102,8 +108,8 @@ pub fn reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), Re
             ),
         ));
     }
-    if !finite(&rec.latents) || !rec.uncertainty.iter().all(|u| u.is_finite() && *u >= 0.0) {
-        return Err(refuse(what, "non-finite latents or uncertainties"));
+    if !plausible(&rec.latents) || !plausible(&rec.uncertainty) || rec.uncertainty.iter().any(|u| *u < 0.0) {
+        return Err(refuse(what, "non-finite or absurd latents or uncertainties"));
     }
     let image_bytes = n * (req.cell_px as usize).pow(2) * 3;
     match (&rec.rgb, req.decode) {
@@ -145,11 +151,11 @@ pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclu
             format!("{} steps, budget {} and {} cells allow {most}", t.steps.len(), t.budget, shape.cells),
         ));
     }
-    if t.targets.len() != 1 || t.target_embedding.len() != shape.text_dim || !finite(&t.target_embedding) {
+    if t.targets.len() != 1 || t.target_embedding.len() != shape.text_dim || !plausible(&t.target_embedding) {
         return Err(refuse(
             what,
             format!(
-                "{} targets with a {}-wide embedding; training takes one target of width {}, finite",
+                "{} targets with a {}-wide embedding; training takes one target of width {}, finite and small",
                 t.targets.len(),
                 t.target_embedding.len(),
                 shape.text_dim
@@ -182,7 +188,7 @@ pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclu
         if !(s.log_prob.is_finite() && s.log_prob <= 1e-4) {
             return Err(at(format!("log-probability {} is not one of a probability", s.log_prob)));
         }
-        if !(s.value.is_finite() && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD) || !finite(&s.inputs) {
+        if !(plausible(&[s.value]) && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD) || !plausible(&s.inputs) {
             return Err(at(format!("non-finite or absurd numbers (reward {}, value {})", s.reward, s.value)));
         }
         if s.done != (i == last) {

@@ -193,7 +193,7 @@ impl Reconstruct for Arc<ReconClient> {
         }
         let mut out: Vec<Option<Reconstruction>> = vec![None; n];
         while let Some(done) = set.join_next().await {
-            let (i, r) = done.expect("reconstruction tasks do not panic");
+            let (i, r) = done.map_err(|e| ReconError::Cancelled(e.to_string()))?;
             out[i] = Some(r?.0);
         }
         Ok(out.into_iter().map(|r| r.expect("every request task reported")).collect())

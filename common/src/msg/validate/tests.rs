@@ -49,6 +49,16 @@ fn a_fitting_trajectory_passes_and_each_misfit_is_named() {
     let mut t = sample();
     t.steps[1].inputs[3] = f32::INFINITY;
     assert!(refused(&t).contains("step 1: non-finite"));
+    // Finite but huge inputs or values would still turn a PPO update into NaN.
+    let mut t = sample();
+    t.steps[1].inputs[3] = 1e30;
+    assert!(refused(&t).contains("step 1: non-finite or absurd"));
+    let mut t = sample();
+    t.steps[0].value = -1e9;
+    assert!(refused(&t).contains("step 0: non-finite or absurd"));
+    let mut t = sample();
+    t.target_embedding[0] = 1e6;
+    assert!(refused(&t).contains("finite and small"));
     let mut t = sample();
     t.steps[1].action = 0;
     assert!(refused(&t).contains("step 1: action 0"), "a cell queried twice");
