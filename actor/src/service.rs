@@ -74,6 +74,8 @@ struct Counters {
     steps: u64,
     rounds: u64,
     recon_failures: u64,
+    /// Trajectories published while no learner listened (dropped by Zenoh at once).
+    unsent: u64,
     policy_version: u64,
     recent_found: VecDeque<f64>,
     /// Episodes per target category (the sampler balances them).
@@ -239,6 +241,7 @@ pub async fn run(
                 _ = &mut shutdown => return Ok(stats_now(&counters, &follower, &cfg.id, started)),
                 r = publisher.put(&traj) => r?,
             }
+            counters.lock().expect("counters lock").unsent = publisher.unmatched();
         }
     }
     let stats = stats_now(&counters, &follower, &cfg.id, started);
@@ -255,7 +258,8 @@ fn stats_now(counters: &Mutex<Counters>, follower: &Follower, id: &str, started:
         .metric("charts/steps", c.steps as f64)
         .metric("charts/recent_found", mean)
         .metric("actor/rounds", c.rounds as f64)
-        .metric("recon/failures", c.recon_failures as f64);
+        .metric("recon/failures", c.recon_failures as f64)
+        .metric("trajectories/unsent", c.unsent as f64);
     for (category, n) in &c.per_category {
         s = s.metric(&format!("episodes/{category}"), *n as f64);
     }

@@ -262,6 +262,7 @@ async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     .await;
     assert_eq!(metric(&all, "learner-0", "intake/refused"), 0.0);
     assert!(metric(&all, "actor-0", "weights/restarts") >= 1.0, "the actor saw the learner restart");
+    println!("trajectories published while the learner was away: {}", metric(&all, "actor-0", "trajectories/unsent"));
 
     learner.stop();
     let meta = read_meta(&cluster.dir.join("policy")).unwrap();

@@ -2,7 +2,10 @@
 //! (trajectories and evaluations must not vanish under load, as they would with Zenoh's
 //! default `Drop`). Each put carries its [`crate::msg::Stamp`], so receivers see what was lost.
 
-use std::marker::PhantomData;
+use std::{
+    marker::PhantomData,
+    sync::atomic::{AtomicU64, Ordering},
+};
 
 use zenoh::{Session, pubsub::Publisher, qos::CongestionControl};
 
@@ -16,6 +19,7 @@ use crate::msg::{Message, encode};
 pub struct Outbox<M> {
     publisher: Publisher<'static>,
     stamper: Stamper,
+    unmatched: AtomicU64,
     _m: PhantomData<fn(M)>,
 }
 
@@ -27,15 +31,24 @@ impl<M: Message> Outbox<M> {
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(ctx("declaring a publisher"))?;
-        Ok(Outbox { publisher, stamper: Stamper::new(), _m: PhantomData })
+        Ok(Outbox { publisher, stamper: Stamper::new(), unmatched: AtomicU64::new(0), _m: PhantomData })
     }
 
-    /// Publishes `m`.
+    /// Publishes `m`. With nobody subscribed (e.g. the learner restarting) Zenoh drops it at
+    /// once, so nothing piles up; such puts are counted ([`Outbox::unmatched`]).
     pub async fn put(&self, m: &M) -> Result<(), TransportError> {
+        if !self.publisher.matching_status().await.map_err(ctx("asking for subscribers"))?.matching() {
+            self.unmatched.fetch_add(1, Ordering::Relaxed);
+        }
         self.publisher
             .put(encode(m))
             .attachment(self.stamper.next())
             .await
             .map_err(|e| TransportError::new(format!("publishing a {}", M::NAME), e))
+    }
+
+    /// Messages published while nobody was subscribed (lost, by design: bounded memory).
+    pub fn unmatched(&self) -> u64 {
+        self.unmatched.load(Ordering::Relaxed)
     }
 }
