@@ -25,6 +25,7 @@ mod cgm;
 mod cpu_time;
 mod eval;
 mod fleet;
+mod monitor;
 mod plot;
 mod render;
 mod roles;
@@ -78,6 +79,8 @@ enum Command {
     Actor(roles::ActorArgs),
     /// The evaluator role: val-split ANT of each policy version, published for the learner.
     Evaluator(roles::ActorArgs),
+    /// Every process of a run, live, through Zenoh queries (`--once --json` for scripts).
+    Monitor(monitor::MonitorArgs),
 }
 
 /// A panic anywhere (any thread, any tokio task) is a bug: it is logged, and the process
@@ -115,6 +118,7 @@ fn main() -> ExitCode {
         Command::Learner(a) => roles::learner(a),
         Command::Actor(a) => roles::actor(a),
         Command::Evaluator(a) => roles::evaluator(a),
+        Command::Monitor(a) => monitor::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

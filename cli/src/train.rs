@@ -181,6 +181,7 @@ fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config: &Path, policy_dir: &
         return Ok(());
     };
     tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
+    tracing::info!("watch it from another terminal: diffvas monitor --run {run_name} --connect {hub}");
 
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let categories = cfg.schedule.eval_categories.clone();

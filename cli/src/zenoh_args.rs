@@ -1,5 +1,7 @@
 //! Network flags shared by every role command.
 
+use std::path::PathBuf;
+
 use clap::{Args, ValueEnum};
 use diffvas_common::transport::{Endpoints, Mode};
 
@@ -9,9 +11,13 @@ pub struct ZenohArgs {
     /// Run name: processes of one run share `diffvas/<run>/…` keys.
     #[arg(long, default_value = "default")]
     pub run: String,
-    /// Zenoh mode.
-    #[arg(long, value_enum, default_value = "peer")]
-    pub mode: ZenohMode,
+    /// A Zenoh configuration file (json5: TLS, access control, …; `deploy/` has one per role);
+    /// the flags below override what it sets.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode (default: the config file's, else peer).
+    #[arg(long, value_enum)]
+    pub mode: Option<ZenohMode>,
     /// Endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
@@ -37,11 +43,12 @@ pub enum ZenohMode {
 impl From<&ZenohArgs> for Endpoints {
     fn from(a: &ZenohArgs) -> Self {
         Endpoints {
-            mode: match a.mode {
+            config_file: a.zenoh_config.clone(),
+            mode: a.mode.map(|m| match m {
                 ZenohMode::Peer => Mode::Peer,
                 ZenohMode::Client => Mode::Client,
                 ZenohMode::Router => Mode::Router,
-            },
+            }),
             connect: a.connect.clone(),
             listen: a.listen.clone(),
             multicast_scouting: a.multicast_scouting,

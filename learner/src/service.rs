@@ -19,13 +19,15 @@ use diffvas_common::{
     record::CheckpointError,
     text::TargetEncoder,
     transport::{
-        Inbox, Session, TransportError, WeightsOut, alive, announce, serve_stats, trajectory_intake, watch_members,
+        Inbox, Members, Session, TransportError, WeightsOut, alive, announce, serve_stats, trajectory_intake,
+        watch_members,
     },
 };
 use tokio::sync::watch;
 
 use crate::{
     checkpoint::{self, EvalPoint, LearnerMeta},
+    metrics_log::MetricsLog,
     ppo::Ppo,
     trainer::{LearnerStatus, Shared, Trainer},
 };
@@ -107,8 +109,9 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
     Ok(Trainer { ppo, dir: cfg.dir.clone(), meta })
 }
 
-/// The learner's stats, in the one shape every role serves.
-fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) -> RoleStats {
+/// The learner's stats, in the one shape every role serves; `members/<role>/<id>` is 1 for
+/// each process of the run alive now and 0 for each that has left (what monitors show as dead).
+fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, categories: &[String]) -> RoleStats {
     let st = shared.status.lock().expect("status lock");
     let u = &st.last_update;
     let mut s = RoleStats::new(Role::Learner, id, started)
@@ -132,6 +135,9 @@ fn snapshot(shared: &Shared, id: &str, started: Instant, categories: &[String]) 
     s.version = st.version;
     for (actor, n) in &st.per_actor {
         s.metrics.insert(format!("intake/episodes/{actor}"), *n as f64);
+    }
+    for (who, alive) in members.seen() {
+        s.metrics.insert(format!("members/{who}"), f64::from(u8::from(alive)));
     }
     for (peer, n) in shared.refusals.per_peer() {
         s.metrics.insert(format!("intake/refused/{peer}"), n as f64);
@@ -168,7 +174,9 @@ async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recor
         let mut st = shared.status.lock().expect("status lock");
         if st.history.iter().all(|p| p.version != e.version) {
             tracing::info!(version = e.version, ant = ?e.ant, "val ANT (B = {})", e.budget);
-            st.history.push(EvalPoint::from(&e));
+            let point = EvalPoint::from(&e);
+            shared.metrics.eval(&e.categories, &point);
+            st.history.push(point);
             st.history.sort_by_key(|p| p.version);
         }
         recorded.send_replace(Some(e.version));
@@ -196,6 +204,7 @@ pub async fn run(
         refusals: Arc::default(),
         sequences: Arc::default(),
         stop: Default::default(),
+        metrics: MetricsLog::open(&cfg.dir),
     });
     let finished_already = trainer.meta.episodes >= cfg.train.schedule.total_episodes;
     let (weights_tx, weights_rx) = watch::channel(Arc::new(trainer.weights(finished_already)));
@@ -211,13 +220,13 @@ pub async fn run(
         })
         .await?
     };
-    let _members = watch_members(&session, &cfg.keys, &Role::ALL).await?;
+    let members = Arc::new(watch_members(&session, &cfg.keys, &Role::ALL).await?);
     let _weights = WeightsOut::declare(&session, &cfg.keys, weights_rx).await?;
     let categories = cfg.train.schedule.eval_categories.clone();
     let _stats = {
-        let (shared, id) = (shared.clone(), cfg.id.clone());
+        let (shared, members, id) = (shared.clone(), members.clone(), cfg.id.clone());
         serve_stats(&session, cfg.keys.stats(Role::Learner, &cfg.id)?, move || {
-            snapshot(&shared, &id, started, &categories)
+            snapshot(&shared, &members, &id, started, &categories)
         })
         .await?
     };
@@ -269,7 +278,7 @@ pub async fn run(
     evaluations.abort();
     trainer.checkpoint(&shared)?;
     shared.status.lock().expect("status lock").finished = true;
-    let stats = snapshot(&shared, &cfg.id, started, &cfg.train.schedule.eval_categories);
+    let stats = snapshot(&shared, &members, &cfg.id, started, &cfg.train.schedule.eval_categories);
     tracing::info!(version = stats.version, episodes = stats.get("charts/episodes"), dir = %cfg.dir.display(), "learner finished");
     Ok(stats)
 }

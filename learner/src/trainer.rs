@@ -23,6 +23,7 @@ use tokio::sync::watch;
 
 use crate::{
     checkpoint::{self, EvalPoint, LearnerMeta},
+    metrics_log::MetricsLog,
     ppo::{Batch, Ppo, UpdateStats},
 };
 
@@ -78,6 +79,8 @@ pub struct Shared {
     pub sequences: Arc<Sequences>,
     /// Set to stop the trainer early.
     pub stop: AtomicBool,
+    /// `metrics.jsonl` beside the checkpoint.
+    pub metrics: MetricsLog,
 }
 
 impl Trainer {
@@ -186,6 +189,8 @@ impl Trainer {
             );
             let finished = self.meta.episodes >= s.total_episodes;
             weights.send_replace(Arc::new(self.weights(finished)));
+            let m = &self.meta;
+            shared.metrics.update(m.version, m.episodes, m.steps, m.train_seconds, &stats);
             {
                 let mut st = shared.status.lock().expect("status lock");
                 st.version = self.meta.version;
@@ -266,6 +271,7 @@ mod tests {
             refusals: Arc::default(),
             sequences: Arc::default(),
             stop: AtomicBool::new(false),
+            metrics: MetricsLog::open(dir.path()),
         });
         let (tx, rx) = fair_queue(64);
         let (weights_tx, weights_rx) = watch::channel(Arc::new(t.weights(false)));
@@ -296,6 +302,8 @@ mod tests {
         let t = t.run(rx, shared.clone(), weights_tx).unwrap();
 
         assert_eq!((t.meta.version, t.meta.episodes, t.meta.steps), (4, 8, 16));
+        let log = std::fs::read_to_string(dir.path().join(crate::metrics_log::METRICS_FILE)).unwrap();
+        assert_eq!(log.lines().count(), 4, "one metrics line per update");
         let st = shared.status.lock().unwrap();
         assert_eq!(st.dropped_stale, 1);
         assert_eq!(shared.refusals.total(), 4, "{:?}", shared.refusals.per_peer());

@@ -44,7 +44,7 @@ pub use presence::{Members, alive, announce, watch_members};
 pub use recon::{PendingRecon, ReconClient, serve_recon};
 pub use refusals::{MAX_PEERS, OTHER_PEERS, Refusals};
 pub use sequence::{SenderSequence, Sequences};
-pub use session::{Endpoints, Mode, listening_locators, open};
+pub use session::{Endpoints, Mode, listening_locators, open, zenoh_config};
 pub use stats::{StatsServer, query_stats, serve_stats};
 pub use trajectories::{Arrival, TrajectoryIntake, trajectory_intake};
 pub use weights::{WeightsFeed, WeightsIn, WeightsOut};

@@ -1,5 +1,10 @@
 //! Liveliness: each process holds a token while it runs; watchers see who joins and leaves.
 
+use std::{
+    collections::BTreeMap,
+    sync::{Arc, Mutex},
+};
+
 use zenoh::{
     Session,
     liveliness::LivelinessToken,
@@ -16,32 +21,56 @@ pub async fn announce(session: &Session, keys: &Keys, role: Role, id: &str) -> R
     session.liveliness().declare_token(key).await.map_err(ctx("declaring a liveliness token"))
 }
 
-/// Logs processes of the run joining or leaving while it is held: one line per process per
-/// change, whatever the network does in between (Zenoh itself retries links with backoff).
+/// Processes of the run joining or leaving while it is held: each change is logged once,
+/// whatever the network does in between (Zenoh itself retries links with backoff), and
+/// remembered, so that a monitor can show who has left.
 pub struct Members {
+    seen: Arc<Mutex<BTreeMap<String, bool>>>,
     _subs: Vec<Subscriber<()>>,
 }
 
-/// Starts logging the joins and departures of the processes of `roles`.
-pub async fn watch_members(session: &Session, keys: &Keys, roles: &[Role]) -> Result<Members, TransportError> {
-    let mut subs = Vec::new();
-    for role in roles {
-        subs.push(watch_role(session, keys, *role).await?);
+impl Members {
+    /// Every `<role>/<id>` seen so far, and whether it is alive now.
+    pub fn seen(&self) -> BTreeMap<String, bool> {
+        self.seen.lock().expect("members lock").clone()
     }
-    Ok(Members { _subs: subs })
 }
 
-async fn watch_role(session: &Session, keys: &Keys, role: Role) -> Result<Subscriber<()>, TransportError> {
+/// Most members remembered (a flood of invented tokens cannot grow the table without bound).
+const MAX_MEMBERS: usize = 4096;
+
+/// Starts following the joins and departures of the processes of `roles`.
+pub async fn watch_members(session: &Session, keys: &Keys, roles: &[Role]) -> Result<Members, TransportError> {
+    let seen = Arc::new(Mutex::new(BTreeMap::new()));
+    let mut subs = Vec::new();
+    for role in roles {
+        subs.push(watch_role(session, keys, *role, seen.clone()).await?);
+    }
+    Ok(Members { seen, _subs: subs })
+}
+
+async fn watch_role(
+    session: &Session,
+    keys: &Keys,
+    role: Role,
+    seen: Arc<Mutex<BTreeMap<String, bool>>>,
+) -> Result<Subscriber<()>, TransportError> {
     session
         .liveliness()
         .declare_subscriber(keys.alive_role(role))
         .history(true)
-        .callback(|s: Sample| {
+        .callback(move |s: Sample| {
             // `diffvas/<run>/alive/<role>/<id>` → `<role>/<id>`.
             let who = s.key_expr().as_str().splitn(4, '/').nth(3).unwrap_or_default().to_string();
-            match s.kind() {
-                SampleKind::Put => tracing::info!(%who, "joined"),
-                SampleKind::Delete => tracing::info!(%who, "left"),
+            let alive = s.kind() == SampleKind::Put;
+            if alive {
+                tracing::info!(%who, "joined");
+            } else {
+                tracing::info!(%who, "left");
+            }
+            let mut seen = seen.lock().expect("members lock");
+            if seen.len() < MAX_MEMBERS || seen.contains_key(&who) {
+                seen.insert(who, alive);
             }
         })
         .await

@@ -1,8 +1,14 @@
-//! Crashes as a cluster has them, on real processes over loopback Zenoh: the learner, two
-//! diffusion workers and two actors run as separate `diffvas` processes, and the test
-//! `kill -9`s one of each role while training runs. It asserts on behaviour only (no timed
-//! asserts): every await is bounded, and the recovery times are printed for the README's
-//! fault table (`cargo test --test faults -- --nocapture`).
+//! The roles as separate `diffvas` processes over loopback Zenoh. Assertions are on behaviour
+//! only (no timed asserts): every wait is bounded, and the recovery times are printed for the
+//! README's fault table (`cargo test --test processes -- --nocapture`).
+//!
+//! Operations: the learner hosts the router (`--mode router`), a worker and two actors join it
+//! as clients through `deploy/zenoh/client.json5`; training advances through the router, and
+//! `diffvas monitor --once --json` lists every process with its stats, a killed actor as dead;
+//! the learner's `metrics.jsonl` has a line per update.
+//!
+//! Crashes as a cluster has them: the learner, two diffusion workers and two actors as peers,
+//! and the test `kill -9`s one of each role while training runs:
 //!
 //! - a worker killed under load: the actors keep completing rounds on the other one;
 //! - an actor killed mid-episode: the learner logs its departure and keeps training, nothing
@@ -95,17 +101,52 @@ struct Cluster {
     dir: PathBuf,
     hub: String,
     config: PathBuf,
+    /// The learner hosts a router and the others are its clients (else: peers that mesh).
+    routed: bool,
 }
 
 impl Cluster {
-    fn net(&self, listen_on_hub: bool) -> Vec<String> {
+    /// A tiny run in `dir`, meeting on a free loopback port.
+    fn new(dir: &Path, routed: bool) -> Cluster {
+        let config = dir.join("tiny.toml");
+        std::fs::write(
+            &config,
+            "[episodes]\nconcurrent = 4\nrecon_samples = 2\n\
+             [ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
+             [schedule]\ntotal_episodes = 1000000\neval_every = 0\ncheckpoint_every = 1\n",
+        )
+        .unwrap();
+        Cluster { dir: dir.to_path_buf(), hub: format!("tcp/127.0.0.1:{}", free_port()), config, routed }
+    }
+
+    /// Network flags: the hub listens; the others connect to it (clients of the router, or
+    /// peers that also listen so that gossip can mesh them).
+    fn net(&self, hub: bool) -> Vec<String> {
         let mut a = vec!["--run".into(), RUN.into()];
-        if listen_on_hub {
-            a.extend(["--listen".into(), self.hub.clone()]);
-        } else {
-            a.extend(["--connect".into(), self.hub.clone(), "--listen".into(), "tcp/127.0.0.1:0".into()]);
+        match (hub, self.routed) {
+            (true, true) => a.extend(["--mode".into(), "router".into(), "--listen".into(), self.hub.clone()]),
+            (true, false) => a.extend(["--listen".into(), self.hub.clone()]),
+            (false, true) => a.extend([
+                "--zenoh-config".into(),
+                repo("deploy/zenoh/client.json5"),
+                "--connect".into(),
+                self.hub.clone(),
+            ]),
+            (false, false) => {
+                a.extend(["--connect".into(), self.hub.clone(), "--listen".into(), "tcp/127.0.0.1:0".into()])
+            }
         }
         a
+    }
+
+    /// `diffvas monitor --once --json` against the run: every process it lists.
+    fn monitor(&self) -> Vec<serde_json::Value> {
+        let mut args: Vec<String> = vec!["monitor".into(), "--once".into(), "--json".into()];
+        args.extend(["--plot".into(), self.dir.join("monitor.png").display().to_string()]);
+        args.extend(self.net(false));
+        let out = Command::new(env!("CARGO_BIN_EXE_diffvas")).args(&args).output().unwrap();
+        assert!(out.status.success(), "monitor failed: {}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
     }
 
     fn learner(&self, resume: bool) -> Role {
@@ -174,17 +215,7 @@ fn version(all: &[RoleStats], id: &str) -> u64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("tiny.toml");
-    eprintln!("DIR {}", dir.path().display());
-    let dir = Box::leak(Box::new(dir));
-    std::fs::write(
-        &config,
-        "[episodes]\nconcurrent = 4\nrecon_samples = 2\n\
-         [ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
-         [schedule]\ntotal_episodes = 1000000\neval_every = 0\ncheckpoint_every = 1\n",
-    )
-    .unwrap();
-    let cluster = Cluster { dir: dir.path().to_path_buf(), hub: format!("tcp/127.0.0.1:{}", free_port()), config };
+    let cluster = Cluster::new(dir.path(), false);
     let mut learner = cluster.learner(false);
     let workers = [cluster.worker("diffusion-worker-0"), cluster.worker("diffusion-worker-1")];
     let [w0, w1] = workers;
@@ -268,6 +299,58 @@ async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     let meta = read_meta(&cluster.dir.join("policy")).unwrap();
     assert!(meta.version > v, "the final checkpoint holds version {}", meta.version);
     for r in [a0, a2, w0] {
+        r.stop();
+    }
+    timeout(T, watcher.close()).await.unwrap().unwrap();
+}
+
+/// The processes the monitor lists, by name.
+fn listed<'a>(all: &'a [serde_json::Value], name: &str) -> &'a serde_json::Value {
+    all.iter().find(|p| p["name"] == name).unwrap_or_else(|| panic!("{name} not listed: {all:?}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let cluster = Cluster::new(dir.path(), true);
+    let learner = cluster.learner(false);
+    let worker = cluster.worker("diffusion-worker-0");
+    let a0 = cluster.actor("actor-0", 0);
+    let a1 = cluster.actor("actor-1", 1);
+    // The test watches as one more client of the router, from the same file (which waits for
+    // a router that is not up yet).
+    let mut ep = Endpoints::connecting_to(std::slice::from_ref(&cluster.hub));
+    ep.config_file = Some(repo("deploy/zenoh/client.json5").into());
+    let watcher = timeout(T, open(&ep)).await.unwrap().unwrap();
+    until(&watcher, "both actors' episodes train the policy through the router", |s| {
+        version(s, "learner-0") >= 2
+            && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+            && metric(s, "learner-0", "intake/episodes/actor-1") > 0.0
+    })
+    .await;
+    a1.kill_9();
+    until(&watcher, "the learner saw actor-1 leave", |s| {
+        of(s, "learner-0").is_some_and(|l| l.metrics.get("members/actor/actor-1") == Some(&0.0))
+    })
+    .await;
+
+    let all = cluster.monitor();
+    let l = listed(&all, "learner/learner-0");
+    assert_eq!(l["alive"], true);
+    assert!(l["stats"]["version"].as_u64().unwrap() >= 2, "{l}");
+    let w = listed(&all, "diffusion-worker/diffusion-worker-0");
+    assert!(w["alive"] == true && w["stats"]["metrics"]["recon/served"].as_f64().unwrap() > 0.0, "{w}");
+    assert!(w["rates"]["recons_per_s"].as_f64().unwrap() > 0.0, "{w}");
+    let a = listed(&all, "actor/actor-0");
+    assert!(a["alive"] == true && a["stats"]["metrics"]["charts/episodes"].as_f64().unwrap() > 0.0, "{a}");
+    let dead = listed(&all, "actor/actor-1");
+    assert!(dead["alive"] == false && dead["stats"].is_null(), "the killed actor is listed dead: {dead}");
+    assert!(image::open(cluster.dir.join("monitor.png")).is_ok(), "--plot drew a PNG");
+    let log = std::fs::read_to_string(cluster.dir.join("policy/metrics.jsonl")).unwrap();
+    let updates = log.lines().filter(|l| l.contains("\"kind\":\"update\"")).count();
+    assert!(updates >= 2, "metrics.jsonl: {log}");
+
+    for r in [a0, worker, learner] {
         r.stop();
     }
     timeout(T, watcher.close()).await.unwrap().unwrap();
