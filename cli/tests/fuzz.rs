@@ -11,7 +11,6 @@ mod support;
 
 use std::time::Duration;
 
-use diffvas_actor::service as actor;
 use diffvas_common::{
     GridSpec,
     keys::{Keys, Role},
@@ -22,13 +21,10 @@ use diffvas_common::{
     record::first_non_finite,
     transport::{Session, query_stats},
 };
-use diffvas_diffusion_worker::service as worker;
 use diffvas_learner::checkpoint::load_policy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use support::{
-    T, actor_config, matched_publisher, peer, spawn, stamp, start_learner, tiny_cgm, tiny_train, worker_config,
-};
+use support::{T, matched_publisher, peer, stamp, start_actor, start_learner, start_worker, tiny_train};
 use tokio::time::{sleep, timeout};
 use zenoh::bytes::ZBytes;
 
@@ -177,10 +173,8 @@ async fn ten_thousand_hostile_messages_are_refused_and_counted_while_training_go
     let keys = Keys::new("fuzz").unwrap();
     let train = tiny_train(1_000_000);
     let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
-    let wcfg = worker_config(&keys, "diffusion-worker-0");
-    let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(8), async move { drop(stop.await) }));
-    let acfg = actor_config(&keys, &train, "actor-0", 0);
-    let actor = spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) }));
+    let worker = start_worker(&keys, &hub, 8).await;
+    let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
     let rogue = peer(&hub).await;
     let mut rng = ChaCha8Rng::seed_from_u64(0xF022);
     let learner_version = async |s: &Session| stats_of(s, &keys, Role::Learner, "learner-0").await.version;

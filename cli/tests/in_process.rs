@@ -12,7 +12,7 @@ mod support;
 
 use std::time::Duration;
 
-use diffvas_actor::{evaluator, service as actor};
+use diffvas_actor::evaluator;
 use diffvas_common::{
     config::TrainConfig,
     keys::{Keys, Role},
@@ -20,10 +20,9 @@ use diffvas_common::{
     nn::device,
     transport::{Session, alive, query_stats},
 };
-use diffvas_diffusion_worker::service as worker;
 use diffvas_learner::checkpoint::load_policy;
 use support::{
-    T, actor_config, matched_publisher, peer, spawn, stamp, start_learner, tiny_cgm, tiny_train, worker_config,
+    T, actor_config, matched_publisher, peer, spawn, stamp, start_actor, start_learner, start_worker, tiny_train,
 };
 use tokio::time::timeout;
 
@@ -86,8 +85,7 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     stamped.push((stamped[0].0.clone(), None));
     publish_when_matched(&rogue, keys.trajectories("rogue").unwrap(), stamped).await;
 
-    let wcfg = worker_config(&keys, "diffusion-worker-0");
-    let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(8), async move { drop(stop.await) }));
+    let worker = start_worker(&keys, &hub, 8).await;
     // The evaluator first: the learner waits for its verdict on the last version only when
     // one is there, and tiny runs finish in a second.
     let ecfg = actor_config(&keys, &train, "evaluator-0", 9);
@@ -101,8 +99,7 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     .expect("the evaluator announces itself");
     let mut actors = Vec::new();
     for i in 0..2 {
-        let acfg = actor_config(&keys, &train, &format!("actor-{i}"), i);
-        actors.push(spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) })));
+        actors.push(start_actor(&keys, &train, &hub, &format!("actor-{i}"), i).await);
     }
 
     let stats = timeout(T, learner.done).await.expect("training finishes").unwrap();
@@ -162,10 +159,8 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let train = tiny_train(1_000_000);
     let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
     // This worker's CGM has latents of width 4; the policy reads width 8.
-    let wcfg = worker_config(&keys, "diffusion-worker-0");
-    let worker = spawn(peer(&hub).await, |s, stop| worker::run(s, wcfg, tiny_cgm(4), async move { drop(stop.await) }));
-    let acfg = actor_config(&keys, &train, "actor-0", 0);
-    let actor = spawn(peer(&hub).await, |s, stop| actor::run(s, acfg, async move { drop(stop.await) }));
+    let worker = start_worker(&keys, &hub, 4).await;
+    let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
     let watcher = peer(&hub).await;
     let key = keys.stats(Role::Actor, "actor-0").unwrap();
     let rogue = watcher.declare_publisher(keys.weights()).await.unwrap();

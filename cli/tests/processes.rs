@@ -313,7 +313,7 @@ fn listed<'a>(all: &'a [serde_json::Value], name: &str) -> &'a serde_json::Value
 async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_process() {
     let dir = tempfile::tempdir().unwrap();
     let cluster = Cluster::new(dir.path(), true);
-    let learner = cluster.learner(false);
+    let mut learner = cluster.learner(false);
     let worker = cluster.worker("diffusion-worker-0");
     let a0 = cluster.actor("actor-0", 0);
     let a1 = cluster.actor("actor-1", 1);
@@ -349,6 +349,18 @@ async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_p
     let log = std::fs::read_to_string(cluster.dir.join("policy/metrics.jsonl")).unwrap();
     let updates = log.lines().filter(|l| l.contains("\"kind\":\"update\"")).count();
     assert!(updates >= 2, "metrics.jsonl: {log}");
+
+    // The router goes down with the learner (kill -9) and comes back: the clients reconnect
+    // by themselves and the actor follows the resumed learner.
+    learner.kill_9();
+    let saved = read_meta(&cluster.dir.join("policy")).unwrap().version;
+    sleep(Duration::from_secs(2)).await;
+    learner = cluster.learner(true);
+    let (all, took) = until(&watcher, "the actor follows the learner behind the restarted router", |s| {
+        version(s, "actor-0") > saved + 1 && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+    })
+    .await;
+    println!("router (in the learner) kill -9: actor on version {} after {took:?}", version(&all, "actor-0"));
 
     for r in [a0, worker, learner] {
         r.stop();

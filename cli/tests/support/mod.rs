@@ -3,7 +3,7 @@
 
 use std::{future::Future, path::Path, time::Duration};
 
-use diffvas_actor::service::ActorConfig;
+use diffvas_actor::service::{self as actor, ActorConfig};
 use diffvas_common::{
     GridSpec,
     config::TrainConfig,
@@ -14,7 +14,7 @@ use diffvas_common::{
 };
 use diffvas_diffusion_worker::{
     cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
-    service::WorkerConfig,
+    service::{self as worker, WorkerConfig},
 };
 use diffvas_learner::service::{self as learner, LearnerConfig};
 use tokio::{sync::oneshot, task::JoinHandle, time::timeout};
@@ -106,6 +106,18 @@ pub async fn start_learner(keys: &Keys, train: &TrainConfig, dir: &Path) -> (Run
         final_eval_timeout: T,
     };
     (spawn(session, |s, stop| learner::run(s, cfg, async move { drop(stop.await) })), hub)
+}
+
+/// A diffusion worker serving a tiny CGM of `latent_dim`, joined to `hub`.
+pub async fn start_worker(keys: &Keys, hub: &[String], latent_dim: usize) -> Running {
+    let cfg = worker_config(keys, "diffusion-worker-0");
+    spawn(peer(hub).await, |s, stop| worker::run(s, cfg, tiny_cgm(latent_dim), async move { drop(stop.await) }))
+}
+
+/// Actor `id` of the run, joined to `hub`.
+pub async fn start_actor(keys: &Keys, train: &TrainConfig, hub: &[String], id: &str, seed: u64) -> Running {
+    let cfg = actor_config(keys, train, id, seed);
+    spawn(peer(hub).await, |s, stop| actor::run(s, cfg, async move { drop(stop.await) }))
 }
 
 pub fn worker_config(keys: &Keys, id: &str) -> WorkerConfig {
