@@ -12,40 +12,38 @@ fn request() -> ReconRequest {
     }
 }
 
-#[test]
-fn every_message_round_trips() {
-    let req = request();
-    assert_eq!(decode::<ReconRequest>(&encode(&req)).unwrap(), req);
-    let reply = ReconReply {
+fn reply() -> ReconReply {
+    ReconReply {
         request_id: 42,
         result: Ok(Reconstruction { latent_dim: 8, latents: vec![0.5; 200], uncertainty: vec![0.1; 25], rgb: None }),
         checkpoint: "cgm-000100".into(),
-    };
-    assert_eq!(decode::<ReconReply>(&encode(&reply)).unwrap(), reply);
-    let failed = ReconReply { request_id: 1, result: Err("grid 9x9 unsupported".into()), checkpoint: String::new() };
-    assert_eq!(decode::<ReconReply>(&encode(&failed)).unwrap(), failed);
-    let traj = Trajectory {
+    }
+}
+
+/// A trajectory that fits a 4-cell grid with 2 features per cell and 3-wide text.
+fn trajectory() -> Trajectory {
+    Trajectory {
         actor: "actor-0".into(),
-        policy_version: 9,
+        policy_version: 1,
         targets: vec!["ship".into()],
-        target_embedding: vec![0.25; 384],
-        budget: 5,
+        target_embedding: vec![0.25; 3],
+        budget: 2,
         found: 1,
-        target_cells: vec![true; 25],
+        target_cells: vec![false, true, false, false],
         steps: vec![TrajectoryStep {
-            inputs: vec![1.0; 10],
-            legal: vec![true; 25],
-            action: 3,
-            log_prob: -2.5,
+            inputs: vec![0.5; 8],
+            legal: vec![true; 4],
+            action: 1,
+            log_prob: -1.0,
             value: 0.3,
             reward: 1.0,
             done: true,
         }],
-    };
-    assert_eq!(decode::<Trajectory>(&encode(&traj)).unwrap(), traj);
-    let w = PolicyWeights { version: 3, episodes: 40, last: true, model: "{}".into(), record: vec![1, 2, 3] };
-    assert_eq!(decode::<PolicyWeights>(&encode(&w)).unwrap(), w);
-    let e = Evaluation {
+    }
+}
+
+fn evaluation() -> Evaluation {
+    Evaluation {
         evaluator: "evaluator-0".into(),
         version: 3,
         episodes: 40,
@@ -54,7 +52,22 @@ fn every_message_round_trips() {
         categories: vec!["ship".into(), "plane".into()],
         ant: vec![1.25, 2.0],
         ant_ci95: vec![0.1, 0.12],
-    };
+    }
+}
+
+#[test]
+fn every_message_round_trips() {
+    let req = request();
+    assert_eq!(decode::<ReconRequest>(&encode(&req)).unwrap(), req);
+    let reply = reply();
+    assert_eq!(decode::<ReconReply>(&encode(&reply)).unwrap(), reply);
+    let failed = ReconReply { request_id: 1, result: Err("grid 9x9 unsupported".into()), checkpoint: String::new() };
+    assert_eq!(decode::<ReconReply>(&encode(&failed)).unwrap(), failed);
+    let traj = trajectory();
+    assert_eq!(decode::<Trajectory>(&encode(&traj)).unwrap(), traj);
+    let w = PolicyWeights { version: 3, episodes: 40, last: true, model: "{}".into(), record: vec![1, 2, 3] };
+    assert_eq!(decode::<PolicyWeights>(&encode(&w)).unwrap(), w);
+    let e = evaluation();
     assert_eq!(decode::<Evaluation>(&encode(&e)).unwrap(), e);
 }
 
@@ -138,33 +151,16 @@ fn every_decoder_and_validator_survives_mangled_input() {
             let _ = validate::recon_request(&r, &recon_shape);
         }
     }
-    let rec = Reconstruction { latent_dim: 8, latents: vec![0.1; 200], uncertainty: vec![0.2; 25], rgb: None };
-    let reply = ReconReply { request_id: 42, result: Ok(rec), checkpoint: "c".into() };
+    let reply = reply();
     for _ in 0..N {
         if let Ok(ReconReply { result: Ok(r), .. }) = decode::<ReconReply>(&mangled(&encode(&reply), &mut rng)) {
             let _ = validate::reconstruction(&req, &r);
         }
     }
-    let step = TrajectoryStep {
-        inputs: vec![0.5; 8],
-        legal: vec![true; 4],
-        action: 1,
-        log_prob: -1.0,
-        value: 0.1,
-        reward: 1.0,
-        done: true,
-    };
-    let traj = Trajectory {
-        actor: "actor-0".into(),
-        policy_version: 1,
-        targets: vec!["ship".into()],
-        target_embedding: vec![0.1; 3],
-        budget: 2,
-        found: 1,
-        target_cells: vec![false, true, false, false],
-        steps: vec![step],
-    };
+    let traj = trajectory();
     let traj_shape = validate::TrajectoryShape { cells: 4, features: 2, text_dim: 3 };
+    // Valid bases, so that manglings reach the validators' deeper checks.
+    assert_eq!(validate::trajectory(&traj, &traj_shape, 0..=3), Ok(()));
     for _ in 0..N {
         if let Ok(t) = decode::<Trajectory>(&mangled(&encode(&traj), &mut rng)) {
             let _ = validate::trajectory(&t, &traj_shape, 0..=3);
@@ -181,16 +177,8 @@ fn every_decoder_and_validator_survives_mangled_input() {
             let _ = w.to_model(&weights_shape, &dev);
         }
     }
-    let eval = Evaluation {
-        evaluator: "evaluator-0".into(),
-        version: 1,
-        episodes: 4,
-        budget: 5,
-        episodes_per_category: 2,
-        categories: vec!["ship".into()],
-        ant: vec![1.0],
-        ant_ci95: vec![0.2],
-    };
+    let eval = evaluation();
+    assert_eq!(validate::evaluation(&eval, 0..=3), Ok(()));
     for _ in 0..N {
         if let Ok(e) = decode::<Evaluation>(&mangled(&encode(&eval), &mut rng)) {
             let _ = validate::evaluation(&e, 0..=3);

@@ -108,13 +108,12 @@ impl WeightsIn {
         let skipped = Arc::new(AtomicU64::new(0));
         let (session, key, r, skips) = (session.clone(), keys.weights(), refusals.clone(), skipped.clone());
         let task = tokio::spawn(async move {
-            let skipped = skips;
             let offer = |peer: &str, w: Result<PolicyWeights, Refusal>| match w {
                 Ok(w) => {
                     if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
                         // The policy was busy (a long round): newer versions follow, so this
                         // one is only skipped, not refused.
-                        skipped.fetch_add(1, Ordering::Relaxed);
+                        skips.fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 Err(e) => r.refuse(peer, PolicyWeights::NAME, &e),
