@@ -201,8 +201,14 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
             .expect("valid template"),
     );
     let mut tick = tokio::time::interval(Duration::from_secs(1));
+    // Stopped from outside, `train` takes its processes down with it (the fleet stops on drop).
+    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
-        tick.tick().await;
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = terminate.recv() => bail!("stopped by SIGTERM; the system was shut down (--resume goes on)"),
+            _ = tokio::signal::ctrl_c() => bail!("interrupted; the system was shut down (--resume goes on)"),
+        }
         if let Ok(mut replies) = query_stats(&session, &key, Duration::from_secs(2)).await
             && let Some(s) = replies.pop()
         {

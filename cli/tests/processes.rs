@@ -18,83 +18,25 @@
 //!   are newer than any published before the crash, and the actors follow without a restart;
 //!   while it is away (it is also the run's rendezvous) the actors' logs stay short.
 
+mod roles;
+
 use std::{
-    fs::File,
-    net::TcpListener,
     path::{Path, PathBuf},
-    process::{Child, Command, Stdio},
-    time::{Duration, Instant},
+    process::Command,
+    time::Duration,
 };
 
 use diffvas_common::{
     msg::RoleStats,
     nn::device,
     record::first_non_finite,
-    transport::{Endpoints, Session, open, query_stats},
+    transport::{Endpoints, open},
 };
 use diffvas_learner::checkpoint::{load_policy, read_meta};
+use roles::{Role, T, diffvas, free_port, metric, of, repo, stats, until, version};
 use tokio::time::{sleep, timeout};
 
-/// Bound on every wait for the system to reach a state.
-const T: Duration = Duration::from_secs(120);
-/// How often the test looks at the stats while it waits.
-const POLL: Duration = Duration::from_millis(100);
 const RUN: &str = "faults";
-
-fn repo(path: &str) -> String {
-    format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// One `diffvas` role process, its stderr in `<dir>/<id>.log`.
-struct Role {
-    id: String,
-    child: Child,
-    log: PathBuf,
-}
-
-impl Role {
-    fn start(dir: &Path, id: &str, args: &[String]) -> Role {
-        let log = dir.join(format!("{id}.log"));
-        let child = Command::new(env!("CARGO_BIN_EXE_diffvas"))
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        Role { id: id.to_string(), child, log }
-    }
-
-    fn kill_9(mut self) {
-        self.child.kill().unwrap();
-        self.child.wait().unwrap();
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    fn log_lines(&self) -> usize {
-        self.log().lines().count()
-    }
-
-    /// SIGTERM, then waits for a clean exit.
-    fn stop(mut self) {
-        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
-        let started = Instant::now();
-        while self.child.try_wait().unwrap().is_none() {
-            if started.elapsed() > T {
-                let _ = self.child.kill();
-                panic!("{} did not stop on SIGTERM; log:\n{}", self.id, self.log());
-            }
-            std::thread::sleep(POLL);
-        }
-    }
-}
 
 /// The run's processes and where they meet.
 struct Cluster {
@@ -108,15 +50,8 @@ struct Cluster {
 impl Cluster {
     /// A tiny run in `dir`, meeting on a free loopback port.
     fn new(dir: &Path, routed: bool) -> Cluster {
-        let config = dir.join("tiny.toml");
-        std::fs::write(
-            &config,
-            "[episodes]\nconcurrent = 4\nrecon_samples = 2\n\
-             [ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
-             [schedule]\ntotal_episodes = 1000000\neval_every = 0\ncheckpoint_every = 1\n",
-        )
-        .unwrap();
-        Cluster { dir: dir.to_path_buf(), hub: format!("tcp/127.0.0.1:{}", free_port()), config, routed }
+        let hub = format!("tcp/127.0.0.1:{}", free_port());
+        Cluster { dir: dir.to_path_buf(), hub, config: roles::tiny_config(dir), routed }
     }
 
     /// Network flags: the hub listens; the others connect to it (clients of the router, or
@@ -144,15 +79,13 @@ impl Cluster {
         let mut args: Vec<String> = vec!["monitor".into(), "--once".into(), "--json".into()];
         args.extend(["--plot".into(), self.dir.join("monitor.png").display().to_string()]);
         args.extend(self.net(false));
-        let out = Command::new(env!("CARGO_BIN_EXE_diffvas")).args(&args).output().unwrap();
+        let out = diffvas().args(&args).output().unwrap();
         assert!(out.status.success(), "monitor failed: {}", String::from_utf8_lossy(&out.stderr));
         serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
     }
 
     fn learner(&self, resume: bool) -> Role {
-        let mut a: Vec<String> = vec!["learner".into(), "--cgm".into(), repo("models/cgm")];
-        a.extend(["--config".into(), self.config.display().to_string()]);
-        a.extend(["--out".into(), self.dir.join("policy").display().to_string()]);
+        let mut a = roles::learner_args(&self.config, &self.dir.join("policy"));
         if resume {
             a.push("--resume".into());
         }
@@ -161,55 +94,16 @@ impl Cluster {
     }
 
     fn worker(&self, id: &str) -> Role {
-        let mut a: Vec<String> = vec!["diffusion-worker".into(), "--checkpoint".into(), repo("models/cgm")];
-        a.extend(["--id".into(), id.into()]);
+        let mut a = roles::worker_args(id);
         a.extend(self.net(false));
         Role::start(&self.dir, id, &a)
     }
 
     fn actor(&self, id: &str, seed: u64) -> Role {
-        let mut a: Vec<String> = vec!["actor".into(), "--id".into(), id.into(), "--seed".into(), seed.to_string()];
-        a.extend(["--config".into(), self.config.display().to_string()]);
+        let mut a = roles::actor_args(id, seed, &self.config);
         a.extend(self.net(false));
         Role::start(&self.dir, id, &a)
     }
-}
-
-/// Every process's stats now.
-async fn stats(watcher: &Session) -> Vec<RoleStats> {
-    timeout(T, query_stats(watcher, &format!("diffvas/{RUN}/stats/**"), Duration::from_secs(1)))
-        .await
-        .expect("stats answer in time")
-        .unwrap()
-}
-
-fn of<'a>(all: &'a [RoleStats], id: &str) -> Option<&'a RoleStats> {
-    all.iter().find(|s| s.id == id)
-}
-
-/// Polls the stats until `done` holds; returns them and how long it took.
-async fn until(watcher: &Session, what: &str, done: impl Fn(&[RoleStats]) -> bool) -> (Vec<RoleStats>, Duration) {
-    let started = Instant::now();
-    let got = timeout(T, async {
-        loop {
-            let all = stats(watcher).await;
-            if done(&all) {
-                return all;
-            }
-            sleep(POLL).await;
-        }
-    })
-    .await
-    .unwrap_or_else(|_| panic!("timed out waiting until {what}"));
-    (got, started.elapsed())
-}
-
-fn metric(all: &[RoleStats], id: &str, name: &str) -> f64 {
-    of(all, id).map_or(0.0, |s| s.get(name))
-}
-
-fn version(all: &[RoleStats], id: &str) -> u64 {
-    of(all, id).map_or(0, |s| s.version)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -304,6 +198,18 @@ async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     timeout(T, watcher.close()).await.unwrap().unwrap();
 }
 
+/// Every process's stats as `deploy/stats.py` (Python, eclipse-zenoh) prints them, if Python
+/// has the package.
+fn python_stats(router: &str) -> Option<Vec<RoleStats>> {
+    let has = Command::new("python3").args(["-c", "import zenoh"]).output().is_ok_and(|o| o.status.success());
+    if !has {
+        return None;
+    }
+    let out = Command::new("python3").arg(repo("deploy/stats.py")).args([router, RUN]).output().unwrap();
+    assert!(out.status.success(), "deploy/stats.py: {}", String::from_utf8_lossy(&out.stderr));
+    Some(String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect())
+}
+
 /// The processes the monitor lists, by name.
 fn listed<'a>(all: &'a [serde_json::Value], name: &str) -> &'a serde_json::Value {
     all.iter().find(|p| p["name"] == name).unwrap_or_else(|| panic!("{name} not listed: {all:?}"))
@@ -346,6 +252,15 @@ async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_p
     let dead = listed(&all, "actor/actor-1");
     assert!(dead["alive"] == false && dead["stats"].is_null(), "the killed actor is listed dead: {dead}");
     assert!(image::open(cluster.dir.join("monitor.png")).is_ok(), "--plot drew a PNG");
+    // Any Zenoh client reads the same keys: the README's Python snippet, where the package is.
+    match python_stats(&cluster.hub) {
+        Some(all) => {
+            for id in ["learner-0", "diffusion-worker-0", "actor-0"] {
+                assert!(of(&all, id).is_some(), "deploy/stats.py lists {id}: {all:?}");
+            }
+        }
+        None => println!("SKIPPED deploy/stats.py: no Python `zenoh` (pip install eclipse-zenoh==1.10.2)"),
+    }
     let log = std::fs::read_to_string(cluster.dir.join("policy/metrics.jsonl")).unwrap();
     let updates = log.lines().filter(|l| l.contains("\"kind\":\"update\"")).count();
     assert!(updates >= 2, "metrics.jsonl: {log}");

@@ -123,3 +123,70 @@ fn a_fresh_run_refuses_to_overwrite_a_checkpoint() {
     assert!(log.contains("pass --resume"), "{log}");
     assert_eq!(std::fs::read_to_string(out.join("policy/learner.json")).unwrap(), "{}", "nothing overwritten");
 }
+
+/// `diffvas monitor --once --json` against the run `line` (train's "watch it" log line) names.
+fn monitor(line: &str) -> Vec<serde_json::Value> {
+    let after = |flag: &str| line.split(flag).nth(1).and_then(|r| r.split_whitespace().next()).unwrap().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["monitor", "--once", "--json", "--run", &after("--run "), "--connect", &after("--connect ")])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "monitor: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn the_monitor_lists_every_process_of_a_running_train_and_sigterm_stops_them_all() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["train", "--actors", "2", "--workers", "1", "--eval-episodes", "0", "--cgm", &cgm()])
+        .arg("--config")
+        .arg(tiny_config(dir.path(), 1_000_000))
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut log = BufReader::new(child.stderr.take().unwrap()).lines().map(Result::unwrap);
+    let line = log.find(|l| l.contains("diffvas monitor --run")).expect("train says how to monitor it");
+    std::thread::spawn(move || log.for_each(drop)); // keeps train's stderr from filling up
+
+    let expected = [
+        "learner/learner-0",
+        "diffusion-worker/diffusion-worker-0",
+        "actor/actor-0",
+        "actor/actor-1",
+        "evaluator/evaluator-0",
+    ];
+    let started = Instant::now();
+    let listed = loop {
+        let all = monitor(&line);
+        let answering =
+            |name: &str| all.iter().any(|p| p["name"] == name && p["alive"] == true && !p["stats"].is_null());
+        let learner = all.iter().find(|p| p["name"] == expected[0]);
+        let trained = learner.is_some_and(|l| l["stats"]["version"].as_u64().unwrap_or(0) >= 1);
+        if expected.iter().all(|n| answering(n)) && trained {
+            break all;
+        }
+        assert!(started.elapsed() < DEADLINE, "the monitor never listed every process of the run: {all:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let pids: Vec<u32> = listed
+        .iter()
+        .filter(|p| expected.contains(&p["name"].as_str().unwrap()))
+        .map(|p| p["stats"]["labels"]["pid"].as_str().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(pids.len(), expected.len(), "{listed:?}");
+
+    // SIGTERM to `train` alone (as a service manager sends it): every process of the run stops.
+    assert!(Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap().success());
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(started.elapsed() < DEADLINE, "train did not stop on SIGTERM");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(!child.wait().unwrap().success(), "a stopped run says it was stopped");
+    let running = |pid: &u32| std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "));
+    assert!(pids.iter().all(|p| !running(p)), "processes of the run still running: {pids:?}");
+}

@@ -234,7 +234,8 @@ pub struct RoleStats {
     /// JSON has no NaN: a non-finite value goes out as `null` and reads back as NaN.
     #[serde(deserialize_with = "nullable_metrics")]
     pub metrics: BTreeMap<String, f64>,
-    /// Text facts, e.g. the CGM checkpoint a worker serves.
+    /// Text facts: `pid` (the process id on `host`, to find it there), the CGM checkpoint a
+    /// worker serves, …
     pub labels: BTreeMap<String, String>,
 }
 
@@ -246,6 +247,7 @@ impl RoleStats {
             id: id.to_string(),
             host: host_name(),
             uptime_s: started.elapsed().as_secs_f64(),
+            labels: BTreeMap::from([("pid".to_string(), std::process::id().to_string())]),
             ..RoleStats::default()
         }
     }

@@ -103,17 +103,17 @@ pub async fn listening_locators(session: &zenoh::Session) -> Vec<String> {
 mod tests {
     use super::*;
 
-    /// The shipped `deploy/zenoh/*.json5` files load, and flags override what they set.
+    /// The shipped `deploy/zenoh/{,secure/}*.json5` files load, and flags override what they set.
     #[test]
     fn the_deploy_configs_load_and_flags_override_them() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/zenoh");
-        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
+        let mut files: Vec<PathBuf> = [dir.to_string(), format!("{dir}/secure")]
+            .iter()
+            .flat_map(|d| std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()))
             .filter(|p| p.extension().is_some_and(|x| x == "json5"))
             .collect();
         files.sort();
-        assert!(files.len() >= 2, "{files:?}");
+        assert!(files.len() >= 4, "{files:?}");
         for f in &files {
             let ep = Endpoints { config_file: Some(f.clone()), ..Endpoints::default() };
             zenoh_config(&ep).unwrap_or_else(|e| panic!("{}: {e}", f.display()));

@@ -1,0 +1,409 @@
+//! The shipped deployment, as processes: `deploy/make-certs.sh` certificates, the
+//! `deploy/zenoh/secure/` configs (TLS with client certificates on every link, access control
+//! by certificate name), and a cluster spread over network namespaces.
+//!
+//! - Access control: the learner hosts the TLS router; a worker, an actor and the test's
+//!   monitor join as clients. A process holding an actor's certificate publishes well-formed
+//!   weights of a far newer version: the router drops them and the actor never adopts them,
+//!   while the same weights from the learner's identity are adopted (so the check can fail). A
+//!   client whose certificate another CA signed is not let in at all.
+//! - Three hosts: network namespaces joined by veth links — router + learner, a worker, two
+//!   actors — train through the router over TLS; the actors' link goes down long enough for
+//!   the router to drop them and comes back: they reconnect by themselves and go on. Skips,
+//!   saying why, where namespaces cannot be made (they need root).
+
+mod roles;
+
+use std::{
+    os::unix::fs::symlink,
+    path::{Path, PathBuf},
+    process::Command,
+};
+
+use diffvas_common::{
+    config::TrainConfig,
+    keys::{Keys, Role as Kind},
+    msg::{PolicyWeights, RoleStats, Stamp, encode, validate::MAX_VERSION_JUMP},
+    nn::device,
+    transport::{Endpoints, Session, zenoh_config},
+};
+use roles::{Role, T, diffvas, free_port, metric, repo, until, until_with, version};
+use tokio::time::timeout;
+use zenoh::qos::CongestionControl;
+
+const RUN: &str = "deploy";
+
+/// A test CA and its identities, made by `deploy/make-certs.sh`.
+struct Pki {
+    dir: PathBuf,
+}
+
+impl Pki {
+    /// Certificates whose router names include `hosts`.
+    fn make(dir: &Path, hosts: &[&str]) -> Pki {
+        let out = Command::new(repo("deploy/make-certs.sh")).arg(dir).args(hosts).output().unwrap();
+        assert!(out.status.success(), "make-certs.sh: {}", String::from_utf8_lossy(&out.stderr));
+        Pki { dir: dir.to_path_buf() }
+    }
+
+    /// A working directory for a process of `identity`: the shipped configs read `certs/`.
+    fn workdir(&self, identity: &str) -> PathBuf {
+        let dir = self.dir.join(format!("as-{identity}"));
+        if !dir.exists() {
+            std::fs::create_dir(&dir).unwrap();
+            symlink(self.dir.join(identity), dir.join("certs")).unwrap();
+        }
+        dir
+    }
+
+    /// The shipped client config as `identity`, dialling `router`, for a session of this test
+    /// process (whose one working directory cannot be every identity's).
+    fn client(&self, identity: &str, router: &str) -> zenoh::Config {
+        let mut ep = Endpoints::connecting_to(&[router.to_string()]);
+        ep.config_file = Some(repo("deploy/zenoh/secure/client.json5").into());
+        let mut c = zenoh_config(&ep).unwrap();
+        for (key, file) in
+            [("root_ca_certificate", "ca.pem"), ("connect_certificate", "cert.pem"), ("connect_private_key", "key.pem")]
+        {
+            let path = self.dir.join(identity).join(file).display().to_string();
+            c.insert_json5(&format!("transport/link/tls/{key}"), &format!("{path:?}")).unwrap();
+        }
+        c
+    }
+}
+
+/// Where a role stands towards the router.
+#[derive(Clone, Copy)]
+enum Link<'a> {
+    /// Hosts it, listening on this endpoint (`secure/router.json5`).
+    Hosts(&'a str),
+    /// Dials it at this endpoint (`secure/client.json5`).
+    Dials(&'a str),
+}
+
+/// A `diffvas` role as `identity` with the secure configs, wrapped by `wrap` (e.g. `ip netns
+/// exec NS`).
+fn secure_role(pki: &Pki, dir: &Path, wrap: &[&str], identity: &str, id: &str, link: Link, args: Vec<String>) -> Role {
+    let (file, flag, router) = match link {
+        Link::Hosts(at) => ("router", "--listen", at),
+        Link::Dials(at) => ("client", "--connect", at),
+    };
+    let mut command = match wrap.split_first() {
+        Some((program, rest)) => {
+            let mut c = Command::new(program);
+            c.args(rest).arg(env!("CARGO_BIN_EXE_diffvas"));
+            c
+        }
+        None => diffvas(),
+    };
+    command.args(args).args(["--run", RUN, flag, router]);
+    command.args(["--zenoh-config".to_string(), repo(&format!("deploy/zenoh/secure/{file}.json5"))]);
+    command.current_dir(pki.workdir(identity));
+    Role::spawn(dir, id, command)
+}
+
+/// Weights the actor would adopt if they reached it: its own network shape, version `version`.
+fn forged_weights(config: &Path, version: u64) -> Vec<u8> {
+    let train = TrainConfig::load(config).unwrap();
+    let (cells, latent_dim, text_dim) = (25, 12, 384); // models/cgm: 5 × 5 grid, 12-wide latents
+    let net = train.tcpm(cells, latent_dim, text_dim);
+    encode(&PolicyWeights::from_model(version, 0, false, &net, &net.init(&device::cpu())))
+}
+
+/// Publishes `payload` on the run's weights once someone subscribes (so the put leaves this
+/// process and it is the router that decides).
+async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64) {
+    let key = Keys::new(RUN).unwrap().weights();
+    let publisher = session.declare_publisher(key).congestion_control(CongestionControl::Block).await.unwrap();
+    timeout(T, async {
+        while !publisher.matching_status().await.unwrap().matching() {
+            tokio::task::yield_now().await;
+        }
+    })
+    .await
+    .expect("the router announces the actor's subscription");
+    for seq in 0..5 {
+        publisher.put(payload.clone()).attachment(encode(&Stamp { incarnation, seq })).await.unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certificates_in() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let pki = Pki::make(&dir.join("certs"), &[]);
+    let config = roles::tiny_config(dir);
+    let router = format!("tls/127.0.0.1:{}", free_port());
+    let role = |identity, id, args| secure_role(&pki, dir, &[], identity, id, Link::Dials(&router), args);
+    let policy = roles::learner_args(&config, &dir.join("policy"));
+    let learner = secure_role(&pki, dir, &[], "learner", "learner-0", Link::Hosts(&router), policy);
+    let worker = role("diffusion-worker", "diffusion-worker-0", roles::worker_args("diffusion-worker-0"));
+    let actor = role("actor", "actor-0", roles::actor_args("actor-0", 0, &config));
+    let watcher = timeout(T, zenoh::open(pki.client("monitor", &router))).await.unwrap().unwrap();
+    until(&watcher, "the actor trains the policy through the TLS router", |s| {
+        version(s, "learner-0") >= 2
+            && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+            && version(s, "actor-0") >= 1
+    })
+    .await;
+
+    // An actor's certificate, stolen or misused: the router lets its holder in as an actor
+    // (its liveliness reaches the learner) but drops its weights.
+    let rogue = timeout(T, zenoh::open(pki.client("actor", &router))).await.unwrap().unwrap();
+    let alive = Keys::new(RUN).unwrap().alive(Kind::Actor, "rogue").unwrap();
+    let _token = rogue.liveliness().declare_token(alive).await.unwrap();
+    until(&watcher, "the learner sees the rogue join", |s| metric(s, "learner-0", "members/actor/rogue") == 1.0).await;
+    // Far newer, yet within the jump an actor accepts (`MAX_VERSION_JUMP`): only the router
+    // stands in the way.
+    let forged = MAX_VERSION_JUMP / 2;
+    let before = roles::stats(&watcher).await;
+    timeout(T, publish_weights(&rogue, forged_weights(&config, forged), 0xbad)).await.unwrap();
+    // Had the forgery reached the actor, it would hold its version and skip every real one
+    // after it: it follows the learner past the forgery instead.
+    let published = version(&roles::stats(&watcher).await, "learner-0");
+    let (after, _) = until(&watcher, "the actor adopts a version the learner published after the forgery", |s| {
+        version(s, "actor-0") > published
+    })
+    .await;
+    assert!(version(&after, "actor-0") < forged, "the actor adopted the forged weights");
+    let refused = |s: &[RoleStats]| metric(s, "actor-0", "weights/refused");
+    assert_eq!(refused(&after), refused(&before), "the forgery never reached the actor to be refused there");
+
+    // The same message from the learner's identity is adopted: the check can fail.
+    let stolen_learner = timeout(T, zenoh::open(pki.client("learner", &router))).await.unwrap().unwrap();
+    let control = forged + 1000;
+    timeout(T, publish_weights(&stolen_learner, forged_weights(&config, control), 0x600d)).await.unwrap();
+    until(&watcher, "the actor adopts the learner identity's weights", |s| version(s, "actor-0") == control).await;
+
+    // A certificate from another CA does not get a session at all.
+    let other = Pki::make(&dir.join("other-ca"), &[]);
+    let mut stranger = other.client("actor", &router);
+    stranger.insert_json5("connect/timeout_ms", "3000").unwrap();
+    stranger.insert_json5("connect/exit_on_failure", "true").unwrap();
+    assert!(timeout(T, zenoh::open(stranger)).await.unwrap().is_err(), "a stranger's certificate opens no session");
+
+    for s in [rogue, stolen_learner, watcher] {
+        timeout(T, s.close()).await.unwrap().unwrap();
+    }
+    for r in [actor, worker, learner] {
+        r.stop();
+    }
+}
+
+/// Network namespaces joined to a hub namespace by veth links, deleted (with their links) on drop.
+struct Hosts {
+    names: Vec<String>,
+}
+
+/// `ip ARGS`, its error output on failure.
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip").args(args).output().map_err(|e| format!("ip: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim()))
+    }
+}
+
+impl Hosts {
+    /// A hub namespace and `spokes` namespaces, spoke `k` linked to the hub as 10.213.k.2 ↔
+    /// 10.213.k.1 (k from 1).
+    fn make(tag: &str, spokes: usize) -> Result<Hosts, String> {
+        let mut hosts = Hosts { names: Vec::new() };
+        let hub = format!("dv{tag}hub");
+        hosts.add(&hub)?;
+        for k in 1..=spokes {
+            let spoke = format!("dv{tag}s{k}");
+            hosts.add(&spoke)?;
+            let (near, far) = (format!("dv{tag}h{k}"), format!("dv{tag}s{k}"));
+            ip(&["link", "add", &near, "netns", &hub, "type", "veth", "peer", "name", &far, "netns", &spoke])?;
+            for (ns, dev, addr) in
+                [(&hub, &near, format!("10.213.{k}.1/24")), (&spoke, &far, format!("10.213.{k}.2/24"))]
+            {
+                ip(&["-n", ns, "addr", "add", &addr, "dev", dev])?;
+                ip(&["-n", ns, "link", "set", dev, "up"])?;
+            }
+        }
+        Ok(hosts)
+    }
+
+    fn add(&mut self, name: &str) -> Result<(), String> {
+        ip(&["netns", "add", name])?;
+        self.names.push(name.to_string());
+        ip(&["-n", name, "link", "set", "lo", "up"])
+    }
+
+    fn hub(&self) -> &str {
+        &self.names[0]
+    }
+
+    fn spoke(&self, k: usize) -> &str {
+        &self.names[k]
+    }
+
+    /// Takes spoke `k`'s link to the hub down or up (from the spoke's side).
+    fn set_link(&self, k: usize, up: bool) {
+        // The spoke's end of the veth pair is named as its namespace.
+        ip(&["-n", self.spoke(k), "link", "set", self.spoke(k), if up { "up" } else { "down" }]).unwrap();
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for name in self.names.iter().rev() {
+            let _ = ip(&["netns", "del", name]);
+        }
+    }
+}
+
+/// A process as `diffvas monitor --json` lists it.
+#[derive(serde::Deserialize)]
+struct Listed {
+    stats: Option<RoleStats>,
+}
+
+/// The router: `zenohd` where it is installed (`.ci/run` installs the version diffvas links,
+/// `DIFFVAS_ZENOHD` names another), else none and the learner hosts it.
+fn zenohd() -> Option<PathBuf> {
+    let named = std::env::var_os("DIFFVAS_ZENOHD").map(PathBuf::from);
+    let on_path = std::env::var_os("PATH")
+        .and_then(|p| std::env::split_paths(&p).map(|d| d.join("zenohd")).find(|f| f.is_file()));
+    named.or(on_path)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_link_comes_back() {
+    let tag = format!("{}", std::process::id() % 100_000);
+    let hosts = match Hosts::make(&tag, 2) {
+        Ok(h) => h,
+        Err(e) => {
+            println!("SKIPPED the three-host test: cannot make network namespaces ({e}); it needs root and iproute2");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    // The router answers at 10.213.1.1 (the worker's side) and 10.213.2.1 (the actors').
+    let (to_worker, to_actors) = ("tls/10.213.1.1:7447", "tls/10.213.2.1:7447");
+    let pki = Pki::make(&dir.join("certs"), &["10.213.1.1", "10.213.2.1"]);
+    let config = roles::tiny_config(dir);
+    let (hub, workers, actors) = (hosts.hub(), hosts.spoke(1), hosts.spoke(2));
+    let on = |ns: &str| ["ip".to_string(), "netns".into(), "exec".into(), ns.to_string()];
+    let role = |ns: &str, identity, id, link, args| {
+        let wrap = on(ns);
+        secure_role(&pki, dir, &wrap.iter().map(String::as_str).collect::<Vec<_>>(), identity, id, link, args)
+    };
+
+    let policy = roles::learner_args(&config, &dir.join("policy"));
+    let (router, learner) = match zenohd() {
+        Some(zenohd) => {
+            let mut command = Command::new("ip");
+            command.args(["netns", "exec", hub]).arg(&zenohd);
+            command.args(["-c", &repo("deploy/zenoh/secure/router.json5")]).current_dir(pki.workdir("router"));
+            println!("router: {}", zenohd.display());
+            let router = Role::spawn(dir, "zenohd", command);
+            (Some(router), role(hub, "learner", "learner-0", Link::Dials("tls/127.0.0.1:7447"), policy))
+        }
+        None => {
+            println!("router: the learner (no zenohd installed)");
+            (None, role(hub, "learner", "learner-0", Link::Hosts("tls/0.0.0.0:7447"), policy))
+        }
+    };
+    let worker = role(
+        workers,
+        "diffusion-worker",
+        "diffusion-worker-0",
+        Link::Dials(to_worker),
+        roles::worker_args("diffusion-worker-0"),
+    );
+    let a0 = role(actors, "actor", "actor-0", Link::Dials(to_actors), roles::actor_args("actor-0", 0, &config));
+    let a1 = role(actors, "actor", "actor-1", Link::Dials(to_actors), roles::actor_args("actor-1", 1, &config));
+
+    // What the test sees, it sees through `diffvas monitor` on the hub host.
+    let monitor = || {
+        let mut command = Command::new("ip");
+        command.args([
+            "netns",
+            "exec",
+            hub,
+            env!("CARGO_BIN_EXE_diffvas"),
+            "monitor",
+            "--once",
+            "--json",
+            "--run",
+            RUN,
+        ]);
+        command.args(["--zenoh-config", &repo("deploy/zenoh/secure/client.json5"), "--connect", "tls/10.213.1.1:7447"]);
+        command.current_dir(pki.workdir("monitor"));
+        async move {
+            let out = tokio::task::spawn_blocking(move || command.output()).await.unwrap().unwrap();
+            assert!(out.status.success(), "monitor: {}", String::from_utf8_lossy(&out.stderr));
+            let listed: Vec<Listed> = serde_json::from_slice(&out.stdout).unwrap();
+            listed.into_iter().filter_map(|p| p.stats).collect::<Vec<RoleStats>>()
+        }
+    };
+    let episodes = |s: &[RoleStats], id| metric(s, "learner-0", &format!("intake/episodes/{id}"));
+    let (all, took) = until_with(monitor, "both actors train the policy across the hosts", |s| {
+        version(s, "learner-0") >= 2 && episodes(s, "actor-0") > 0.0 && episodes(s, "actor-1") > 0.0
+    })
+    .await;
+    println!("three hosts: version {} after {took:?}", version(&all, "learner-0"));
+
+    // The actors' host loses its link for longer than a Zenoh lease: the router drops them.
+    hosts.set_link(2, false);
+    let member = |s: &[RoleStats], id: &str| metric(s, "learner-0", &format!("members/actor/{id}"));
+    let (gone, took) = until_with(monitor, "the learner sees both actors leave", |s| {
+        member(s, "actor-0") == 0.0 && member(s, "actor-1") == 0.0
+    })
+    .await;
+    println!("actors' link down: the learner saw them leave after {took:?}");
+    hosts.set_link(2, true);
+    let (_, took) = until_with(monitor, "both actors reconnect and deliver episodes again", |s| {
+        member(s, "actor-0") == 1.0
+            && member(s, "actor-1") == 1.0
+            && episodes(s, "actor-0") > episodes(&gone, "actor-0")
+            && episodes(s, "actor-1") > episodes(&gone, "actor-1")
+    })
+    .await;
+    println!("actors' link up: both delivering again after {took:?}");
+    // And they follow the learner again: a version it made after the outage reaches them.
+    let (_, took) = until_with(monitor, "the actors act with a version newer than any before the outage", |s| {
+        version(s, "actor-0") > version(&all, "learner-0") && version(s, "actor-1") > version(&all, "learner-0")
+    })
+    .await;
+    println!(
+        "actors on a new version {took:?} later (the learner was at {} before the outage)",
+        version(&all, "learner-0")
+    );
+
+    for r in [a0, a1, worker, learner] {
+        r.stop();
+    }
+    drop(router); // zenohd is killed: its own shutdown is not under test
+    drop(hosts);
+}
+
+/// The shipped systemd units pass `systemd-analyze verify` (keys, sections, values); only the
+/// binaries they start are absent on a test machine.
+#[test]
+fn the_systemd_units_verify() {
+    if Command::new("systemd-analyze").arg("--version").output().is_err() {
+        println!("SKIPPED the unit check: no systemd-analyze");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut units = Vec::new();
+    for entry in std::fs::read_dir(repo("deploy/systemd")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|x| x == "service") {
+            let copy = dir.path().join(path.file_name().unwrap());
+            std::fs::copy(&path, &copy).unwrap();
+            units.push(copy);
+        }
+    }
+    assert!(units.len() >= 4, "{units:?}");
+    let out = Command::new("systemd-analyze").args(["verify", "--man=no"]).args(&units).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    let problems: Vec<&str> = text.lines().filter(|l| !l.contains("is not executable: No such file")).collect();
+    assert!(problems.is_empty(), "systemd-analyze verify: {problems:?}");
+}
