@@ -6,7 +6,10 @@
 //! category; other scenes are skipped and counted. Episode `e` searches eligible scene
 //! `e mod #eligible`, so every budget and every policy sees the same scenes in the same order.
 
-use std::{collections::HashMap, sync::Arc};
+use std::{
+    collections::{BTreeSet, HashMap},
+    sync::Arc,
+};
 
 use diffvas_common::{
     category::Category,
@@ -86,12 +89,20 @@ pub struct EvalReport {
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     /// No scene holds every target category.
-    #[error("none of the {scenes} scenes holds a target cell of every category in {targets:?}")]
+    #[error(
+        "none of the {scenes} scenes holds a target cell of every category in {targets:?}{}; the scenes hold: {}",
+        if absent.is_empty() { String::new() } else { format!(" ({} in none of them)", absent.join(", ")) },
+        present.join(", ")
+    )]
     NoEligibleScene {
         /// Scenes offered.
         scenes: usize,
         /// The target set.
         targets: Vec<String>,
+        /// The targets no scene holds at all (a misspelt or unknown category shows here).
+        absent: Vec<String>,
+        /// The categories with target cells in some scene.
+        present: Vec<String>,
     },
 }
 
@@ -108,7 +119,13 @@ fn plan(scenes: &[GriddedScene], cfg: &EvalConfig) -> Result<Plan, EvalError> {
         (0..scenes.len()).filter(|&i| cfg.targets.iter().all(|t| scenes[i].target_count(t) > 0)).collect();
     let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
     if eligible.is_empty() {
-        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names });
+        let present: BTreeSet<&Category> = scenes
+            .iter()
+            .flat_map(|s| s.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c))
+            .collect();
+        let absent = cfg.targets.iter().filter(|t| !present.contains(t)).map(ToString::to_string).collect();
+        let present = present.iter().map(ToString::to_string).collect();
+        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names, absent, present });
     }
     let episodes = cfg
         .budgets
@@ -400,7 +417,10 @@ mod tests {
         let report = evaluate(&mut RandomPolicy, &scenes, &cfg(&["plane"], vec![5]), &ProgressBar::hidden()).unwrap();
         assert_eq!(report.skipped, absent);
         assert!(absent > 0);
-        let none = evaluate(&mut RandomPolicy, &scenes, &cfg(&["airport"], vec![5]), &ProgressBar::hidden());
-        assert!(matches!(none, Err(EvalError::NoEligibleScene { .. })));
+        // An unknown (or misspelt) category is named, beside what the scenes do hold.
+        let none = evaluate(&mut RandomPolicy, &scenes, &cfg(&["plane", "airport"], vec![5]), &ProgressBar::hidden());
+        let e = none.unwrap_err();
+        assert!(matches!(&e, EvalError::NoEligibleScene { absent, .. } if absent == &["airport"]), "{e}");
+        assert!(e.to_string().contains("(airport in none of them)") && e.to_string().contains("plane"), "{e}");
     }
 }

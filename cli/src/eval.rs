@@ -96,7 +96,16 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
-    let (baselines, checkpoints) = rungs(&args.policy, &args.models, &args.checkpoints)?;
+    let (mut baselines, checkpoints) = rungs(&args.policy, &args.models, &args.checkpoints)?;
+    if args.source.dota.is_some() && baselines.contains(&Baseline::Terrain) {
+        // Real labels carry no terrain map: the terrain baseline exists only in the world.
+        anyhow::ensure!(
+            args.policy == "all",
+            "the terrain baseline needs the embedded world's terrain maps; not with --dota"
+        );
+        tracing::info!("terrain baseline skipped: real data has no terrain maps");
+        baselines.retain(|b| *b != Baseline::Terrain);
+    }
     let targets: Vec<Category> = args.targets.iter().map(|t| Category::new(t)).collect();
     let noisy = args.false_negative > 0.0 || args.false_positive > 0.0;
     let options = EnvOptions {

@@ -1,6 +1,6 @@
 //! Where scenes come from: the embedded world (default) or a real DOTA directory.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -20,7 +20,8 @@ pub struct SourceArgs {
     /// Pixels per cell side at model resolution.
     #[arg(long, default_value_t = 16)]
     pub cell_px: u32,
-    /// Split of the embedded world to use.
+    /// Split to use: of the embedded world's scenes, or of the --dota directory's images
+    /// (50% train / 17% val / 33% test in name order).
     #[arg(long, default_value = "test")]
     pub split: Split,
     /// Seed of the embedded world.
@@ -48,32 +49,47 @@ impl SourceArgs {
         })
     }
 
-    /// The evaluation scenes, gridded.
+    /// The evaluation scenes (`--split` of the world or of the DOTA directory), gridded.
     pub fn scenes(&self) -> Result<Vec<GriddedScene>> {
         match &self.dota {
-            Some(dir) => {
-                let raw = load_dota_dir(dir).with_context(|| format!("reading DOTA data in {}", dir.display()))?;
-                let scenes: Vec<GriddedScene> = raw
-                    .iter()
-                    .flat_map(|s| tile(s, self.tile))
-                    .map(|s| GriddedScene::new(&s, self.grid, self.cell_px))
-                    .collect();
-                tracing::info!(images = raw.len(), scenes = scenes.len(), "loaded DOTA");
-                Ok(scenes)
-            }
+            Some(dir) => self.dota_split(dir, self.split),
             None => Ok(self.world_split(self.split)),
         }
     }
 
-    /// Scenes to fit baselines on: the world's train split. For DOTA there is no separate
-    /// split here, so fitting on it is refused rather than silently evaluating in-sample.
+    /// Scenes to fit baselines on: the train split, of the world or of the DOTA directory.
     pub fn fit_scenes(&self) -> Result<Vec<GriddedScene>> {
-        if self.dota.is_some() {
-            bail!(
-                "the prior and terrain baselines are fitted on the embedded world's train split; with --dota use random or oracle"
-            );
+        match &self.dota {
+            Some(dir) => self.dota_split(dir, Split::Train),
+            None => Ok(self.world_split(Split::Train)),
         }
-        Ok(self.world_split(Split::Train))
+    }
+
+    /// Split `split` of a DOTA directory's images in name order (50/17/33 by image, as the
+    /// paper does: tiles of one image never straddle splits), tiled and gridded. Files that
+    /// cannot be read are skipped, each named in a warning.
+    fn dota_split(&self, dir: &Path, split: Split) -> Result<Vec<GriddedScene>> {
+        let loaded = load_dota_dir(dir).with_context(|| format!("reading DOTA data in {}", dir.display()))?;
+        for e in &loaded.skipped {
+            tracing::warn!("skipped: {e}");
+        }
+        let images = &loaded.scenes[split.of(loaded.scenes.len())];
+        if images.is_empty() {
+            bail!("{}: its {} readable images leave none for the {split:?} split", dir.display(), loaded.scenes.len());
+        }
+        let scenes: Vec<GriddedScene> = images
+            .iter()
+            .flat_map(|s| tile(s, self.tile))
+            .map(|s| GriddedScene::new(&s, self.grid, self.cell_px))
+            .collect();
+        tracing::info!(
+            ?split,
+            images = images.len(),
+            skipped = loaded.skipped.len(),
+            scenes = scenes.len(),
+            "loaded DOTA"
+        );
+        Ok(scenes)
     }
 
     fn world_split(&self, split: Split) -> Vec<GriddedScene> {

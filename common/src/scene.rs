@@ -24,6 +24,9 @@ pub struct LabeledObject {
     pub polygon: Vec<Point>,
     /// DOTA's `difficult` flag; kept for users who filter on it, ignored by the target rule.
     pub difficult: bool,
+    /// Cut by an image split: the DOTA devkit's `ImgSplit` writes difficult flag `2` for an
+    /// object only partly inside its patch. Kept as an object like any other.
+    pub truncated: bool,
 }
 
 /// An aerial image with its labelled objects, at the source's own resolution.

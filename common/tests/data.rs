@@ -34,7 +34,7 @@ fn a_dota_format_folder_loads_with_its_labels() {
                     200 100 260 100 260 150 200 150 harbor 1\n100 100 120 100 120 120 100 120 small vehicle 0\n";
     std::fs::write(dir.path().join("labelTxt/P0001.txt"), labels_1).unwrap();
     std::fs::write(dir.path().join("labelTxt/P0002.txt"), "5 5 40 5 40 40 5 40 plane 0\n").unwrap();
-    let scenes = load_dota_dir(dir.path()).unwrap();
+    let scenes = load_dota_dir(dir.path()).unwrap().scenes;
     let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["P0001", "P0002"]);
     assert_eq!(scenes[0].objects.len(), 3);
@@ -49,7 +49,9 @@ fn a_dota_format_folder_loads_with_its_labels() {
 #[test]
 #[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn dota_sample_loads_with_its_documented_counts() {
-    let scenes = load_dota_dir(&dota_sample()).expect("the DOTA sample loads");
+    let loaded = load_dota_dir(&dota_sample()).expect("the DOTA sample loads");
+    assert!(loaded.skipped.is_empty(), "{:?}", loaded.skipped);
+    let scenes = loaded.scenes;
     let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["P0075", "P0168", "P0706", "P0770", "P1088", "P1888"]);
     let count = |i: usize, cat: &str| scenes[i].objects.iter().filter(|o| o.category == Category::new(cat)).count();
@@ -86,11 +88,13 @@ fn dota_sample_loads_with_its_documented_counts() {
 #[test]
 #[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn dota_sample_tiles_keep_every_object_somewhere() {
-    let scenes = load_dota_dir(&dota_sample()).unwrap();
+    let scenes = load_dota_dir(&dota_sample()).unwrap().scenes;
     let planes = &scenes[1]; // 2304 × 1792
     let tiles = tile(planes, 512);
-    assert_eq!(tiles.len(), 4 * 3);
+    // 4.5 × 3.5 windows: the last column and row are flush with the far edges, nothing dropped.
+    assert_eq!(tiles.len(), 5 * 4);
     assert!(tiles.iter().all(|t| t.image.dimensions() == (512, 512)));
+    assert!(tiles.iter().any(|t| t.name.ends_with("@1792,1280")), "the bottom-right window");
     // Objects cut by a tile edge appear in both tiles, so the tiles hold at least as many.
     let kept: usize = tiles.iter().map(|t| t.objects.len()).sum();
     assert!(kept >= 30, "{kept}");
@@ -115,21 +119,40 @@ fn malformed_dota_lines_are_errors_naming_file_and_line() {
     let unknown = "1 1 5 1 5 3 1 3 spaceship 0\n";
     let e = parse_dota_labels(unknown, &path).unwrap_err();
     assert!(matches!(&e, DataError::UnknownCategory { line: 1, name, .. } if name == "spaceship"), "{e}");
-    let flag = "1 1 5 1 5 3 1 3 ship 2\n";
-    assert!(parse_dota_labels(flag, &path).unwrap_err().to_string().contains("difficult flag"));
+    // The devkit's ImgSplit marks objects it cut with flag 2: they load, as truncated.
+    let split = "1 1 5 1 5 3 1 3 ship 2\n1 1 5 1 5 3 1 3 ship 1\n";
+    let objs = parse_dota_labels(split, &path).unwrap();
+    assert!(objs[0].truncated && !objs[0].difficult && objs[1].difficult && !objs[1].truncated);
+    let flag = "1 1 5 1 5 3 1 3 ship 3\n";
+    assert!(parse_dota_labels(flag, &path).unwrap_err().to_string().contains("difficult flag is \"3\""));
 }
 
 #[test]
-fn missing_and_corrupt_images_are_errors_naming_the_file() {
+fn missing_and_corrupt_files_are_skipped_and_reported_by_name() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
     std::fs::create_dir_all(dir.path().join("images")).unwrap();
     std::fs::write(dir.path().join("labelTxt/A.txt"), "1 1 5 1 5 3 1 3 ship 0\n").unwrap();
+    // Only unreadable images: an error naming the first problem.
     let e = load_dota_dir(dir.path()).unwrap_err();
-    assert!(matches!(e, DataError::Image { .. }) && e.to_string().contains("A.txt"), "{e}");
+    assert!(
+        matches!(e, DataError::Empty { .. })
+            && e.to_string().contains("no image for")
+            && e.to_string().contains("A.txt"),
+        "{e}"
+    );
     std::fs::write(dir.path().join("images/A.png"), b"\x89PNG\r\n\x1a\nnot really a png").unwrap();
     let e = load_dota_dir(dir.path()).unwrap_err();
-    assert!(matches!(e, DataError::Image { .. }) && e.to_string().contains("A.png"), "{e}");
+    assert!(e.to_string().contains("A.png"), "{e}");
+    // Beside readable ones, a corrupt image and a malformed label file are skipped, each named.
+    image::RgbImage::new(64, 64).save(dir.path().join("images/B.png")).unwrap();
+    std::fs::write(dir.path().join("labelTxt/B.txt"), "1 1 5 1 5 3 1 3 plane 0\n").unwrap();
+    image::RgbImage::new(64, 64).save(dir.path().join("images/C.png")).unwrap();
+    std::fs::write(dir.path().join("labelTxt/C.txt"), "1 1 5 1 plane\n").unwrap();
+    let loaded = load_dota_dir(dir.path()).unwrap();
+    assert_eq!(loaded.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["B"]);
+    let why: Vec<String> = loaded.skipped.iter().map(ToString::to_string).collect();
+    assert!(why.len() == 2 && why[0].contains("A.png") && why[1].contains("C.txt:1"), "{why:?}");
     let e = load_dota_dir(&dir.path().join("nowhere")).unwrap_err();
     assert!(matches!(e, DataError::Empty { .. }), "{e}");
 }

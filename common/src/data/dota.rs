@@ -1,7 +1,8 @@
 //! DOTA: `labelTxt/NAME.txt` beside `images/NAME.png` (or `.jpg`).
 //!
 //! A label file has optional header lines `imagesource:…` and `gsd:…`, then one object per line:
-//! `x1 y1 x2 y2 x3 y3 x4 y4 category difficult` (pixel corners, clockwise; `difficult` optional).
+//! `x1 y1 x2 y2 x3 y3 x4 y4 category difficult` (pixel corners, clockwise; `difficult` optional:
+//! 0, 1, or 2 where the devkit's `ImgSplit` cut the object).
 
 use std::path::{Path, PathBuf};
 
@@ -55,22 +56,36 @@ pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, 
                 known: DOTA_CATEGORIES.join(", "),
             });
         }
-        let difficult = match flag {
-            None | Some("0") => false,
-            Some("1") => true,
+        let (difficult, truncated) = match flag {
+            None | Some("0") => (false, false),
+            Some("1") => (true, false),
+            Some("2") => (false, true),
             Some(other) => {
-                return Err(parse_err(format!("difficult flag is {other:?}, not 0 or 1")));
+                return Err(parse_err(format!(
+                    "difficult flag is {other:?}, not 0, 1 or 2 (2: cut by the devkit's image split)"
+                )));
             }
         };
         let polygon = coords.chunks(2).map(|xy| Point::new(xy[0], xy[1])).collect();
-        objects.push(LabeledObject { category, polygon, difficult });
+        objects.push(LabeledObject { category, polygon, difficult, truncated });
     }
     Ok(objects)
 }
 
+/// The readable part of a DOTA directory.
+#[derive(Debug)]
+pub struct DotaDir {
+    /// Every image whose label file and image could be read, sorted by name.
+    pub scenes: Vec<Scene>,
+    /// What could not be read, one error naming its file per skipped image (a corrupt image,
+    /// a malformed label file, a label file without its image).
+    pub skipped: Vec<DataError>,
+}
+
 /// Loads every labelled image of a DOTA directory (`images/` with `labelTxt/` or `labels/`),
-/// sorted by name. A label file without its image is an error.
-pub fn load_dota_dir(dir: &Path) -> Result<Vec<Scene>, DataError> {
+/// skipping the images whose files cannot be read (each reported in `skipped`). A directory
+/// with none readable is an error naming the first problem.
+pub fn load_dota_dir(dir: &Path) -> Result<DotaDir, DataError> {
     let labels_dir =
         ["labelTxt", "labels"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).ok_or_else(|| DataError::Empty {
             path: dir.to_path_buf(),
@@ -87,20 +102,32 @@ pub fn load_dota_dir(dir: &Path) -> Result<Vec<Scene>, DataError> {
     if label_files.is_empty() {
         return Err(DataError::Empty { path: labels_dir, hint: "no .txt label files".into() });
     }
-    label_files
+    let (mut scenes, mut skipped) = (Vec::new(), Vec::new());
+    for label_path in &label_files {
+        match load_labelled_image(dir, label_path) {
+            Ok(scene) => scenes.push(scene),
+            Err(e) => skipped.push(e),
+        }
+    }
+    if scenes.is_empty() {
+        return Err(DataError::Empty {
+            path: dir.to_path_buf(),
+            hint: format!("none of the {} label files could be used; the first: {}", label_files.len(), skipped[0]),
+        });
+    }
+    Ok(DotaDir { scenes, skipped })
+}
+
+fn load_labelled_image(dir: &Path, label_path: &Path) -> Result<Scene, DataError> {
+    let stem = label_path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+    let objects = parse_dota_labels(&read_text(label_path)?, label_path)?;
+    let image_path = IMAGE_EXTENSIONS
         .iter()
-        .map(|label_path| {
-            let stem = label_path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
-            let objects = parse_dota_labels(&read_text(label_path)?, label_path)?;
-            let image_path = IMAGE_EXTENSIONS
-                .iter()
-                .map(|ext| dir.join("images").join(format!("{stem}.{ext}")))
-                .find(|p| p.is_file())
-                .ok_or_else(|| DataError::Image {
-                    path: dir.join("images").join(format!("{stem}.png")),
-                    msg: format!("no image for {} (tried .{})", label_path.display(), IMAGE_EXTENSIONS.join(", .")),
-                })?;
-            Ok(Scene { name: stem, image: read_image(&image_path)?, objects, terrain: None })
-        })
-        .collect()
+        .map(|ext| dir.join("images").join(format!("{stem}.{ext}")))
+        .find(|p| p.is_file())
+        .ok_or_else(|| DataError::Image {
+            path: dir.join("images").join(format!("{stem}.png")),
+            msg: format!("no image for {} (tried .{})", label_path.display(), IMAGE_EXTENSIONS.join(", .")),
+        })?;
+    Ok(Scene { name: stem, image: read_image(&image_path)?, objects, terrain: None })
 }

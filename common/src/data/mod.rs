@@ -16,7 +16,7 @@ mod xview;
 
 use std::path::{Path, PathBuf};
 
-pub use dota::{load_dota_dir, parse_dota_labels};
+pub use dota::{DotaDir, load_dota_dir, parse_dota_labels};
 pub use tiling::tile;
 pub use xview::{load_xview, parse_xview};
 

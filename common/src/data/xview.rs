@@ -71,7 +71,12 @@ pub fn parse_xview(text: &str, path: &Path) -> Result<BTreeMap<String, Vec<Label
             return Err(err(n, format!("feature {n}: bounds_imcoords {bounds:?} has x2 < x1 or y2 < y1")));
         }
         let polygon = vec![Point::new(x0, y0), Point::new(x1, y0), Point::new(x1, y1), Point::new(x0, y1)];
-        out.entry(image_id.to_string()).or_default().push(LabeledObject { category, polygon, difficult: false });
+        out.entry(image_id.to_string()).or_default().push(LabeledObject {
+            category,
+            polygon,
+            difficult: false,
+            truncated: false,
+        });
     }
     if skipped > 0 {
         tracing::warn!(file = %path.display(), skipped, "skipped features with undocumented xView type ids 75/82");

@@ -52,6 +52,19 @@ pub enum Split {
     Test,
 }
 
+impl Split {
+    /// This split's share of `n` items in order: the first 50%, the next 17%, the last 33%
+    /// (the world's scenes, a DOTA directory's images by name).
+    pub fn of(self, n: usize) -> Range<usize> {
+        let (train_end, val_end) = (n / 2, n / 2 + n * 17 / 100);
+        match self {
+            Split::Train => 0..train_end,
+            Split::Val => train_end..val_end,
+            Split::Test => val_end..n,
+        }
+    }
+}
+
 impl std::str::FromStr for Split {
     type Err = String;
 
@@ -106,13 +119,7 @@ impl World {
 
     /// Scene indices of `split`: 50% / 17% / 33% of the scenes, in that order.
     pub fn split(&self, split: Split) -> Range<usize> {
-        let n = self.config.scenes;
-        let (train_end, val_end) = (n / 2, n / 2 + n * 17 / 100);
-        match split {
-            Split::Train => 0..train_end,
-            Split::Val => train_end..val_end,
-            Split::Test => val_end..n,
-        }
+        split.of(self.config.scenes)
     }
 
     /// Scene `index` of the fixed splits (see [`Self::split`]) at full pixel resolution, with

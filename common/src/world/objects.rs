@@ -100,6 +100,7 @@ impl WorldObject {
             category: Category::new(self.kind.category_name()),
             polygon: oriented_box(self.centre, self.length, self.width, self.angle).to_vec(),
             difficult: false,
+            truncated: false,
         }
     }
 }
