@@ -13,6 +13,8 @@
 //!   saying why, where namespaces cannot be made (they need root).
 
 mod roles;
+#[allow(dead_code)] // the in-process tests' helpers; this file uses one
+mod support;
 
 use std::{
     os::unix::fs::symlink,
@@ -29,7 +31,6 @@ use diffvas_common::{
 };
 use roles::{Role, T, diffvas, free_port, metric, repo, until, until_with, version};
 use tokio::time::timeout;
-use zenoh::qos::CongestionControl;
 
 const RUN: &str = "deploy";
 
@@ -113,15 +114,7 @@ fn forged_weights(config: &Path, version: u64) -> Vec<u8> {
 /// Publishes `payload` on the run's weights once someone subscribes (so the put leaves this
 /// process and it is the router that decides).
 async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64) {
-    let key = Keys::new(RUN).unwrap().weights();
-    let publisher = session.declare_publisher(key).congestion_control(CongestionControl::Block).await.unwrap();
-    timeout(T, async {
-        while !publisher.matching_status().await.unwrap().matching() {
-            tokio::task::yield_now().await;
-        }
-    })
-    .await
-    .expect("the router announces the actor's subscription");
+    let publisher = support::matched_publisher(session, Keys::new(RUN).unwrap().weights()).await;
     for seq in 0..5 {
         publisher.put(payload.clone()).attachment(encode(&Stamp { incarnation, seq })).await.unwrap();
     }
