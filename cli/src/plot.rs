@@ -1,5 +1,6 @@
-//! ANT vs training episodes as a PNG line chart (one colour per category, legend in the
-//! README), drawn with `image` alone to keep the dependency tree small.
+//! Line charts as PNG — ANT vs training episodes, the monitor's learner curve — with axes,
+//! ticks, labels and a legend, drawn with `image` and the bitmap glyphs of [`crate::glyphs`]
+//! (no font rasteriser in the build).
 
 use std::path::Path;
 
@@ -7,46 +8,83 @@ use anyhow::{Context, Result};
 use diffvas_learner::checkpoint::EvalPoint;
 use image::{Rgb, RgbImage};
 
-const W: u32 = 640;
-const H: u32 = 400;
-const MARGIN: u32 = 40;
+use crate::glyphs::{GLYPHS, HEIGHT};
+
+const W: u32 = 720;
+const H: u32 = 440;
+// Plot area edges: room for tick labels on the left and below, the y-axis label on top.
+const LEFT: u32 = 64;
+const RIGHT: u32 = W - 20;
+const TOP: u32 = 36;
+const BOTTOM: u32 = H - 48;
 /// Series colours, in `eval_categories` order: blue, orange, green, red.
 pub const COLOURS: [[u8; 3]; 4] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40]];
+const INK: [u8; 3] = [0, 0, 0];
+const GRID: [u8; 3] = [225, 225, 225];
 
-/// Plots `history` (one line per category) to `path`; y from 0 to the best ANT rounded up,
-/// with a grey gridline at every 0.5 targets.
-pub fn plot_history(history: &[EvalPoint], categories: &[String], path: &Path) -> Result<()> {
+/// What a chart shows.
+struct Chart<'a> {
+    x_label: &'a str,
+    y_label: &'a str,
+    /// One name per series, for the legend.
+    names: &'a [String],
+    /// Gridline spacing on y.
+    y_grid: f64,
+}
+
+/// Plots `history` (one line per category, evaluated at budget `budget`) to `path`; y from 0
+/// to the best ANT rounded up, with a gridline at every 0.5 targets.
+pub fn plot_history(history: &[EvalPoint], categories: &[String], budget: u32, path: &Path) -> Result<()> {
     let lines: Vec<Vec<(f64, f64)>> = (0..categories.len())
         .map(|k| history.iter().filter_map(|p| p.ant.get(k).map(|&a| (p.episodes as f64, a))).collect())
         .collect();
-    plot_lines(&lines, 0.5, path)
+    let y_label = format!("val ANT at B = {budget} (greedy)");
+    let chart = Chart { x_label: "training episodes", y_label: &y_label, names: categories, y_grid: 0.5 };
+    plot_lines(&lines, &chart, path)
 }
 
 /// Plots the learner's episodes learned from against seconds of monitoring (`diffvas monitor
 /// --plot`), gridlines every 1000 episodes.
 pub fn plot_learner_curve(curve: &[(f64, f64, f64)], path: &Path) -> Result<()> {
-    plot_lines(&[curve.iter().map(|&(t, episodes, _)| (t, episodes)).collect()], 1000.0, path)
+    let names = ["learner".to_string()];
+    let chart = Chart { x_label: "seconds monitored", y_label: "episodes learned from", names: &names, y_grid: 1000.0 };
+    plot_lines(&[curve.iter().map(|&(t, episodes, _)| (t, episodes)).collect()], &chart, path)
 }
 
 /// Lines of (x, y) points from 0 to their largest x and y (y rounded up to a gridline), one
-/// colour each, with a grey gridline every `y_grid`.
-fn plot_lines(lines: &[Vec<(f64, f64)>], y_grid: f64, path: &Path) -> Result<()> {
+/// colour each.
+fn plot_lines(lines: &[Vec<(f64, f64)>], chart: &Chart, path: &Path) -> Result<()> {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
     let points = || lines.iter().flatten();
-    let x_max = points().map(|p| p.0).fold(1.0f64, f64::max);
+    let x_max = nice_ceiling(points().map(|p| p.0).fold(1.0f64, f64::max));
+    let y_grid = chart.y_grid;
     let y_max = (points().map(|p| p.1).fold(y_grid, f64::max) / y_grid).ceil() * y_grid;
-    let (x0, y0, x1, y1) = (MARGIN, H - MARGIN, W - MARGIN, MARGIN);
-    let to_px = |e: f64, a: f64| -> (f64, f64) {
-        (x0 as f64 + e / x_max * (x1 - x0) as f64, y0 as f64 - a / y_max * (y0 - y1) as f64)
-    };
+    let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
+    let to_px = |x: f64, y: f64| -> (f64, f64) { (x0 + x / x_max * (x1 - x0), y0 - y / y_max * (y0 - y1)) };
+
+    // y: a gridline and its value every `y_grid` (thinned to at most ~10 labels).
+    let y_step = y_grid * (y_max / y_grid / 10.0).ceil().max(1.0);
     let mut g = 0.0;
     while g <= y_max + 1e-9 {
         let (_, y) = to_px(0.0, g);
-        line(&mut img, (x0 as f64, y), (x1 as f64, y), [220, 220, 220]);
-        g += y_grid;
+        line(&mut img, (x0, y), (x1, y), GRID);
+        let label = tick_label(g, y_step);
+        text(&mut img, LEFT - 6 - text_width(&label), y as u32 - HEIGHT / 2 - 1, &label, INK);
+        g += y_step;
     }
-    line(&mut img, (x0 as f64, y0 as f64), (x1 as f64, y0 as f64), [0, 0, 0]);
-    line(&mut img, (x0 as f64, y0 as f64), (x0 as f64, y1 as f64), [0, 0, 0]);
+    // x: five ticks.
+    for k in 0..=5 {
+        let v = x_max * f64::from(k) / 5.0;
+        let (x, _) = to_px(v, 0.0);
+        line(&mut img, (x, y0), (x, y0 + 4.0), INK);
+        let label = tick_label(v, x_max / 5.0);
+        text(&mut img, (x as u32).saturating_sub(text_width(&label) / 2), BOTTOM + 6, &label, INK);
+    }
+    line(&mut img, (x0, y0), (x1, y0), INK);
+    line(&mut img, (x0, y0), (x0, y1), INK);
+    text(&mut img, (LEFT + RIGHT - text_width(chart.x_label)) / 2, H - HEIGHT - 6, chart.x_label, INK);
+    text(&mut img, 8, TOP - HEIGHT - 8, chart.y_label, INK);
+
     for (k, series) in lines.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
         let pts: Vec<(f64, f64)> = series.iter().map(|&(x, y)| to_px(x, y)).collect();
@@ -61,12 +99,80 @@ fn plot_lines(lines: &[Vec<(f64, f64)>], y_grid: f64, path: &Path) -> Result<()>
             }
         }
     }
+    legend(&mut img, chart.names);
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
     diffvas_common::record::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
 }
 
+/// A swatch and name per series, top left inside the plot area, on white.
+fn legend(img: &mut RgbImage, names: &[String]) {
+    let width = names.iter().map(|n| text_width(n)).max().unwrap_or(0) + 30;
+    let (x, y) = (LEFT + 10, TOP + 6);
+    for dy in 0..names.len() as u32 * (HEIGHT + 2) + 6 {
+        for dx in 0..width {
+            img.put_pixel(x + dx, y + dy, Rgb([255, 255, 255]));
+        }
+    }
+    for (k, name) in names.iter().enumerate() {
+        let row = y + 4 + k as u32 * (HEIGHT + 2);
+        let mid = f64::from(row + HEIGHT / 2);
+        for t in -1..=1 {
+            let yy = mid + f64::from(t);
+            line(img, (f64::from(x + 4), yy), (f64::from(x + 20), yy), COLOURS[k % COLOURS.len()]);
+        }
+        text(img, x + 26, row, name, INK);
+    }
+}
+
+/// The smallest round number (1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 × 10ⁿ) at or above `v`, so the
+/// five x ticks fall on round numbers without wasting much of the axis.
+fn nice_ceiling(v: f64) -> f64 {
+    let p = 10f64.powf(v.log10().floor());
+    [1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
+        .iter()
+        .map(|m| m * p)
+        .find(|&c| c >= v - 1e-9)
+        .unwrap_or(10.0 * p)
+}
+
+/// `v` with as many decimals as ticks `step` apart need.
+fn tick_label(v: f64, step: f64) -> String {
+    let decimals = if step >= 1.0 { 0 } else { (-step.log10().floor()) as usize };
+    format!("{v:.decimals$}")
+}
+
+fn text_width(s: &str) -> u32 {
+    s.chars().map(|c| glyph(c).advance).sum()
+}
+
+fn glyph(c: char) -> &'static crate::glyphs::Glyph {
+    let i = (c as usize).wrapping_sub(32);
+    &GLYPHS[if i < GLYPHS.len() { i } else { '?' as usize - 32 }]
+}
+
+/// Draws `s` with its top-left at (`x`, `y`), blending `colour` by each glyph's coverage.
+fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, colour: [u8; 3]) {
+    let mut pen = x;
+    for c in s.chars() {
+        let g = glyph(c);
+        for (i, hex) in g.coverage.bytes().enumerate() {
+            let (gx, gy) = (pen + i as u32 % g.width, y + i as u32 / g.width);
+            let alpha = f32::from(char::from(hex).to_digit(16).unwrap_or(0) as u8) / 15.0;
+            if alpha > 0.0 && gx < img.width() && gy < img.height() {
+                let p = img.get_pixel_mut(gx, gy);
+                for (ch, &ink) in p.0.iter_mut().zip(&colour) {
+                    *ch = (f32::from(*ch) * (1.0 - alpha) + f32::from(ink) * alpha).round() as u8;
+                }
+            }
+        }
+        pen += g.advance;
+    }
+}
+
 fn put(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {
+    // Rounded, not truncated: a line's steps land on every pixel it crosses.
+    let (x, y) = (x.round(), y.round());
     if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
         img.put_pixel(x as u32, y as u32, Rgb(c));
     }
@@ -77,5 +183,50 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
     for i in 0..=steps {
         let t = i as f64 / steps as f64;
         put(img, a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1), c);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped run's curve: every series drawn in its colour, and text (ticks, axis
+    /// labels, legend) in the margins and the legend box.
+    #[test]
+    fn a_history_plot_has_its_series_ticks_labels_and_legend() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curve.png");
+        let meta = diffvas_learner::checkpoint::read_meta(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/planner/diffvas"
+        )))
+        .unwrap();
+        let categories = meta.train.schedule.eval_categories.clone();
+        plot_history(&meta.history, &categories, meta.train.schedule.eval_budget, &path).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (W, H));
+        for colour in &COLOURS[..categories.len()] {
+            assert!(img.pixels().any(|p| p.0 == *colour), "series {colour:?} drawn");
+        }
+        let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+            (x0..x1)
+                .flat_map(|x| (y0..y1).map(move |y| (x, y)))
+                .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 100)
+                .count()
+        };
+        assert!(dark(0, 0, LEFT - 4, BOTTOM) > 50, "y tick labels");
+        assert!(dark(LEFT, BOTTOM + 5, RIGHT, H) > 100, "x tick labels and axis label");
+        assert!(dark(0, 0, W, TOP - 4) > 30, "y axis label");
+        let legend_text = dark(LEFT + 36, TOP + 8, LEFT + 120, TOP + 8 + categories.len() as u32 * (HEIGHT + 2));
+        assert!(legend_text > 30, "legend names");
+    }
+
+    #[test]
+    fn ticks_fall_on_round_numbers() {
+        assert_eq!(nice_ceiling(20_072.0), 25_000.0);
+        assert_eq!(nice_ceiling(1.0), 1.0);
+        assert_eq!(nice_ceiling(130.0), 150.0);
+        assert_eq!(tick_label(0.5, 0.5), "0.5");
+        assert_eq!(tick_label(4000.0, 4000.0), "4000");
     }
 }

@@ -130,7 +130,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let cats: Vec<String> = cfg.schedule.eval_categories.clone();
     if !meta.history.is_empty() {
         let png = args.out.join("ant-vs-episodes.png");
-        plot_history(&meta.history, &cats, &png)?;
+        plot_history(&meta.history, &cats, cfg.schedule.eval_budget, &png)?;
         println!("val ANT (B = {}) vs episodes: {}", cfg.schedule.eval_budget, png.display());
         print!("{}", history_table(&meta.history, &cats));
     }
