@@ -96,6 +96,13 @@ pub struct TrainCgmArgs {
     /// Override: steps distilling the one-step student (0: none).
     #[arg(long)]
     distill_steps: Option<usize>,
+    /// Train on this DOTA directory's train images (the first half by name; images/ +
+    /// labelTxt/) instead of the embedded world.
+    #[arg(long)]
+    dota: Option<PathBuf>,
+    /// With --dota: cut images into windows of this many pixels first (0: whole images).
+    #[arg(long, default_value_t = 0)]
+    tile: u32,
 }
 
 pub fn train(args: TrainCgmArgs) -> Result<()> {
@@ -109,6 +116,11 @@ pub fn train(args: TrainCgmArgs) -> Result<()> {
     cfg.ae_steps = args.ae_steps.unwrap_or(cfg.ae_steps);
     cfg.dn_steps = args.dn_steps.unwrap_or(cfg.dn_steps);
     cfg.distill_steps = args.distill_steps.unwrap_or(cfg.distill_steps);
+    if let Some(dir) = &args.dota {
+        // Absolute: the checkpoint records where its data came from, for a resume elsewhere.
+        let dir = std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
+        (cfg.dota, cfg.tile) = (Some(dir), args.tile);
+    }
     let started = std::time::Instant::now();
     let report = train_cgm(&cfg, &args.out, args.resume)?;
     println!(

@@ -2,11 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_common::{
     GridSpec,
-    data::{load_dota_dir, tile},
+    data::dota_split,
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
 };
@@ -65,30 +65,15 @@ impl SourceArgs {
         }
     }
 
-    /// Split `split` of a DOTA directory's images in name order (50/17/33 by image, as the
-    /// paper does: tiles of one image never straddle splits), tiled and gridded. Files that
-    /// cannot be read are skipped, each named in a warning.
+    /// Split `split` of a DOTA directory's images (`data::dota_split`); files that cannot be
+    /// read are skipped, each named in a warning.
     fn dota_split(&self, dir: &Path, split: Split) -> Result<Vec<GriddedScene>> {
-        let loaded = load_dota_dir(dir).with_context(|| format!("reading DOTA data in {}", dir.display()))?;
-        for e in &loaded.skipped {
+        let (scenes, skipped) = dota_split(dir, split, self.tile, self.grid, self.cell_px)
+            .with_context(|| format!("reading DOTA data in {}", dir.display()))?;
+        for e in &skipped {
             tracing::warn!("skipped: {e}");
         }
-        let images = &loaded.scenes[split.of(loaded.scenes.len())];
-        if images.is_empty() {
-            bail!("{}: its {} readable images leave none for the {split:?} split", dir.display(), loaded.scenes.len());
-        }
-        let scenes: Vec<GriddedScene> = images
-            .iter()
-            .flat_map(|s| tile(s, self.tile))
-            .map(|s| GriddedScene::new(&s, self.grid, self.cell_px))
-            .collect();
-        tracing::info!(
-            ?split,
-            images = images.len(),
-            skipped = loaded.skipped.len(),
-            scenes = scenes.len(),
-            "loaded DOTA"
-        );
+        tracing::info!(?split, skipped = skipped.len(), scenes = scenes.len(), "loaded DOTA");
         Ok(scenes)
     }
 

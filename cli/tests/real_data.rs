@@ -60,3 +60,44 @@ fn dota_sample_evaluates_every_rung_that_applies_on_its_test_images() {
     }
     assert!(!stdout.contains("terrain"), "the terrain baseline needs terrain maps:\n{stdout}");
 }
+
+#[test]
+#[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
+fn dota_sample_trains_a_cgm_that_the_planners_then_search_real_images_with() {
+    let sample = std::env::var_os("DIFFVAS_DOTA_SAMPLE")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"));
+    let dir = tempfile::tempdir().unwrap();
+    let (cgm, config) = (dir.path().join("cgm"), dir.path().join("tiny.json"));
+    // The shipped planners' shapes (5 × 5 grid, 12-wide latents), a tiny network, a few steps.
+    std::fs::write(
+        &config,
+        r#"{"pool_scenes": 64, "ae_steps": 30, "ae_batch": 64, "ae_channels": 8, "d_model": 16, "layers": 1,
+            "heads": 2, "dn_steps": 30, "dn_batch": 16, "distill_steps": 10, "distill_batch": 16,
+            "teacher_steps": 2, "checkpoint_every": 1000}"#,
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["train-cgm", "--tile", "512", "--out", cgm.to_str().unwrap(), "--config", config.to_str().unwrap()])
+        .args(["--dota", sample.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("training on DOTA's train images"), "{log}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cgm.join("cgm.json")).unwrap()).unwrap();
+    assert_eq!(meta["training"]["tile"], 512, "the checkpoint records its data");
+    assert!(meta["training"]["dota"].as_str().unwrap().ends_with("dota-sample"), "{}", meta["training"]);
+
+    let out = diffvas(
+        &sample,
+        &["eval", "--policy", "random,diffvas", "--cgm", cgm.to_str().unwrap(), "--target", "plane", "--tile", "512"]
+            .into_iter()
+            .chain(["--episodes", "20", "--budgets", "5"])
+            .collect::<Vec<_>>(),
+    );
+    let out = (out.status.success(), String::from_utf8_lossy(&out.stdout).to_string(), out.stderr);
+    assert!(out.0, "{}", String::from_utf8_lossy(&out.2));
+    assert!(out.1.lines().any(|l| l.starts_with("diffvas")), "{}", out.1);
+}

@@ -19,9 +19,10 @@ use burn::{
 };
 use diffvas_common::{
     GridSpec,
+    data::{DataError, dota_split},
     nn::device,
     record::CheckpointError,
-    world::{World, WorldConfig},
+    world::{Split, World, WorldConfig},
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -39,7 +40,7 @@ use crate::cgm::{
 mod distill;
 mod pool;
 
-use pool::{Observed, PoolLatents, ScenePool, encode};
+use pool::{Observed, PoolLatents, ScenePool, TrainingScenes, encode};
 
 /// Everything a CGM training run needs; saved inside every checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,6 +94,11 @@ pub struct CgmTrainingConfig {
     pub checkpoint_every: usize,
     /// Seed for initialisation, batches and noise.
     pub seed: u64,
+    /// Train on this DOTA directory's train images (the first half by name) instead of the
+    /// embedded world's stream; the pool cycles through them.
+    pub dota: Option<PathBuf>,
+    /// With `dota`: cut its images into windows of this many pixels first (0: whole images).
+    pub tile: u32,
 }
 
 impl Default for CgmTrainingConfig {
@@ -122,6 +128,8 @@ impl Default for CgmTrainingConfig {
             teacher_steps: 10,
             checkpoint_every: 250,
             seed: 0,
+            dota: None,
+            tile: 0,
         }
     }
 }
@@ -176,6 +184,9 @@ pub enum TrainingError {
     /// Reading or writing a checkpoint failed.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The training images cannot be read.
+    #[error(transparent)]
+    Data(#[from] DataError),
     /// The saved configuration cannot be read back.
     #[error("{path}: saved training configuration is invalid: {msg}")]
     Config {
@@ -184,6 +195,17 @@ pub enum TrainingError {
         /// What is wrong.
         msg: String,
     },
+}
+
+/// Where the training scenes come from: the world's stream, or a DOTA directory's train images.
+fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
+    let Some(dir) = &cfg.dota else { return Ok(TrainingScenes::Stream(cfg.world())) };
+    let (scenes, skipped) = dota_split(dir, Split::Train, cfg.tile, cfg.grid(), cfg.cell_px as u32)?;
+    for e in &skipped {
+        tracing::warn!("skipped: {e}");
+    }
+    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = skipped.len(), "training on DOTA's train images");
+    Ok(TrainingScenes::Fixed(scenes))
 }
 
 /// Trains (or resumes) a CGM into `dir`. With `resume`, the run continues from the checkpoint
@@ -250,7 +272,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
     // The window each step sees depends only on the steps taken, so a resumed run goes on where
     // the stopped one was.
     let taken = (meta.autoencoder_steps + meta.denoiser_steps + meta.student_steps) as u64 * cfg.fresh_per_step as u64;
-    let mut pool = ScenePool::new(cfg.world(), cfg.pool_scenes, taken);
+    let mut pool = ScenePool::new(training_scenes(&cfg)?, cfg.pool_scenes, taken);
     let mut report = TrainingReport::default();
     let mut optimizer_state = optimizer_state;
 

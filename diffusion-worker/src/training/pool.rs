@@ -1,8 +1,9 @@
-//! The training scenes: a window of the world's unbounded train stream that moves on at every
-//! step, as patches and as the frozen autoencoder's whitened latents.
+//! The training scenes: a window of the world's unbounded train stream (or of a fixed set of real
+//! scenes, cycled) that moves on at every step, as patches and as the frozen autoencoder's
+//! whitened latents.
 
 use burn::prelude::*;
-use diffvas_common::{record::to_vec, world::World};
+use diffvas_common::{record::to_vec, scene::GriddedScene, world::World};
 use rand::{Rng, seq::index::sample};
 use rand_chacha::ChaCha8Rng;
 
@@ -11,10 +12,34 @@ use crate::cgm::{
     sampler::LatentNorm,
 };
 
+/// Where stream scene `j` comes from.
+pub(super) enum TrainingScenes {
+    /// The world's unbounded train stream.
+    Stream(World),
+    /// A fixed set (a real dataset's train images), scene `j` being `scenes[j % len]`.
+    Fixed(Vec<GriddedScene>),
+}
+
+impl TrainingScenes {
+    fn scene(&self, j: u64) -> GriddedScene {
+        match self {
+            TrainingScenes::Stream(world) => world.gridded_train(j),
+            TrainingScenes::Fixed(scenes) => scenes[(j % scenes.len() as u64) as usize].clone(),
+        }
+    }
+
+    fn cell_px(&self) -> usize {
+        match self {
+            TrainingScenes::Stream(world) => world.config.cell_px as usize,
+            TrainingScenes::Fixed(scenes) => scenes[0].cell_px as usize,
+        }
+    }
+}
+
 /// Patches of a window of the train stream, `[slot][cell][patch bytes]`: stream scene `j` lives
 /// in slot `j % slots`, and the window `[next − slots, next)` moves on by [`Self::refresh`].
 pub(super) struct ScenePool {
-    world: World,
+    source: TrainingScenes,
     pub(super) scenes: Vec<Vec<Vec<u8>>>,
     next: u64,
     px: usize,
@@ -22,9 +47,9 @@ pub(super) struct ScenePool {
 
 impl ScenePool {
     /// The window of `size` stream scenes that starts at `start`.
-    pub(super) fn new(world: World, size: usize, start: u64) -> Self {
-        let px = world.config.cell_px as usize;
-        let mut pool = ScenePool { world, scenes: vec![Vec::new(); size.max(1)], next: start, px };
+    pub(super) fn new(source: TrainingScenes, size: usize, start: u64) -> Self {
+        let px = source.cell_px();
+        let mut pool = ScenePool { source, scenes: vec![Vec::new(); size.max(1)], next: start, px };
         pool.refresh(size.max(1));
         pool
     }
@@ -34,7 +59,7 @@ impl ScenePool {
         let slots = self.scenes.len() as u64;
         (0..n.min(self.scenes.len()))
             .map(|_| {
-                let g = self.world.gridded_train(self.next);
+                let g = self.source.scene(self.next);
                 let slot = (self.next % slots) as usize;
                 self.scenes[slot] = (0..g.grid.cells()).map(|c| g.patch(c)).collect();
                 self.next += 1;
