@@ -12,7 +12,7 @@ use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Scene index in the embedded world (any split), or in the --dota directory.
+    /// Scene index in the embedded world (any split), or in the --dota directory's --split.
     #[arg(long, default_value_t = 0)]
     seed: usize,
     /// Categories whose target cells to outline (default: ship, plane, large-vehicle).
