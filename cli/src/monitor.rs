@@ -115,10 +115,11 @@ fn refusals(s: &RoleStats) -> f64 {
 /// The table a person reads.
 pub fn table(processes: &[Process]) -> String {
     let mut out = format!(
-        "{:<32} {:>5} {:<12} {:>7} {:>9} {:>9} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7}  {}\n",
+        "{:<32} {:>5} {:<12} {:>7} {:>7} {:>9} {:>9} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7}  {}\n",
         "process",
         "alive",
         "host",
+        "pid",
         "version",
         "episodes/s",
         "recons/s",
@@ -139,10 +140,11 @@ pub fn table(processes: &[Process]) -> String {
         let ant: Vec<String> =
             s.metrics.iter().filter_map(|(k, v)| k.strip_prefix("eval/ant/").map(|c| format!("{c} {v:.2}"))).collect();
         out.push_str(&format!(
-            "{:<32} {:>5} {:<12} {:>7} {:>9.1} {:>9.1} {:>6} {:>8.1} {:>8.1} {:>8.3} {:>8.4} {:>7}  {}\n",
+            "{:<32} {:>5} {:<12} {:>7} {:>7} {:>9.1} {:>9.1} {:>6} {:>8.1} {:>8.1} {:>8.3} {:>8.4} {:>7}  {}\n",
             p.name,
             if p.alive { "yes" } else { "DEAD" },
             s.host.chars().take(12).collect::<String>(),
+            s.labels.get("pid").map_or("-", String::as_str),
             s.version,
             p.rates.get("episodes_per_s").copied().unwrap_or(0.0),
             p.rates.get("recons_per_s").copied().unwrap_or(0.0),
