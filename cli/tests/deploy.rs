@@ -223,7 +223,11 @@ impl Hosts {
     fn add(&mut self, name: &str) -> Result<(), String> {
         ip(&["netns", "add", name])?;
         self.names.push(name.to_string());
-        ip(&["-n", name, "link", "set", "lo", "up"])
+        ip(&["-n", name, "link", "set", "lo", "up"])?;
+        // As deploy/README.md advises for a router host: give up on a vanished peer's unacked
+        // data after ~6 s, not Linux's default ~15 min, in which the router keeps that client
+        // (and its liveliness token) because closing its link waits on the full socket.
+        ip(&["netns", "exec", name, "sysctl", "-q", "-w", "net.ipv4.tcp_retries2=5"])
     }
 
     fn hub(&self) -> &str {
