@@ -13,6 +13,13 @@ fn diffvas(dir: &Path, args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// The six real DOTA images (`DIFFVAS_DOTA_SAMPLE`, else `shared/` beside the checkout).
+fn dota_sample() -> std::path::PathBuf {
+    std::env::var_os("DIFFVAS_DOTA_SAMPLE")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"))
+}
+
 /// A folder as `ImgSplit` writes it: patches named `NAME__1__X___Y`, objects it cut flagged 2.
 fn devkit_split_folder(dir: &Path) {
     std::fs::create_dir_all(dir.join("images")).unwrap();
@@ -46,9 +53,7 @@ fn devkit_split_folders_load_and_an_unknown_target_is_named() {
 #[test]
 #[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn dota_sample_evaluates_every_rung_that_applies_on_its_test_images() {
-    let sample = std::env::var_os("DIFFVAS_DOTA_SAMPLE")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"));
+    let sample = dota_sample();
     let out = diffvas(
         &sample,
         &["eval", "--policy", "all", "--target", "plane", "--episodes", "20", "--budgets", "5", "--tile", "512"],
@@ -64,9 +69,7 @@ fn dota_sample_evaluates_every_rung_that_applies_on_its_test_images() {
 #[test]
 #[ignore = "needs the DOTA sample (DIFFVAS_DOTA_SAMPLE or ../shared/data/dota-sample); .ci/run runs it"]
 fn dota_sample_trains_a_cgm_that_the_planners_then_search_real_images_with() {
-    let sample = std::env::var_os("DIFFVAS_DOTA_SAMPLE")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dota-sample"));
+    let sample = dota_sample();
     let dir = tempfile::tempdir().unwrap();
     let (cgm, config) = (dir.path().join("cgm"), dir.path().join("tiny.json"));
     // The shipped planners' shapes (5 × 5 grid, 12-wide latents), a tiny network, a few steps.
