@@ -16,7 +16,7 @@ use clap::Args;
 use diffvas_common::{
     keys::{Keys, Role},
     msg::RoleStats,
-    transport::{Session, alive, open, query_stats},
+    transport::{Session, living, open, query_stats},
 };
 use serde::Serialize;
 
@@ -68,10 +68,7 @@ async fn snapshot(
 ) -> Result<Vec<Process>> {
     let stats = query_stats(session, &keys.stats_any(), Duration::from_secs(2)).await?;
     let mut by_name: BTreeMap<String, Process> = BTreeMap::new();
-    let mut living = Vec::new();
-    for role in Role::ALL {
-        living.extend(alive(session, keys, role).await?.into_iter().map(|id| format!("{role}/{id}")));
-    }
+    let living = living(session, keys).await?;
     // The learner remembers everyone it saw; whoever it saw leave is listed as dead.
     for s in stats.iter().filter(|s| s.role == Role::Learner.to_string()) {
         for name in s.metrics.keys().filter_map(|k| k.strip_prefix("members/")) {

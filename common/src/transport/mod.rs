@@ -40,7 +40,7 @@ pub use error::TransportError;
 pub use fair_queue::{FairReceiver, FairSender, fair_queue};
 pub use inbox::{Inbox, Refusal};
 pub use outbox::Outbox;
-pub use presence::{Members, alive, announce, watch_members};
+pub use presence::{Members, alive, announce, living, watch_members};
 pub use recon::{PendingRecon, ReconClient, serve_recon};
 pub use refusals::{MAX_PEERS, OTHER_PEERS, Refusals};
 pub use sequence::{SenderSequence, Sequences};

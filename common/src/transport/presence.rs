@@ -60,8 +60,7 @@ async fn watch_role(
         .declare_subscriber(keys.alive_role(role))
         .history(true)
         .callback(move |s: Sample| {
-            // `diffvas/<run>/alive/<role>/<id>` → `<role>/<id>`.
-            let who = s.key_expr().as_str().splitn(4, '/').nth(3).unwrap_or_default().to_string();
+            let who = member_name(s.key_expr().as_str());
             let alive = s.kind() == SampleKind::Put;
             if alive {
                 tracing::info!(%who, "joined");
@@ -75,6 +74,23 @@ async fn watch_role(
         })
         .await
         .map_err(ctx("watching the run's members"))
+}
+
+/// `diffvas/<run>/alive/<role>/<id>` → `<role>/<id>`.
+fn member_name(key: &str) -> String {
+    key.splitn(4, '/').nth(3).unwrap_or_default().to_string()
+}
+
+/// Every process of the run alive now, as `<role>/<id>`: one liveliness query for all roles.
+pub async fn living(session: &Session, keys: &Keys) -> Result<Vec<String>, TransportError> {
+    let replies = session.liveliness().get(keys.alive_any()).await.map_err(ctx("asking who is alive"))?;
+    let mut names = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(s) = reply.result() {
+            names.push(member_name(s.key_expr().as_str()));
+        }
+    }
+    Ok(names)
 }
 
 /// Ids of the processes of `role` alive now.
