@@ -27,9 +27,11 @@ use diffvas_common::{
     keys::{Keys, Role as Kind},
     msg::{PolicyWeights, RoleStats, Stamp, encode, validate::MAX_VERSION_JUMP},
     nn::device,
+    text::TargetEncoder,
     transport::{Endpoints, Session, zenoh_config},
 };
-use roles::{Role, T, diffvas, free_port, metric, repo, until, until_with, version};
+use diffvas_diffusion_worker::cgm::checkpoint::read_meta;
+use roles::{Role, T, free_port, metric, repo, until, until_with, version};
 use tokio::time::timeout;
 
 const RUN: &str = "deploy";
@@ -82,32 +84,45 @@ enum Link<'a> {
     Dials(&'a str),
 }
 
-/// A `diffvas` role as `identity` with the secure configs, wrapped by `wrap` (e.g. `ip netns
-/// exec NS`).
-fn secure_role(pki: &Pki, dir: &Path, wrap: &[&str], identity: &str, id: &str, link: Link, args: Vec<String>) -> Role {
+/// `program` run in network namespace `netns` (`ip netns exec`), or here.
+fn on_host(netns: Option<&str>, program: impl AsRef<std::ffi::OsStr>) -> Command {
+    match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(program);
+            c
+        }
+        None => Command::new(program),
+    }
+}
+
+/// A `diffvas` role as `identity` with the secure configs, in network namespace `netns`.
+fn secure_role(
+    pki: &Pki,
+    dir: &Path,
+    netns: Option<&str>,
+    identity: &str,
+    id: &str,
+    link: Link,
+    args: Vec<String>,
+) -> Role {
     let (file, flag, router) = match link {
         Link::Hosts(at) => ("router", "--listen", at),
         Link::Dials(at) => ("client", "--connect", at),
     };
-    let mut command = match wrap.split_first() {
-        Some((program, rest)) => {
-            let mut c = Command::new(program);
-            c.args(rest).arg(env!("CARGO_BIN_EXE_diffvas"));
-            c
-        }
-        None => diffvas(),
-    };
+    let mut command = on_host(netns, env!("CARGO_BIN_EXE_diffvas"));
     command.args(args).args(["--run", RUN, flag, router]);
     command.args(["--zenoh-config".to_string(), repo(&format!("deploy/zenoh/secure/{file}.json5"))]);
     command.current_dir(pki.workdir(identity));
     Role::spawn(dir, id, command)
 }
 
-/// Weights the actor would adopt if they reached it: its own network shape, version `version`.
+/// Weights the actor would adopt if they reached it: the network the learner builds (its grid,
+/// `models/cgm`'s latent width, the text table's width), version `version`.
 fn forged_weights(config: &Path, version: u64) -> Vec<u8> {
     let train = TrainConfig::load(config).unwrap();
-    let (cells, latent_dim, text_dim) = (25, 12, 384); // models/cgm: 5 × 5 grid, 12-wide latents
-    let net = train.tcpm(cells, latent_dim, text_dim);
+    let latent_dim = read_meta(Path::new(&repo("models/cgm"))).unwrap().autoencoder.latent_dim;
+    let net = train.tcpm(train.world().grid.cells(), latent_dim, TargetEncoder::table_only().dim());
     encode(&PolicyWeights::from_model(version, 0, false, &net, &net.init(&device::cpu())))
 }
 
@@ -127,9 +142,9 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     let pki = Pki::make(&dir.join("certs"), &[]);
     let config = roles::tiny_config(dir);
     let router = format!("tls/127.0.0.1:{}", free_port());
-    let role = |identity, id, args| secure_role(&pki, dir, &[], identity, id, Link::Dials(&router), args);
+    let role = |identity, id, args| secure_role(&pki, dir, None, identity, id, Link::Dials(&router), args);
     let policy = roles::learner_args(&config, &dir.join("policy"));
-    let learner = secure_role(&pki, dir, &[], "learner", "learner-0", Link::Hosts(&router), policy);
+    let learner = secure_role(&pki, dir, None, "learner", "learner-0", Link::Hosts(&router), policy);
     let worker = role("diffusion-worker", "diffusion-worker-0", roles::worker_args("diffusion-worker-0"));
     let actor = role("actor", "actor-0", roles::actor_args("actor-0", 0, &config));
     let watcher = timeout(T, zenoh::open(pki.client("monitor", &router))).await.unwrap().unwrap();
@@ -285,17 +300,12 @@ async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_l
     let pki = Pki::make(&dir.join("certs"), &["10.213.1.1", "10.213.2.1"]);
     let config = roles::tiny_config(dir);
     let (hub, workers, actors) = (hosts.hub(), hosts.spoke(1), hosts.spoke(2));
-    let on = |ns: &str| ["ip".to_string(), "netns".into(), "exec".into(), ns.to_string()];
-    let role = |ns: &str, identity, id, link, args| {
-        let wrap = on(ns);
-        secure_role(&pki, dir, &wrap.iter().map(String::as_str).collect::<Vec<_>>(), identity, id, link, args)
-    };
+    let role = |ns: &str, identity, id, link, args| secure_role(&pki, dir, Some(ns), identity, id, link, args);
 
     let policy = roles::learner_args(&config, &dir.join("policy"));
     let (router, learner) = match zenohd() {
         Some(zenohd) => {
-            let mut command = Command::new("ip");
-            command.args(["netns", "exec", hub]).arg(&zenohd);
+            let mut command = on_host(Some(hub), &zenohd);
             command.args(["-c", &repo("deploy/zenoh/secure/router.json5")]).current_dir(pki.workdir("router"));
             println!("router: {}", zenohd.display());
             let router = Role::spawn(dir, "zenohd", command);
@@ -318,18 +328,8 @@ async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_l
 
     // What the test sees, it sees through `diffvas monitor` on the hub host.
     let monitor = || {
-        let mut command = Command::new("ip");
-        command.args([
-            "netns",
-            "exec",
-            hub,
-            env!("CARGO_BIN_EXE_diffvas"),
-            "monitor",
-            "--once",
-            "--json",
-            "--run",
-            RUN,
-        ]);
+        let mut command = on_host(Some(hub), env!("CARGO_BIN_EXE_diffvas"));
+        command.args(["monitor", "--once", "--json", "--run", RUN]);
         command.args(["--zenoh-config", &repo("deploy/zenoh/secure/client.json5"), "--connect", "tls/10.213.1.1:7447"]);
         command.current_dir(pki.workdir("monitor"));
         async move {
