@@ -124,8 +124,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         options,
         seed: args.seed,
     };
-    let scenes = args.source.scenes()?;
-    let fit = if baselines.iter().any(|b| b.needs_fit()) { args.source.fit_scenes()? } else { Vec::new() };
+    let (scenes, fit) = args.source.scenes_and_fit(baselines.iter().any(|b| b.needs_fit()))?;
     let runs = baselines.len() + checkpoints.len();
     let bar = ProgressBar::new((runs * args.budgets.len() * args.episodes) as u64);
     bar.set_style(

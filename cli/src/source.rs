@@ -1,12 +1,12 @@
 //! Where scenes come from: the embedded world (default) or a real DOTA directory.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_common::{
     GridSpec,
-    data::dota_split,
+    data::{dota_split, load_dota_dir},
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
 };
@@ -51,30 +51,27 @@ impl SourceArgs {
 
     /// The evaluation scenes (`--split` of the world or of the DOTA directory), gridded.
     pub fn scenes(&self) -> Result<Vec<GriddedScene>> {
-        match &self.dota {
-            Some(dir) => self.dota_split(dir, self.split),
-            None => Ok(self.world_split(self.split)),
-        }
+        Ok(self.scenes_and_fit(false)?.0)
     }
 
-    /// Scenes to fit baselines on: the train split, of the world or of the DOTA directory.
-    pub fn fit_scenes(&self) -> Result<Vec<GriddedScene>> {
-        match &self.dota {
-            Some(dir) => self.dota_split(dir, Split::Train),
-            None => Ok(self.world_split(Split::Train)),
-        }
-    }
-
-    /// Split `split` of a DOTA directory's images (`data::dota_split`); files that cannot be
-    /// read are skipped, each named in a warning.
-    fn dota_split(&self, dir: &Path, split: Split) -> Result<Vec<GriddedScene>> {
-        let (scenes, skipped) = dota_split(dir, split, self.tile, self.grid, self.cell_px)
-            .with_context(|| format!("reading DOTA data in {}", dir.display()))?;
-        for e in &skipped {
+    /// The evaluation scenes and, with `fit`, the train split to fit baselines on (else
+    /// none), from one reading of a DOTA directory. Its files that cannot be read are skipped,
+    /// each named in a warning.
+    pub fn scenes_and_fit(&self, fit: bool) -> Result<(Vec<GriddedScene>, Vec<GriddedScene>)> {
+        let Some(dir) = &self.dota else {
+            let train = if fit { self.world_split(Split::Train) } else { Vec::new() };
+            return Ok((self.world_split(self.split), train));
+        };
+        let context = || format!("reading DOTA data in {}", dir.display());
+        let loaded = load_dota_dir(dir).with_context(context)?;
+        for e in &loaded.skipped {
             tracing::warn!("skipped: {e}");
         }
-        tracing::info!(?split, skipped = skipped.len(), scenes = scenes.len(), "loaded DOTA");
-        Ok(scenes)
+        let split = |s| dota_split(dir, &loaded, s, self.tile, self.grid, self.cell_px).with_context(context);
+        let scenes = split(self.split)?;
+        let train = if fit { split(Split::Train)? } else { Vec::new() };
+        tracing::info!(split = ?self.split, skipped = loaded.skipped.len(), scenes = scenes.len(), "loaded DOTA");
+        Ok((scenes, train))
     }
 
     fn world_split(&self, split: Split) -> Vec<GriddedScene> {

@@ -1,21 +1,21 @@
-//! A DOTA directory as the models see it: one split of its images, tiled and gridded.
+//! A loaded DOTA directory as the models see it: one split of its images, tiled and gridded.
 
 use std::path::Path;
 
-use super::{DataError, load_dota_dir, tile};
+use super::{DataError, DotaDir, tile};
 use crate::{GridSpec, scene::GriddedScene, world::Split};
 
-/// Split `split` of the DOTA directory `dir`'s images in name order (50/17/33 by image, as
-/// the paper splits: tiles of one image never straddle splits), cut into `tile`-px windows (0:
-/// whole images) and gridded; with one error per image that could not be read.
+/// Split `split` of the DOTA directory `dir`'s images (`loaded`) in name order (50/17/33 by
+/// image, as the paper splits: tiles of one image never straddle splits), cut into `tile`-px
+/// windows (0: whole images) and gridded.
 pub fn dota_split(
     dir: &Path,
+    loaded: &DotaDir,
     split: Split,
     tile_px: u32,
     grid: GridSpec,
     cell_px: u32,
-) -> Result<(Vec<GriddedScene>, Vec<DataError>), DataError> {
-    let loaded = load_dota_dir(dir)?;
+) -> Result<Vec<GriddedScene>, DataError> {
     let images = &loaded.scenes[split.of(loaded.scenes.len())];
     if images.is_empty() {
         return Err(DataError::Empty {
@@ -23,6 +23,5 @@ pub fn dota_split(
             hint: format!("its {} readable images leave none for the {split:?} split", loaded.scenes.len()),
         });
     }
-    let scenes = images.iter().flat_map(|s| tile(s, tile_px)).map(|s| GriddedScene::new(&s, grid, cell_px)).collect();
-    Ok((scenes, loaded.skipped))
+    Ok(images.iter().flat_map(|s| tile(s, tile_px)).map(|s| GriddedScene::new(&s, grid, cell_px)).collect())
 }

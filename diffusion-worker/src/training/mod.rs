@@ -19,7 +19,7 @@ use burn::{
 };
 use diffvas_common::{
     GridSpec,
-    data::{DataError, dota_split},
+    data::{DataError, dota_split, load_dota_dir},
     nn::device,
     record::CheckpointError,
     world::{Split, World, WorldConfig},
@@ -200,11 +200,12 @@ pub enum TrainingError {
 /// Where the training scenes come from: the world's stream, or a DOTA directory's train images.
 fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
     let Some(dir) = &cfg.dota else { return Ok(TrainingScenes::Stream(cfg.world())) };
-    let (scenes, skipped) = dota_split(dir, Split::Train, cfg.tile, cfg.grid(), cfg.cell_px as u32)?;
-    for e in &skipped {
+    let loaded = load_dota_dir(dir)?;
+    for e in &loaded.skipped {
         tracing::warn!("skipped: {e}");
     }
-    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = skipped.len(), "training on DOTA's train images");
+    let scenes = dota_split(dir, &loaded, Split::Train, cfg.tile, cfg.grid(), cfg.cell_px as u32)?;
+    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = loaded.skipped.len(), "training on DOTA's train images");
     Ok(TrainingScenes::Fixed(scenes))
 }
 
