@@ -234,6 +234,7 @@ pub async fn evaluate_learned(
             samples: run.samples,
             concurrent: run.concurrent,
             seed: cfg.seed,
+            trace: false,
         };
         let mut lockstep = Lockstep::new(text, lock_cfg);
         let mut queue = episodes.iter().enumerate();

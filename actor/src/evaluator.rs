@@ -13,8 +13,7 @@ use std::{
 
 use diffvas_common::{
     category::Category,
-    config::ScheduleConfig,
-    env::CostModel,
+    config::{EpisodeConfig, ScheduleConfig},
     keys::Role,
     msg::{Evaluation, RoleStats},
     scene::GriddedScene,
@@ -79,7 +78,7 @@ pub async fn run(
         samples: cfg.train.recon_samples(),
         concurrent: CONCURRENT,
     };
-    log_references(&world, &scenes, &categories, &s, cfg.train.episodes.cost);
+    log_references(&world, &scenes, &categories, &s, &cfg.train.episodes);
     let mut done: Option<u64> = None;
     loop {
         policy.refresh();
@@ -87,7 +86,7 @@ pub async fn run(
             let mut ant = Vec::new();
             let mut ci = Vec::new();
             for c in &categories {
-                let eval = val_config(c, &s, cfg.train.episodes.cost);
+                let eval = val_config(c, &s, &cfg.train.episodes);
                 let hidden = ProgressBar::hidden();
                 let one = evaluate_learned(&policy, &follower.client, &scenes, &text, &eval, &run, &hidden);
                 let report = tokio::select! {
@@ -137,14 +136,14 @@ pub async fn run(
     Ok(st)
 }
 
-/// The val episodes of one category.
-fn val_config(category: &Category, s: &ScheduleConfig, cost: CostModel) -> EvalConfig {
+/// The val episodes of one category, under the training episodes' cost and detector noise.
+fn val_config(category: &Category, s: &ScheduleConfig, episodes: &EpisodeConfig) -> EvalConfig {
     EvalConfig {
         targets: vec![category.clone()],
         budgets: vec![s.eval_budget],
         episodes: s.eval_episodes,
-        cost,
-        options: Default::default(),
+        cost: episodes.cost,
+        options: episodes.options(),
         seed: 0,
     }
 }
@@ -156,12 +155,12 @@ fn log_references(
     scenes: &[GriddedScene],
     categories: &[Category],
     s: &ScheduleConfig,
-    cost: CostModel,
+    episodes: &EpisodeConfig,
 ) {
     let fit = world.gridded_split(Split::Train);
     let hidden = ProgressBar::hidden();
     for c in categories {
-        let eval = val_config(c, s, cost);
+        let eval = val_config(c, s, episodes);
         let mut prior = PriorPolicy::fit(&fit, std::slice::from_ref(c));
         for policy in [&mut RandomPolicy as &mut dyn SearchPolicy, &mut prior] {
             if let Ok(r) = evaluate(policy, scenes, &eval, &hidden) {

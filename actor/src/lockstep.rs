@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{
     current_policy::CurrentPolicy,
-    planner::{Mode, PlannerInput, cell_features, decide},
+    planner::{AdaptiveHead, Mode, PlannerInput, cell_features, decide, decide_adaptive, scores},
 };
 
 /// One episode to run.
@@ -60,6 +60,22 @@ pub struct Finished {
     pub text: Vec<f32>,
     /// Which cells hold the first target (supervision for the presence head).
     pub target_cells: Vec<bool>,
+    /// With [`LockstepConfig::trace`]: what the planner had before each query.
+    pub trace: Vec<TracedStep>,
+}
+
+/// What the planner had before one query (for pictures of an episode).
+#[derive(Clone, Debug)]
+pub struct TracedStep {
+    /// The reconstruction it planned on, decoded.
+    pub recon: Reconstruction,
+    /// Its scores over the cells: the policy's probabilities, or for a search by the presence
+    /// head the expected hits; 0 where illegal.
+    pub scores: Vec<f32>,
+    /// The cell it queried.
+    pub query: usize,
+    /// Whether the query hit (a true target of any category).
+    pub hit: bool,
 }
 
 /// How the episodes run.
@@ -79,6 +95,8 @@ pub struct LockstepConfig {
     pub concurrent: usize,
     /// Seed of action sampling.
     pub seed: u64,
+    /// Keep each step's decoded reconstruction and scores in [`Finished::trace`].
+    pub trace: bool,
 }
 
 struct Slot {
@@ -88,6 +106,9 @@ struct Slot {
     steps: Vec<TrajectoryStep>,
     /// After a query, with R^GR on: the cells still unrevealed and the pre-query error on them.
     pending_gr: Option<(Vec<usize>, f32)>,
+    /// The episode's own presence head ([`Mode::Adaptive`]).
+    head: Option<AdaptiveHead>,
+    trace: Vec<TracedStep>,
 }
 
 /// The set of episodes in flight.
@@ -132,12 +153,21 @@ impl<'s> Lockstep<'s> {
                 self.cfg.options,
                 spec.seed,
             );
-            self.slots.push(Slot { spec, env, version: policy.version, steps: Vec::new(), pending_gr: None });
+            let head = (self.cfg.mode == Mode::Adaptive).then(|| AdaptiveHead::new(policy.model.presence_head()));
+            self.slots.push(Slot {
+                spec,
+                env,
+                version: policy.version,
+                steps: Vec::new(),
+                pending_gr: None,
+                head,
+                trace: Vec::new(),
+            });
         }
         if self.slots.is_empty() {
             return Ok(Vec::new());
         }
-        let decode = self.cfg.reward.needs_images();
+        let decode = self.cfg.reward.needs_images() || self.cfg.trace;
         let latent_dim = policy.latent_dim() as u16;
         let requests: Vec<ReconRequest> = self
             .slots
@@ -166,9 +196,24 @@ impl<'s> Lockstep<'s> {
                 finished.push(self.finish(slot));
             }
         }
-        let decisions = decide(&policy.model, &inputs, self.cfg.mode, &mut self.rng, policy.device());
+        let scores =
+            if self.cfg.trace { scores(&policy.model, &inputs, self.cfg.mode, policy.device()) } else { Vec::new() };
+        let decisions = if self.cfg.mode == Mode::Adaptive {
+            let mut heads: Vec<&mut AdaptiveHead> =
+                deciding.iter_mut().map(|(s, _)| s.head.as_mut().expect("adaptive episodes have a head")).collect();
+            decide_adaptive(&policy.model, &inputs, &mut heads, policy.device())
+        } else {
+            decide(&policy.model, &inputs, self.cfg.mode, &mut self.rng, policy.device())
+        };
+        let mut scores = scores.into_iter();
         for (((mut slot, r), input), d) in deciding.into_iter().zip(inputs).zip(decisions) {
             let step = slot.env.step(d.action).expect("the policy only picks legal cells");
+            if let Some(scores) = scores.next() {
+                slot.trace.push(TracedStep { recon: r.clone(), scores, query: d.action, hit: step.reward > 0 });
+            }
+            if let Some(head) = &mut slot.head {
+                head.observe(&step.outcome);
+            }
             let w = self.cfg.reward;
             let reward = w.w_as * step.reward as f32 + w.w_lu * r.uncertainty[d.action];
             let mut rows = input.rows;
@@ -234,6 +279,7 @@ impl<'s> Lockstep<'s> {
             queries: slot.env.history().to_vec(),
             policy_version: slot.version,
             steps: slot.steps,
+            trace: slot.trace,
             spec: slot.spec,
         }
     }
@@ -312,6 +358,7 @@ mod rounds {
             samples: 2,
             concurrent: 3,
             seed: 1,
+            trace: false,
         };
         let mut lock = Lockstep::new(&text, lock_cfg);
         let mut specs = budgets.to_vec().into_iter().enumerate().map(|(i, budget)| EpisodeSpec {

@@ -174,10 +174,11 @@ pub async fn run(
         mode: Mode::Sample,
         reward: cfg.train.effective_reward(),
         cost: e.cost,
-        options: Default::default(),
+        options: e.options(),
         samples: cfg.train.recon_samples(),
         concurrent: e.concurrent,
         seed: cfg.seed ^ 0x5eed,
+        trace: false,
     };
     let mut lockstep = Lockstep::new(&text, lock_cfg);
     let recon = follower.client.clone();

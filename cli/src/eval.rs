@@ -12,6 +12,7 @@
 //! loses, greedy-cgm vs diffvas what RL adds over acting on the belief.
 
 use std::{
+    collections::HashMap,
     path::{Path, PathBuf},
     sync::Arc,
 };
@@ -22,7 +23,7 @@ use diffvas_actor::{
     baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
-    lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
+    lockstep::{EpisodeSpec, Finished, Lockstep, LockstepConfig},
     planner::Mode,
 };
 use diffvas_common::{
@@ -215,6 +216,8 @@ struct Learned {
     samples: u8,
     /// Searches by its presence head (`greedy-cgm`).
     presence: bool,
+    /// Refits that head to each episode's outcomes (test-time adaptation).
+    adaptive: bool,
 }
 
 /// Trained policies and the CGM they plan with.
@@ -226,6 +229,7 @@ pub struct LearnedPolicies {
 impl Learned {
     fn mode(&self, sample: bool) -> Mode {
         match (self.presence, sample) {
+            _ if self.adaptive => Mode::Adaptive,
             (true, _) => Mode::Presence,
             (false, true) => Mode::Sample,
             (false, false) => Mode::Greedy,
@@ -236,11 +240,22 @@ impl Learned {
 impl LearnedPolicies {
     /// Loads every checkpoint, to plan with `cgm`.
     pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
+        Self::load_as(checkpoints, cgm, false)
+    }
+
+    /// Loads every checkpoint to search by its presence head refitted online to each episode's
+    /// outcomes (MPS-VAS-style test-time adaptation), each named `tta-<rung>`.
+    pub fn load_adaptive(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
+        Self::load_as(checkpoints, cgm, true)
+    }
+
+    fn load_as(checkpoints: &[PathBuf], cgm: Cgm, adaptive: bool) -> Result<Self> {
         let dev = device::cpu();
         let mut policies: Vec<Learned> = Vec::new();
         for dir in checkpoints {
             let (model, meta) = load_policy(dir, &dev)?;
-            let mut name = meta.train.policy_name().to_string();
+            let rung = meta.train.policy_name();
+            let mut name = if adaptive { format!("tta-{rung}") } else { rung.to_string() };
             if policies.iter().any(|p| p.name == name) {
                 name = format!("{name}:{}", dir.display());
             }
@@ -249,6 +264,7 @@ impl LearnedPolicies {
                 name,
                 samples: meta.train.recon_samples(),
                 presence: meta.train.presence_only(),
+                adaptive,
                 policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
             });
         }
@@ -266,6 +282,20 @@ impl LearnedPolicies {
         bar: &ProgressBar,
     ) -> Result<Vec<EvalReport>> {
         let text = TargetEncoder::new()?.embed_categories(&cfg.targets)?;
+        self.evaluate_with_text(scenes, cfg, &text, batch, sample, bar)
+    }
+
+    /// [`Self::evaluate`] with the target embeddings given: `text` maps each target category
+    /// to the embedding the policies are conditioned on (another name's, for synonyms).
+    pub fn evaluate_with_text(
+        &self,
+        scenes: &[GriddedScene],
+        cfg: &EvalConfig,
+        text: &HashMap<Category, Vec<f32>>,
+        batch: usize,
+        sample: bool,
+        bar: &ProgressBar,
+    ) -> Result<Vec<EvalReport>> {
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let mut reports = Vec::new();
         for p in &self.policies {
@@ -276,13 +306,14 @@ impl LearnedPolicies {
                 samples: p.samples,
                 concurrent: batch.max(1),
             };
-            reports.push(rt.block_on(evaluate_learned(&p.policy, &self.recon, scenes, &text, cfg, &run, bar))?);
+            reports.push(rt.block_on(evaluate_learned(&p.policy, &self.recon, scenes, text, cfg, &run, bar))?);
         }
         Ok(reports)
     }
 
-    /// One greedy episode of the first policy on `scene`: each query and whether it hit.
-    pub fn episode(&self, scene: &GriddedScene, targets: &[Category], budget: u32) -> Result<Vec<(usize, bool)>> {
+    /// One greedy episode of the first policy on `scene`, traced: the reconstruction and the
+    /// scores over the cells before each query ([`Finished::trace`]).
+    pub fn episode(&self, scene: &GriddedScene, targets: &[Category], budget: u32, seed: u64) -> Result<Finished> {
         let learned = self.policies.first().context("no policy loaded")?;
         let text = TargetEncoder::new()?.embed_categories(targets)?;
         let cfg = LockstepConfig {
@@ -292,17 +323,17 @@ impl LearnedPolicies {
             options: EnvOptions::default(),
             samples: learned.samples,
             concurrent: 1,
-            seed: 0,
+            seed,
+            trace: true,
         };
         let mut lockstep = Lockstep::new(&text, cfg);
         let mut spec =
-            Some(EpisodeSpec { id: 0, scene: Arc::new(scene.clone()), targets: targets.to_vec(), budget, seed: 0 });
+            Some(EpisodeSpec { id: 0, scene: Arc::new(scene.clone()), targets: targets.to_vec(), budget, seed });
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
-        let truth = scene.targets(&targets[0]);
         loop {
             let done = rt.block_on(lockstep.round(&learned.policy, &self.recon, &mut || spec.take()))?;
             if let Some(f) = done.into_iter().next() {
-                return Ok(f.queries.iter().map(|&c| (c, truth[c])).collect());
+                return Ok(f);
             }
         }
     }

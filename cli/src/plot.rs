@@ -1,5 +1,5 @@
 //! Line charts as PNG — ANT vs training episodes, the monitor's learner curve — with axes,
-//! ticks, labels and a legend, drawn with `image` and the bitmap glyphs of [`crate::glyphs`]
+//! ticks, labels and a legend, drawn with `image` and the bitmap glyphs of [`crate::lettering`]
 //! (no font rasteriser in the build).
 
 use std::path::Path;
@@ -8,7 +8,10 @@ use anyhow::{Context, Result};
 use diffvas_learner::checkpoint::EvalPoint;
 use image::{Rgb, RgbImage};
 
-use crate::glyphs::{GLYPHS, HEIGHT};
+use crate::{
+    glyphs::HEIGHT,
+    lettering::{text, text_width},
+};
 
 const W: u32 = 720;
 const H: u32 = 440;
@@ -17,8 +20,20 @@ const LEFT: u32 = 64;
 const RIGHT: u32 = W - 20;
 const TOP: u32 = 36;
 const BOTTOM: u32 = H - 48;
-/// Series colours, in `eval_categories` order: blue, orange, green, red.
-pub const COLOURS: [[u8; 3]; 4] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40]];
+/// Series colours, in order (matplotlib's tab10): blue, orange, green, red, purple, brown, pink,
+/// grey, olive, cyan.
+pub const COLOURS: [[u8; 3]; 10] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [188, 189, 34],
+    [23, 190, 207],
+];
 const INK: [u8; 3] = [0, 0, 0];
 const GRID: [u8; 3] = [225, 225, 225];
 
@@ -51,12 +66,54 @@ pub fn plot_learner_curve(curve: &[(f64, f64, f64)], path: &Path) -> Result<()> 
     plot_lines(&[curve.iter().map(|&(t, episodes, _)| (t, episodes)).collect()], &chart, path)
 }
 
+/// One chart of a figure: a line per named series.
+pub struct Panel {
+    /// Shown above the plot area, before the y label.
+    pub title: String,
+    /// Under the x axis.
+    pub x_label: String,
+    /// Above the y axis.
+    pub y_label: String,
+    /// One name per line, for the legend.
+    pub names: Vec<String>,
+    /// (x, y) points of each line.
+    pub lines: Vec<Vec<(f64, f64)>>,
+    /// Gridline spacing on y.
+    pub y_grid: f64,
+}
+
+/// `panels` side by side, `columns` to a row, as one PNG.
+pub fn plot_panels(panels: &[Panel], columns: usize, path: &Path) -> Result<()> {
+    let columns = columns.clamp(1, panels.len().max(1)) as u32;
+    let rows = (panels.len() as u32).div_ceil(columns).max(1);
+    let mut figure = RgbImage::from_pixel(W * columns, H * rows, Rgb([255, 255, 255]));
+    for (k, p) in panels.iter().enumerate() {
+        let y_label = format!("{}: {}", p.title, p.y_label);
+        let chart = Chart { x_label: &p.x_label, y_label: &y_label, names: &p.names, y_grid: p.y_grid };
+        let img = chart_image(&p.lines, &chart);
+        let (col, row) = (k as u32 % columns, k as u32 / columns);
+        image::imageops::replace(&mut figure, &img, i64::from(col * W), i64::from(row * H));
+    }
+    save_png(&figure, path)
+}
+
 /// Lines of (x, y) points from 0 to their largest x and y (y rounded up to a gridline), one
 /// colour each.
 fn plot_lines(lines: &[Vec<(f64, f64)>], chart: &Chart, path: &Path) -> Result<()> {
+    save_png(&chart_image(lines, chart), path)
+}
+
+fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    diffvas_common::record::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+fn chart_image(lines: &[Vec<(f64, f64)>], chart: &Chart) -> RgbImage {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
     let points = || lines.iter().flatten();
-    let x_max = nice_ceiling(points().map(|p| p.0).fold(1.0f64, f64::max));
+    let x_step = nice_step(points().map(|p| p.0).fold(1.0f64, f64::max) / 5.0);
+    let x_max = (points().map(|p| p.0).fold(1.0f64, f64::max) / x_step - 1e-9).ceil() * x_step;
     let y_grid = chart.y_grid;
     let y_max = (points().map(|p| p.1).fold(y_grid, f64::max) / y_grid).ceil() * y_grid;
     let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
@@ -72,12 +129,12 @@ fn plot_lines(lines: &[Vec<(f64, f64)>], chart: &Chart, path: &Path) -> Result<(
         text(&mut img, LEFT - 6 - text_width(&label), y as u32 - HEIGHT / 2 - 1, &label, INK);
         g += y_step;
     }
-    // x: five ticks.
-    for k in 0..=5 {
-        let v = x_max * f64::from(k) / 5.0;
+    // x: a tick at every multiple of a round step, at most five steps.
+    for k in 0..=(x_max / x_step).round() as u32 {
+        let v = x_step * f64::from(k);
         let (x, _) = to_px(v, 0.0);
         line(&mut img, (x, y0), (x, y0 + 4.0), INK);
-        let label = tick_label(v, x_max / 5.0);
+        let label = tick_label(v, x_step);
         text(&mut img, (x as u32).saturating_sub(text_width(&label) / 2), BOTTOM + 6, &label, INK);
     }
     line(&mut img, (x0, y0), (x1, y0), INK);
@@ -100,9 +157,7 @@ fn plot_lines(lines: &[Vec<(f64, f64)>], chart: &Chart, path: &Path) -> Result<(
         }
     }
     legend(&mut img, chart.names);
-    let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
-    diffvas_common::record::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
+    img
 }
 
 /// A swatch and name per series, top left inside the plot area, on white.
@@ -125,49 +180,17 @@ fn legend(img: &mut RgbImage, names: &[String]) {
     }
 }
 
-/// The smallest round number (1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 × 10ⁿ) at or above `v`, so the
-/// five x ticks fall on round numbers without wasting much of the axis.
-fn nice_ceiling(v: f64) -> f64 {
+/// The smallest round step (1, 2, 2.5 or 5 × 10ⁿ) at or above `v`: ticks at its multiples
+/// fall on round numbers.
+fn nice_step(v: f64) -> f64 {
     let p = 10f64.powf(v.log10().floor());
-    [1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
-        .iter()
-        .map(|m| m * p)
-        .find(|&c| c >= v - 1e-9)
-        .unwrap_or(10.0 * p)
+    [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * p).find(|&c| c >= v - 1e-9).unwrap_or(10.0 * p)
 }
 
 /// `v` with as many decimals as ticks `step` apart need.
 fn tick_label(v: f64, step: f64) -> String {
     let decimals = if step >= 1.0 { 0 } else { (-step.log10().floor()) as usize };
     format!("{v:.decimals$}")
-}
-
-fn text_width(s: &str) -> u32 {
-    s.chars().map(|c| glyph(c).advance).sum()
-}
-
-fn glyph(c: char) -> &'static crate::glyphs::Glyph {
-    let i = (c as usize).wrapping_sub(32);
-    &GLYPHS[if i < GLYPHS.len() { i } else { '?' as usize - 32 }]
-}
-
-/// Draws `s` with its top-left at (`x`, `y`), blending `colour` by each glyph's coverage.
-fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, colour: [u8; 3]) {
-    let mut pen = x;
-    for c in s.chars() {
-        let g = glyph(c);
-        for (i, hex) in g.coverage.bytes().enumerate() {
-            let (gx, gy) = (pen + i as u32 % g.width, y + i as u32 / g.width);
-            let alpha = f32::from(char::from(hex).to_digit(16).unwrap_or(0) as u8) / 15.0;
-            if alpha > 0.0 && gx < img.width() && gy < img.height() {
-                let p = img.get_pixel_mut(gx, gy);
-                for (ch, &ink) in p.0.iter_mut().zip(&colour) {
-                    *ch = (f32::from(*ch) * (1.0 - alpha) + f32::from(ink) * alpha).round() as u8;
-                }
-            }
-        }
-        pen += g.advance;
-    }
 }
 
 fn put(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {
@@ -223,9 +246,12 @@ mod tests {
 
     #[test]
     fn ticks_fall_on_round_numbers() {
-        assert_eq!(nice_ceiling(20_072.0), 25_000.0);
-        assert_eq!(nice_ceiling(1.0), 1.0);
-        assert_eq!(nice_ceiling(130.0), 150.0);
+        // 20,072 episodes: ticks every 5000 up to 25,000; budgets up to 7: every 2 up to 8.
+        assert_eq!(nice_step(20_072.0 / 5.0), 5000.0);
+        assert_eq!(nice_step(7.0 / 5.0), 2.0);
+        assert!((nice_step(0.2) - 0.2).abs() < 1e-12);
+        assert_eq!(nice_step(0.3), 0.5);
+        assert_eq!(nice_step(1.0), 1.0);
         assert_eq!(tick_label(0.5, 0.5), "0.5");
         assert_eq!(tick_label(4000.0, 4000.0), "4000");
     }

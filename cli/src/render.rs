@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 use clap::Args;
-use diffvas_common::{Category, category::WORLD_CATEGORIES};
+use diffvas_common::{Category, category::WORLD_CATEGORIES, scene::GriddedScene};
 
 use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
 
@@ -39,20 +39,20 @@ pub struct RenderArgs {
     source: SourceArgs,
 }
 
-pub fn run(args: RenderArgs) -> Result<()> {
-    let scene = if args.source.dota.is_some() {
-        let mut scenes = args.source.scenes()?;
-        ensure!(args.seed < scenes.len(), "--seed {} but the DOTA directory has {} scenes", args.seed, scenes.len());
-        scenes.swap_remove(args.seed)
+/// Scene `seed` of the embedded world (any split) or of the DOTA directory's split.
+pub fn scene(source: &SourceArgs, seed: usize) -> Result<GriddedScene> {
+    if source.dota.is_some() {
+        let mut scenes = source.scenes()?;
+        ensure!(seed < scenes.len(), "--seed {seed} but the DOTA directory has {} scenes", scenes.len());
+        Ok(scenes.swap_remove(seed))
     } else {
-        ensure!(
-            args.seed < args.source.world_scenes,
-            "--seed {} is beyond --world-scenes {}",
-            args.seed,
-            args.source.world_scenes
-        );
-        args.source.world().gridded(args.seed)
-    };
+        ensure!(seed < source.world_scenes, "--seed {seed} is beyond --world-scenes {}", source.world_scenes);
+        Ok(source.world().gridded(seed))
+    }
+}
+
+pub fn run(args: RenderArgs) -> Result<()> {
+    let scene = scene(&args.source, args.seed)?;
     let names = if args.targets.is_empty() {
         vec!["ship".into(), "plane".into(), "large-vehicle".into()]
     } else {
@@ -63,8 +63,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
         match &args.checkpoint {
             None => viz::draw_scene(&scene, &targets, args.zoom.max(1)),
             Some(dir) => {
-                let queries = LearnedPolicies::load(std::slice::from_ref(dir), args.sampler.load(&args.cgm)?.0)?
-                    .episode(&scene, &targets[..1], args.budget)?;
+                let episode = LearnedPolicies::load(std::slice::from_ref(dir), args.sampler.load(&args.cgm)?.0)?
+                    .episode(&scene, &targets[..1], args.budget, 0)?;
+                let queries: Vec<(usize, bool)> = episode.trace.iter().map(|t| (t.query, t.hit)).collect();
                 println!("queries (cell, hit): {queries:?}");
                 let mut revealed = vec![false; scene.grid.cells()];
                 queries.iter().for_each(|&(c, _)| revealed[c] = true);

@@ -38,6 +38,22 @@ pub struct SourceArgs {
     pub tile: u32,
 }
 
+impl Default for SourceArgs {
+    /// The flags' defaults: the embedded world's test split.
+    fn default() -> Self {
+        let world = WorldConfig::default();
+        SourceArgs {
+            grid: world.grid,
+            cell_px: world.cell_px,
+            split: Split::Test,
+            world_seed: world.seed,
+            world_scenes: world.scenes,
+            dota: None,
+            tile: 0,
+        }
+    }
+}
+
 impl SourceArgs {
     /// The embedded world these flags describe.
     pub fn world(&self) -> World {
@@ -77,5 +93,25 @@ impl SourceArgs {
     fn world_split(&self, split: Split) -> Vec<GriddedScene> {
         let world = self.world();
         world.split(split).map(|i| world.gridded(i)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        source: SourceArgs,
+    }
+
+    #[test]
+    fn the_default_is_what_no_flags_give() {
+        let parsed = Flags::parse_from(["diffvas"]).source;
+        let default = SourceArgs::default();
+        assert_eq!(format!("{parsed:?}"), format!("{default:?}"));
     }
 }

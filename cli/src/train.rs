@@ -98,35 +98,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
         print!("{}", cfg.to_toml());
         return Ok(());
     }
-    anyhow::ensure!(args.actors > 0 && args.workers > 0, "need at least one actor and one worker");
-    diffvas_diffusion_worker::cgm::read_meta(&args.cgm)
-        .with_context(|| format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", args.cgm.display()))?;
-    let logs = args.out.join("logs");
-    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let config_path = args.out.join("train.toml");
-    diffvas_common::record::write_atomic(&config_path, cfg.to_toml().as_bytes())
-        .with_context(|| format!("writing {}", config_path.display()))?;
+    let system = TrainSystem { actors: args.actors, workers: args.workers, cgm: &args.cgm, sampler: &args.sampler };
+    train_policy(&cfg, &args.out, &system, args.resume)?;
     let policy_dir = args.out.join("policy");
-    let started = Instant::now();
-
-    let done_already = args.resume && read_meta(&policy_dir).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes);
-    if done_already {
-        println!(
-            "{} has trained its {} episodes already: nothing to train",
-            policy_dir.display(),
-            cfg.schedule.total_episodes
-        );
-    } else {
-        train_fleet(&args, &cfg, &config_path, &policy_dir, &logs)?;
-    }
-    let minutes = started.elapsed().as_secs_f64() / 60.0;
     let meta = read_meta(&policy_dir)?;
-    println!(
-        "trained {} episodes ({} PPO updates) in {minutes:.1} min; checkpoint {}",
-        meta.episodes,
-        meta.version,
-        policy_dir.display()
-    );
     let cats: Vec<String> = cfg.schedule.eval_categories.clone();
     if !meta.history.is_empty() {
         let png = args.out.join("ant-vs-episodes.png");
@@ -138,6 +113,54 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if episodes > 0 {
         final_eval(&args, &cfg, &policy_dir, episodes)?;
     }
+    Ok(())
+}
+
+/// The processes a training runs on.
+pub struct TrainSystem<'a> {
+    /// Actor processes.
+    pub actors: usize,
+    /// Diffusion-worker processes.
+    pub workers: usize,
+    /// CGM checkpoint the workers serve.
+    pub cgm: &'a Path,
+    /// How the workers sample.
+    pub sampler: &'a SamplerArgs,
+}
+
+/// Trains `cfg` into `<out>/policy` (`train.toml` and `logs/` beside it) on `system`; with
+/// `resume`, continues what is there, and a checkpoint that has its episodes already is left
+/// as it is.
+pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume: bool) -> Result<()> {
+    anyhow::ensure!(system.actors > 0 && system.workers > 0, "need at least one actor and one worker");
+    diffvas_diffusion_worker::cgm::read_meta(system.cgm).with_context(|| {
+        format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", system.cgm.display())
+    })?;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let config_path = out.join("train.toml");
+    diffvas_common::record::write_atomic(&config_path, cfg.to_toml().as_bytes())
+        .with_context(|| format!("writing {}", config_path.display()))?;
+    let policy_dir = out.join("policy");
+    let started = Instant::now();
+    let done_already = resume && read_meta(&policy_dir).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes);
+    if done_already {
+        println!(
+            "{} has trained its {} episodes already: nothing to train",
+            policy_dir.display(),
+            cfg.schedule.total_episodes
+        );
+    } else {
+        train_fleet(system, cfg, resume, &config_path, &policy_dir, &logs)?;
+    }
+    let minutes = started.elapsed().as_secs_f64() / 60.0;
+    let meta = read_meta(&policy_dir)?;
+    println!(
+        "trained {} episodes ({} PPO updates) in {minutes:.1} min; checkpoint {}",
+        meta.episodes,
+        meta.version,
+        policy_dir.display()
+    );
     Ok(())
 }
 
@@ -165,13 +188,20 @@ fn history_table(history: &[EvalPoint], categories: &[String]) -> String {
 }
 
 /// Starts the system and follows the learner's progress until it finishes.
-fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config: &Path, policy_dir: &Path, logs: &Path) -> Result<()> {
+fn train_fleet(
+    system: &TrainSystem,
+    cfg: &TrainConfig,
+    resume: bool,
+    config: &Path,
+    policy_dir: &Path,
+    logs: &Path,
+) -> Result<()> {
     let spec = FleetSpec {
-        actors: args.actors,
-        workers: args.workers,
-        cgm: &args.cgm,
-        sampler: &args.sampler,
-        resume: args.resume,
+        actors: system.actors,
+        workers: system.workers,
+        cgm: system.cgm,
+        sampler: system.sampler,
+        resume,
         evaluator: cfg.schedule.eval_every > 0,
         config,
         policy_dir,
@@ -180,7 +210,7 @@ fn train_fleet(args: &TrainArgs, cfg: &TrainConfig, config: &Path, policy_dir: &
     let Some(System { mut fleet, run: run_name, hub }) = start(&spec)? else {
         return Ok(());
     };
-    tracing::info!(actors = args.actors, workers = args.workers, out = %args.out.display(), logs = %logs.display(), "system started");
+    tracing::info!(actors = system.actors, workers = system.workers, logs = %logs.display(), "system started");
     tracing::info!("watch it from another terminal: diffvas monitor --run {run_name} --connect {hub}");
 
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;

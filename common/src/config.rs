@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     category::{Category, WORLD_CATEGORIES},
-    env::CostModel,
+    env::{CostModel, DetectorNoise, EnvOptions},
     nn::tcpm::{TcpmConfig, View, feature_width},
     world::WorldConfig,
 };
@@ -49,6 +49,10 @@ pub struct EpisodeConfig {
     pub recon_samples: u8,
     /// Episodes each actor keeps in flight, so that its reconstruction requests batch.
     pub concurrent: usize,
+    /// Detector false-negative rate of training episodes (a target cell reported empty).
+    pub false_negative: f64,
+    /// Detector false-positive rate of training episodes (an empty cell reported a hit).
+    pub false_positive: f64,
 }
 
 impl Default for EpisodeConfig {
@@ -63,6 +67,20 @@ impl Default for EpisodeConfig {
             cost: CostModel::Uniform,
             recon_samples: 4,
             concurrent: 8,
+            false_negative: 0.0,
+            false_positive: 0.0,
+        }
+    }
+}
+
+impl EpisodeConfig {
+    /// The environment options of these episodes: detector noise where a rate is above 0.
+    pub fn options(&self) -> EnvOptions {
+        let noisy = self.false_negative > 0.0 || self.false_positive > 0.0;
+        EnvOptions {
+            detector_noise: noisy
+                .then_some(DetectorNoise { false_negative: self.false_negative, false_positive: self.false_positive }),
+            reveal_path: false,
         }
     }
 }
@@ -288,6 +306,11 @@ impl TrainConfig {
                 ));
             }
         }
+        for (name, rate) in [("false_negative", e.false_negative), ("false_positive", e.false_positive)] {
+            if !(0.0..=1.0).contains(&rate) {
+                return bad(format!("episodes.{name} = {rate} must lie in 0..=1"));
+            }
+        }
         if !(1..=64).contains(&e.recon_samples) || e.concurrent == 0 {
             return bad("episodes: recon_samples must be 1..=64 and concurrent >= 1".into());
         }
@@ -415,6 +438,7 @@ mod tests {
             ("[ppo]\nlr = 0.0\n", "lr must be positive"),
             ("[episodes]\nworld_scenes = 0\n", "episodes.world_scenes = 0 must be >= 3"),
             ("[episodes]\nbudget_min = 0\n", "budget_min"),
+            ("[episodes]\nfalse_negative = 1.5\n", "episodes.false_negative = 1.5 must lie in 0..=1"),
             ("[schedule]\neval_budget = 0\n", "eval_budget >= 1 (is 0)"),
             ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
         ] {

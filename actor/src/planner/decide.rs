@@ -8,6 +8,8 @@
 //! [`Mode::Presence`] ignores the policy: it queries the legal cell the presence head finds most
 //! likely to hold a target (the sum over categories of its probabilities: expected hits). With a
 //! network trained by the presence loss alone that is the ladder's `greedy-cgm` rung.
+//! [`decide_adaptive`] does the same with each episode's presence head refitted online
+//! ([`super::adapt`]: test-time adaptation).
 
 use burn::{
     prelude::*,
@@ -15,7 +17,12 @@ use burn::{
 };
 use rand::{Rng, RngCore};
 
-use diffvas_common::{nn::tcpm::Tcpm, record::to_vec};
+use diffvas_common::{
+    nn::tcpm::{Tcpm, TcpmOutput},
+    record::to_vec,
+};
+
+use super::adapt::AdaptiveHead;
 
 /// One episode's state, as the policy sees it.
 #[derive(Clone, Debug)]
@@ -37,6 +44,9 @@ pub enum Mode {
     Greedy,
     /// Take the cell most likely to hold a target, by the presence head (`greedy-cgm`).
     Presence,
+    /// The same by each episode's presence head refitted to its outcomes so far
+    /// ([`decide_adaptive`]).
+    Adaptive,
 }
 
 /// A chosen query.
@@ -53,7 +63,8 @@ pub struct Decision {
 /// Decides every episode of `inputs` with one forward pass of `model`.
 ///
 /// # Panics
-/// If an input has no legal cell or its rows do not match the model (bugs in the caller).
+/// If an input has no legal cell or its rows do not match the model, or `mode` is
+/// [`Mode::Adaptive`], which needs [`decide_adaptive`] (bugs in the caller).
 pub fn decide(
     model: &Tcpm,
     inputs: &[PlannerInput],
@@ -61,21 +72,12 @@ pub fn decide(
     rng: &mut dyn RngCore,
     device: &Device,
 ) -> Vec<Decision> {
+    assert!(mode != Mode::Adaptive, "adaptive search keeps per-episode heads: use decide_adaptive");
     if inputs.is_empty() {
         return Vec::new();
     }
     let n = inputs[0].legal.len();
-    let rows: Vec<f32> = inputs.iter().flat_map(|i| i.rows.iter().flatten().copied()).collect();
-    let text: Vec<f32> = inputs.iter().flat_map(|i| i.text.iter().flatten().copied()).collect();
-    let illegal: Vec<bool> =
-        inputs.iter().flat_map(|i| std::iter::repeat_n(i.legal.iter().map(|l| !l), i.rows.len()).flatten()).collect();
-    let b = illegal.len() / n;
-    let f = rows.len() / (b * n);
-    let td = text.len() / b;
-    let x = Tensor::<3>::from_data(TensorData::new(rows, [b, n, f]), device);
-    let t = Tensor::<2>::from_data(TensorData::new(text, [b, td]), device);
-    let m = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [b, n]), device);
-    let out = model.forward(x, t, m);
+    let out = forward(model, inputs, device);
     let presence = if mode == Mode::Presence { to_vec(sigmoid(out.presence)) } else { Vec::new() };
     let logp = to_vec(log_softmax(out.logits, 1));
     let values = to_vec(out.value);
@@ -90,11 +92,99 @@ pub fn decide(
                 Mode::Greedy => argmax(&combined),
                 Mode::Sample => sample(&combined, rng),
                 Mode::Presence => argmax(&expected_hits(&presence[row * n..(row + k) * n], n, &input.legal)),
+                Mode::Adaptive => unreachable!("refused above"),
             };
             row += k;
             Decision { action, log_prob: combined[action], value }
         })
         .collect()
+}
+
+/// Decides every episode of `inputs` by its own presence head (`heads[i]` for `inputs[i]`):
+/// the legal cell with the most expected hits; each head remembers the chosen cell's
+/// embeddings for the outcome to come ([`AdaptiveHead::observe`]).
+///
+/// # Panics
+/// As [`decide`], or if there are fewer heads than inputs.
+pub fn decide_adaptive(
+    model: &Tcpm,
+    inputs: &[PlannerInput],
+    heads: &mut [&mut AdaptiveHead],
+    device: &Device,
+) -> Vec<Decision> {
+    assert!(heads.len() >= inputs.len(), "one adaptive head per episode");
+    if inputs.is_empty() {
+        return Vec::new();
+    }
+    let n = inputs[0].legal.len();
+    let out = forward(model, inputs, device);
+    let d = out.trunk.dims()[2];
+    let trunk = to_vec(out.trunk);
+    let mut row = 0;
+    inputs
+        .iter()
+        .zip(heads.iter_mut())
+        .map(|(input, head)| {
+            let k = input.rows.len();
+            let embedding = |r: usize, c: usize| &trunk[((row + r) * n + c) * d..((row + r) * n + c + 1) * d];
+            let presence: Vec<f32> = (0..k)
+                .flat_map(|r| (0..n).map(move |c| (r, c)))
+                .map(|(r, c)| head.probability(embedding(r, c)))
+                .collect();
+            let action = argmax(&expected_hits(&presence, n, &input.legal));
+            head.chose((0..k).map(|r| embedding(r, action).to_vec()).collect());
+            row += k;
+            Decision { action, log_prob: 0.0, value: 0.0 }
+        })
+        .collect()
+}
+
+/// Per input, what `mode` ranks the cells by (0 where illegal): the (combined) policy's
+/// probabilities, or the expected hits by the presence head ([`Mode::Presence`] and
+/// [`Mode::Adaptive`], before adaptation). For pictures of an episode.
+pub fn scores(model: &Tcpm, inputs: &[PlannerInput], mode: Mode, device: &Device) -> Vec<Vec<f32>> {
+    if inputs.is_empty() {
+        return Vec::new();
+    }
+    let n = inputs[0].legal.len();
+    let out = forward(model, inputs, device);
+    let by_presence = matches!(mode, Mode::Presence | Mode::Adaptive);
+    let scores = if by_presence { to_vec(sigmoid(out.presence)) } else { to_vec(log_softmax(out.logits, 1)) };
+    let mut row = 0;
+    inputs
+        .iter()
+        .map(|input| {
+            let k = input.rows.len();
+            let rows = &scores[row * n..(row + k) * n];
+            row += k;
+            let ranked =
+                if by_presence { expected_hits(rows, n, &input.legal) } else { combine(rows, n, &input.legal) };
+            ranked
+                .iter()
+                .map(|&v| match v {
+                    v if v == f32::NEG_INFINITY => 0.0,
+                    v if by_presence => v,
+                    v => v.exp(),
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// One forward pass over every input's categories.
+fn forward(model: &Tcpm, inputs: &[PlannerInput], device: &Device) -> TcpmOutput {
+    let n = inputs[0].legal.len();
+    let rows: Vec<f32> = inputs.iter().flat_map(|i| i.rows.iter().flatten().copied()).collect();
+    let text: Vec<f32> = inputs.iter().flat_map(|i| i.text.iter().flatten().copied()).collect();
+    let illegal: Vec<bool> =
+        inputs.iter().flat_map(|i| std::iter::repeat_n(i.legal.iter().map(|l| !l), i.rows.len()).flatten()).collect();
+    let b = illegal.len() / n;
+    let f = rows.len() / (b * n);
+    let td = text.len() / b;
+    let x = Tensor::<3>::from_data(TensorData::new(rows, [b, n, f]), device);
+    let t = Tensor::<2>::from_data(TensorData::new(text, [b, td]), device);
+    let m = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [b, n]), device);
+    model.forward(x, t, m)
 }
 
 /// Sum of per-category log-probabilities (`k × n`), renormalised over legal cells; illegal

@@ -5,9 +5,12 @@
 //! - `features`: per-cell policy inputs from an observation and a reconstruction.
 //! - `decide`: batched action choice, with the product of per-category distributions for
 //!   multi-target search (the paper's Algorithm 1).
+//! - `adapt`: a presence head refitted online to an episode's outcomes (test-time adaptation).
 
+pub mod adapt;
 pub mod decide;
 pub mod features;
 
-pub use decide::{Decision, Mode, PlannerInput, decide};
+pub use adapt::AdaptiveHead;
+pub use decide::{Decision, Mode, PlannerInput, decide, decide_adaptive, scores};
 pub use features::cell_features;

@@ -200,6 +200,9 @@ pub struct TcpmOutput {
     pub value: Tensor<1>,
     /// `[B, N]` logits that each cell holds the target (not masked).
     pub presence: Tensor<2>,
+    /// `[B, N, d]` the cells' embeddings the heads read: `presence` is
+    /// [`Tcpm::presence_head`] applied to them (test-time adaptation refits that head).
+    pub trunk: Tensor<3>,
 }
 
 impl Tcpm {
@@ -235,8 +238,16 @@ impl Tcpm {
         let mut h = normed * (gamma + 1.0) + beta;
         h = h.clone() + self.mlp_out.forward(relu(self.mlp_in.forward(h)));
         let presence = self.presence.forward(h.clone()).reshape([b, n]);
-        let logits = self.actor_out.forward(relu(self.actor_hidden.forward(h))).reshape([b, n]) + presence.clone();
-        TcpmOutput { logits: logits.mask_fill(illegal, MASKED_LOGIT), value, presence }
+        let logits =
+            self.actor_out.forward(relu(self.actor_hidden.forward(h.clone()))).reshape([b, n]) + presence.clone();
+        TcpmOutput { logits: logits.mask_fill(illegal, MASKED_LOGIT), value, presence, trunk: h }
+    }
+
+    /// The presence head as (weights over the `d` trunk channels, bias).
+    pub fn presence_head(&self) -> (Vec<f32>, f32) {
+        let weight = crate::record::to_vec(self.presence.weight.val());
+        let bias = self.presence.bias.as_ref().map_or(0.0, |b| crate::record::to_vec(b.val())[0]);
+        (weight, bias)
     }
 }
 

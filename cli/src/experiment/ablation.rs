@@ -1,0 +1,71 @@
+//! `ablation`: what each reward term and the CGM's inputs add — AS, AS+GR, AS+LU, AS+GR+LU
+//! (the row a reviewer found missing), and AS without the reconstruction — each trained with
+//! the same budget from the same preset, evaluated on the same episodes.
+
+use anyhow::Result;
+use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
+use diffvas_common::{
+    Category,
+    config::{RewardWeights, TrainConfig},
+    env::{CostModel, EnvOptions},
+    nn::tcpm::View,
+};
+
+use super::{
+    Context, Findings, Section,
+    cache::trained,
+    lineup::{Lineup, Planner},
+};
+
+/// Weight of R^GR and R^LU where a variant has them (R^AS has 1).
+pub const AUX_WEIGHT: f32 = 0.1;
+
+/// The variants: name, reward weights, what the planner sees.
+fn variants() -> [(&'static str, RewardWeights, View); 5] {
+    let w = |w_gr, w_lu| RewardWeights { w_as: 1.0, w_gr, w_lu };
+    [
+        ("AS", w(0.0, 0.0), View::Cgm),
+        ("AS+GR", w(AUX_WEIGHT, 0.0), View::Cgm),
+        ("AS+LU", w(0.0, AUX_WEIGHT), View::Cgm),
+        ("AS+GR+LU", w(AUX_WEIGHT, AUX_WEIGHT), View::Cgm),
+        ("AS, no CGM inputs", w(0.0, 0.0), View::Revealed),
+    ]
+}
+
+pub fn run(ctx: &Context) -> Result<Findings> {
+    let (categories, budgets): (&[&str], Vec<u32>) =
+        if ctx.quick { (&["ship"], vec![5]) } else { (&["ship", "plane", "large-vehicle"], vec![5, 7, 10]) };
+    let preset = ctx.preset();
+    let mut lineup = Lineup { baselines: vec![Baseline::Random], planners: Vec::new() };
+    for (name, reward, view) in variants() {
+        let mut cfg = TrainConfig { reward, ..preset.clone() };
+        cfg.model.view = view;
+        let label = name.to_lowercase().replace([' ', ',', '+'], "-");
+        lineup.planners.push(Planner::at(trained(ctx, &format!("ablation-{label}"), &cfg)?, name));
+    }
+    let (scenes, fit) = ctx.source.scenes_and_fit(false)?;
+    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
+    for &name in categories {
+        let cfg = EvalConfig {
+            targets: vec![Category::new(name)],
+            budgets: budgets.clone(),
+            episodes: ctx.episodes,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 0,
+        };
+        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
+        tracing::info!(category = name, "evaluated");
+        findings.sections.push(Section::by_budget(name, &reports).with_ratios(&[
+            ("AS+GR", "AS"),
+            ("AS+LU", "AS"),
+            ("AS+GR+LU", "AS"),
+            ("AS", "AS, no CGM inputs"),
+        ]));
+    }
+    findings.notes.push(format!(
+        "every variant trained {} episodes from the same preset; R^GR and R^LU weighted {AUX_WEIGHT} where on (R^AS 1)",
+        preset.schedule.total_episodes
+    ));
+    Ok(findings)
+}

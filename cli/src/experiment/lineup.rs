@@ -1,0 +1,124 @@
+//! The policies one comparison runs, on the same episodes: baselines and learned planners
+//! (shipped, or trained for the experiment), each under the name its table shows.
+
+use std::{collections::HashMap, path::PathBuf};
+
+use anyhow::Result;
+use diffvas_actor::{
+    baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
+    eval::{EvalConfig, EvalReport, evaluate},
+};
+use diffvas_common::{Category, scene::GriddedScene};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::Context;
+use crate::eval::LearnedPolicies;
+
+/// A learned planner in a lineup.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    /// Its checkpoint directory.
+    pub dir: PathBuf,
+    /// The name its column shows.
+    pub name: String,
+    /// Searches by its presence head refitted to each episode's outcomes (`tta`).
+    pub adaptive: bool,
+}
+
+impl Planner {
+    /// The shipped planner of `rung` (`<models>/<rung>`), when there is one.
+    pub fn shipped(ctx: &Context, rung: &str) -> Option<Planner> {
+        let dir = ctx.models.join(rung);
+        dir.join("learner.json").exists().then(|| Planner { dir, name: rung.to_string(), adaptive: false })
+    }
+
+    /// The planner in `dir`, shown as `name`.
+    pub fn at(dir: PathBuf, name: impl Into<String>) -> Planner {
+        Planner { dir, name: name.into(), adaptive: false }
+    }
+
+    /// The same network searching with test-time adaptation, shown as `tta-<name>`.
+    pub fn adapted(&self) -> Planner {
+        Planner { name: format!("tta-{}", self.name), adaptive: true, ..self.clone() }
+    }
+}
+
+/// Baselines and planners.
+#[derive(Clone, Debug, Default)]
+pub struct Lineup {
+    /// Baselines, in column order (before the planners).
+    pub baselines: Vec<Baseline>,
+    /// Planners, in column order.
+    pub planners: Vec<Planner>,
+}
+
+/// The learned rungs of the ladder, in its order.
+pub const RUNGS: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
+
+impl Lineup {
+    /// Every baseline and every shipped rung of the ladder.
+    pub fn ladder(ctx: &Context) -> Lineup {
+        Lineup {
+            baselines: Baseline::ALL.to_vec(),
+            planners: RUNGS.iter().filter_map(|r| Planner::shipped(ctx, r)).collect(),
+        }
+    }
+
+    /// Without the planners (another grid than theirs, say).
+    pub fn baselines_only(mut self) -> Lineup {
+        self.planners.clear();
+        self
+    }
+
+    /// One report per policy on the episodes of `cfg` over `scenes` (baselines fitted on
+    /// `fit`); the planners are conditioned on `text` where given (a synonym's embedding for a
+    /// category), else on their categories' own names. Terrain is left out without terrain
+    /// maps (real data).
+    pub fn evaluate(
+        &self,
+        ctx: &Context,
+        scenes: &[GriddedScene],
+        fit: &[GriddedScene],
+        cfg: &EvalConfig,
+        text: Option<&HashMap<Category, Vec<f32>>>,
+    ) -> Result<Vec<EvalReport>> {
+        let has_terrain = scenes.iter().all(|s| s.terrain.is_some());
+        let baselines: Vec<Baseline> =
+            self.baselines.iter().copied().filter(|b| *b != Baseline::Terrain || has_terrain).collect();
+        let runs = baselines.len() + self.planners.len();
+        let bar = ProgressBar::new((runs * cfg.budgets.len() * cfg.episodes) as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{msg:>14} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
+        );
+        let mut reports = Vec::new();
+        for b in baselines {
+            let mut policy: Box<dyn SearchPolicy> = match b {
+                Baseline::Random => Box::new(RandomPolicy),
+                Baseline::Prior => Box::new(PriorPolicy::fit(fit, &cfg.targets)),
+                Baseline::Terrain => Box::new(TerrainPolicy::fit(fit, &cfg.targets)),
+                Baseline::Oracle => Box::new(OraclePolicy),
+            };
+            bar.set_message(b.to_string());
+            reports.push(evaluate(policy.as_mut(), scenes, cfg, &bar)?);
+        }
+        for p in &self.planners {
+            let cgm = ctx.sampler.load(&ctx.cgm)?.0;
+            let dirs = std::slice::from_ref(&p.dir);
+            let learned =
+                if p.adaptive { LearnedPolicies::load_adaptive(dirs, cgm)? } else { LearnedPolicies::load(dirs, cgm)? };
+            let own;
+            let text = match text {
+                Some(t) => t,
+                None => {
+                    own = diffvas_common::text::TargetEncoder::new()?.embed_categories(&cfg.targets)?;
+                    &own
+                }
+            };
+            let mut report = learned.evaluate_with_text(scenes, cfg, text, 32, false, &bar)?.remove(0);
+            report.policy = p.name.clone();
+            reports.push(report);
+        }
+        bar.finish_and_clear();
+        Ok(reports)
+    }
+}

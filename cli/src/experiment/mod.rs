@@ -1,0 +1,201 @@
+//! `diffvas experiment NAME`: each table of the paper (and the questions its reviewers asked)
+//! as one command — a markdown table on stdout, `<out>/<name>.json` and `<name>.png` beside.
+//!
+//! | name | what it measures |
+//! |---|---|
+//! | `single` | the ladder per category, budget, grid and cost model, with path length |
+//! | `multi` | multi-target search (product of distributions) on category pairs |
+//! | `zero-shot` | categories left out of training, searched through their text embedding; synonyms |
+//! | `ablation` | reward terms and the CGM's inputs, at one training budget |
+//! | `noise` | ANT as the detector errs more; a planner trained with noise vs without |
+//! | `tta` | MPS-VAS-style test-time adaptation, with and without the CGM |
+//!
+//! `--quick` is a size that finishes in minutes (what the tests run); without it the size the
+//! README reports. Planners an experiment trains are cached by their configuration's hash
+//! (`cache`): a rerun only evaluates.
+//!
+//! # Layout
+//! - `table`: results as sections of rows, their markdown, JSON and figure.
+//! - `cache`: training by configuration hash.
+//! - `lineup`: the policies of a comparison and how each is evaluated.
+//! - one module per experiment.
+
+mod ablation;
+mod cache;
+mod lineup;
+mod multi;
+mod noise;
+mod single;
+mod table;
+mod tta;
+mod zero_shot;
+
+use std::{path::PathBuf, time::Instant};
+
+use anyhow::{Context as _, Result};
+use clap::{Args, ValueEnum};
+use diffvas_common::config::TrainConfig;
+use serde::Serialize;
+
+use crate::{cgm::SamplerArgs, source::SourceArgs};
+pub use table::{Row, Section};
+
+/// Flags of `diffvas experiment`.
+#[derive(Args, Debug)]
+pub struct ExperimentArgs {
+    /// Which experiment.
+    #[arg(value_enum)]
+    name: Name,
+    /// The small size: minutes here, what the tests run.
+    #[arg(long)]
+    quick: bool,
+    /// Results go to <out>/<name>.{json,png,md} (`-quick` added with --quick).
+    #[arg(long, default_value = "experiments")]
+    out: PathBuf,
+    /// Planners trained for an experiment, one directory per configuration hash.
+    #[arg(long, default_value = "experiments/cache")]
+    cache: PathBuf,
+    /// Where the shipped planners are (<models>/<rung>).
+    #[arg(long, default_value = "models/planner")]
+    models: PathBuf,
+    /// The CGM every learned policy plans with and training workers serve.
+    #[arg(long, default_value = "models/cgm")]
+    cgm: PathBuf,
+    #[command(flatten)]
+    sampler: SamplerArgs,
+    /// Test episodes per budget and row (default: 40 with --quick, else 500).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Actor processes of a training.
+    #[arg(long, default_value_t = 2)]
+    actors: usize,
+    /// Use a DOTA directory (images/ + labelTxt/) for the evaluation scenes (single, multi,
+    /// noise, tta: learned rungs are the embedded world's planners unless retrained).
+    #[arg(long)]
+    dota: Option<PathBuf>,
+    /// Cut --dota images into square tiles of this many pixels (0: whole images).
+    #[arg(long, default_value_t = 0)]
+    tile: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+enum Name {
+    Single,
+    Multi,
+    ZeroShot,
+    Ablation,
+    Noise,
+    Tta,
+}
+
+/// What every experiment reads: sizes, where models and results are.
+pub struct Context {
+    /// The small size.
+    pub quick: bool,
+    /// Test episodes per budget and row.
+    pub episodes: usize,
+    /// Shipped planners.
+    pub models: PathBuf,
+    /// The CGM.
+    pub cgm: PathBuf,
+    /// Its sampler.
+    pub sampler: SamplerArgs,
+    /// Training cache.
+    pub cache: PathBuf,
+    /// Actors per training.
+    pub actors: usize,
+    /// Evaluation scenes (the world's test split, or a DOTA directory's).
+    pub source: SourceArgs,
+}
+
+impl Context {
+    /// The training preset experiments derive their variants from: the default preset, or a
+    /// tiny one with `--quick` (a few hundred episodes: it shows the machinery, not a result).
+    pub fn preset(&self) -> TrainConfig {
+        let mut cfg = TrainConfig::default();
+        if self.quick {
+            cfg.episodes.concurrent = 4;
+            cfg.episodes.recon_samples = 2;
+            cfg.ppo.steps_per_update = 64;
+            cfg.ppo.minibatch = 32;
+            cfg.ppo.epochs = 1;
+            cfg.schedule.total_episodes = 200;
+            cfg.schedule.eval_every = 0;
+            cfg.schedule.checkpoint_every = 2;
+        }
+        cfg
+    }
+}
+
+/// What an experiment found.
+#[derive(Debug, Serialize)]
+pub struct Findings {
+    /// Its tables.
+    pub sections: Vec<Section>,
+    /// What the tables cannot say by themselves (what was skipped and why).
+    pub notes: Vec<String>,
+}
+
+/// The JSON written beside the table.
+#[derive(Serialize)]
+struct Record<'a> {
+    experiment: Name,
+    quick: bool,
+    episodes: usize,
+    command: String,
+    seconds: f64,
+    #[serde(flatten)]
+    findings: &'a Findings,
+}
+
+pub fn run(args: ExperimentArgs) -> Result<()> {
+    let started = Instant::now();
+    let episodes = args.episodes.unwrap_or(if args.quick { 40 } else { 500 });
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let source = SourceArgs { dota: args.dota.clone(), tile: args.tile, ..SourceArgs::default() };
+    let ctx = Context {
+        quick: args.quick,
+        episodes,
+        models: args.models.clone(),
+        cgm: args.cgm.clone(),
+        sampler: args.sampler.clone(),
+        cache: args.cache.clone(),
+        actors: args.actors,
+        source,
+    };
+    if ctx.source.dota.is_some() {
+        anyhow::ensure!(
+            matches!(args.name, Name::Single | Name::Multi | Name::Noise | Name::Tta),
+            "--dota evaluates on real images; {:?} trains on the embedded world",
+            args.name
+        );
+    }
+    let findings = match args.name {
+        Name::Single => single::run(&ctx)?,
+        Name::Multi => multi::run(&ctx)?,
+        Name::ZeroShot => zero_shot::run(&ctx)?,
+        Name::Ablation => ablation::run(&ctx)?,
+        Name::Noise => noise::run(&ctx)?,
+        Name::Tta => tta::run(&ctx)?,
+    };
+    let stem = format!(
+        "{}{}",
+        args.name.to_possible_value().expect("every name has a value").get_name(),
+        if args.quick { "-quick" } else { "" }
+    );
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let markdown = table::markdown(&findings);
+    print!("{markdown}");
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let seconds = started.elapsed().as_secs_f64();
+    let record = Record { experiment: args.name, quick: args.quick, episodes, command, seconds, findings: &findings };
+    crate::eval::write_json(&args.out.join(format!("{stem}.json")), &record)?;
+    let md = args.out.join(format!("{stem}.md"));
+    diffvas_common::record::write_atomic(&md, markdown.as_bytes())
+        .with_context(|| format!("writing {}", md.display()))?;
+    let png = args.out.join(format!("{stem}.png"));
+    table::figure(&findings, &png)?;
+    println!("\n{:.1} min; {} and .json, .png beside", seconds / 60.0, md.display());
+    Ok(())
+}

@@ -1,0 +1,43 @@
+//! `multi`: multi-target search — the planners multiply their per-category distributions
+//! (greedy-cgm sums expected hits) — on pairs of categories, against the baselines.
+
+use anyhow::Result;
+use diffvas_actor::eval::EvalConfig;
+use diffvas_common::{Category, env::CostModel, env::EnvOptions};
+
+use super::{Context, Findings, Section, lineup::Lineup};
+
+/// The category pairs searched for together.
+pub const PAIRS: [[&str; 2]; 4] =
+    [["ship", "harbor"], ["plane", "helicopter"], ["large-vehicle", "small-vehicle"], ["ship", "storage-tank"]];
+
+pub fn run(ctx: &Context) -> Result<Findings> {
+    let (pairs, budgets): (&[[&str; 2]], Vec<u32>) =
+        if ctx.quick { (&PAIRS[..2], vec![5]) } else { (&PAIRS, vec![5, 7, 10]) };
+    let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
+    let lineup = Lineup::ladder(ctx);
+    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
+    for pair in pairs {
+        let cfg = EvalConfig {
+            targets: pair.iter().map(|c| Category::new(c)).collect(),
+            budgets: budgets.clone(),
+            episodes: ctx.episodes,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 0,
+        };
+        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
+        let title = format!("{} + {}", pair[0], pair[1]);
+        tracing::info!(%title, "evaluated");
+        findings.sections.push(Section::by_budget(title, &reports).with_ratios(&[
+            ("diffvas", "random"),
+            ("diffvas", "prior"),
+            ("diffvas", "greedy-cgm"),
+        ]));
+    }
+    findings.notes.push(
+        "ANT counts target categories found: a cell holding both categories counts twice; scenes hold at least one cell of each"
+            .into(),
+    );
+    Ok(findings)
+}

@@ -1,0 +1,65 @@
+//! `single`: the ladder per target category, budget, grid and cost model — the paper's main
+//! table — with the path each policy flies (a reviewer's efficiency question).
+
+use anyhow::Result;
+use diffvas_actor::eval::{EvalConfig, EvalError};
+use diffvas_common::{Category, GridSpec, env::CostModel, env::EnvOptions};
+use diffvas_learner::checkpoint::read_meta;
+
+use super::{Context, Findings, Section, lineup::Lineup};
+
+/// The categories of the paper's single-target table.
+pub const CATEGORIES: [&str; 5] = ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"];
+
+pub fn run(ctx: &Context) -> Result<Findings> {
+    let (categories, grids): (&[&str], Vec<(GridSpec, Vec<u32>)>) = if ctx.quick {
+        (&CATEGORIES[..2], vec![(GridSpec::new(5, 5), vec![5, 7])])
+    } else {
+        (&CATEGORIES, vec![(GridSpec::new(5, 5), vec![5, 7, 10]), (GridSpec::new(8, 8), vec![12, 15, 18])])
+    };
+    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
+    for (grid, budgets) in grids {
+        let source = super::SourceArgs { grid, ..ctx.source.clone() };
+        let (scenes, fit) = source.scenes_and_fit(true)?;
+        let mut lineup = Lineup::ladder(ctx);
+        let cells = lineup.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
+        if cells.is_some_and(|n| n != grid.cells()) {
+            findings.notes.push(format!(
+                "{grid}: baselines only — the shipped planners and CGM are for {} cells (train an {grid} CGM and planners to add them)",
+                cells.unwrap_or_default()
+            ));
+            lineup = lineup.baselines_only();
+        }
+        for cost in [CostModel::Uniform, CostModel::Manhattan] {
+            for &name in categories {
+                let cfg = EvalConfig {
+                    targets: vec![Category::new(name)],
+                    budgets: budgets.clone(),
+                    episodes: ctx.episodes,
+                    cost,
+                    options: EnvOptions::default(),
+                    seed: 0,
+                };
+                let title = format!("{name}, {grid}, {cost} cost");
+                match lineup.evaluate(ctx, &scenes, &fit, &cfg, None) {
+                    Ok(reports) => {
+                        tracing::info!(%title, "evaluated");
+                        findings.sections.push(
+                            Section::by_budget(title, &reports)
+                                .with_ratios(&[
+                                    ("diffvas", "random"),
+                                    ("diffvas", "no-cgm"),
+                                    ("diffvas", "greedy-cgm"),
+                                    ("diffvas", "fullview"),
+                                ])
+                                .with_path(),
+                        )
+                    }
+                    Err(e) if e.downcast_ref::<EvalError>().is_some() => findings.notes.push(format!("{title}: {e}")),
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+    }
+    Ok(findings)
+}

@@ -1,0 +1,55 @@
+//! `tta`: MPS-VAS-style test-time adaptation — each episode refits the planner's presence head
+//! to the outcomes it has seen (`diffvas_actor::planner::adapt`) — with the CGM (the
+//! greedy-cgm network, whose cells carry the reconstruction) and without it (the no-CGM
+//! network), against the same networks without adaptation and DiffVAS.
+
+use anyhow::Result;
+use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
+use diffvas_common::{
+    Category,
+    env::{CostModel, EnvOptions},
+};
+
+use super::{
+    Context, Findings, Section,
+    lineup::{Lineup, Planner},
+};
+
+pub fn run(ctx: &Context) -> Result<Findings> {
+    let (categories, budgets): (&[&str], Vec<u32>) =
+        if ctx.quick { (&["ship"], vec![5, 10]) } else { (&["ship", "plane", "large-vehicle"], vec![5, 7, 10]) };
+    let mut lineup = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
+    for rung in ["no-cgm", "greedy-cgm"] {
+        let planner = Planner::shipped(ctx, rung).ok_or_else(|| {
+            anyhow::anyhow!("tta adapts the shipped {rung} planner: none in {}", ctx.models.display())
+        })?;
+        lineup.planners.push(planner.adapted());
+        lineup.planners.push(planner);
+    }
+    lineup.planners.extend(Planner::shipped(ctx, "diffvas"));
+    let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
+    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
+    for &name in categories {
+        let cfg = EvalConfig {
+            targets: vec![Category::new(name)],
+            budgets: budgets.clone(),
+            episodes: ctx.episodes,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 0,
+        };
+        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
+        tracing::info!(category = name, "evaluated");
+        findings.sections.push(Section::by_budget(name, &reports).with_ratios(&[
+            ("tta-greedy-cgm", "greedy-cgm"),
+            ("tta-no-cgm", "no-cgm"),
+            ("tta-greedy-cgm", "diffvas"),
+        ]));
+    }
+    findings.notes.push(format!(
+        "tta-X: X's presence head refitted after every query to the episode's outcomes (MAP, the trained head as prior, \
+         strength {})",
+        diffvas_actor::planner::adapt::PRIOR_STRENGTH
+    ));
+    Ok(findings)
+}

@@ -1,0 +1,176 @@
+//! `diffvas experiment NAME --quick` as a user runs it: the table on stdout, the JSON, markdown
+//! and figure beside, numbers that obey what the policies are, and trained planners cached.
+
+use std::{
+    path::Path,
+    process::{Command, Output},
+};
+
+use serde_json::Value;
+
+/// Runs `diffvas experiment <args> --quick` with results and cache in `dir`; its JSON.
+fn experiment(dir: &Path, args: &[&str]) -> (Output, Value) {
+    let out = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+        .arg("experiment")
+        .args(args)
+        .args(["--quick", "--actors", "1", "--out", dir.to_str().unwrap()])
+        .args(["--cache", dir.join("cache").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "experiment {args:?} failed:\n{stderr}");
+    let stem = format!("{}-quick", args[0]);
+    for ext in ["md", "png"] {
+        assert!(dir.join(format!("{stem}.{ext}")).exists(), "{stem}.{ext} written");
+    }
+    let json = std::fs::read_to_string(dir.join(format!("{stem}.json"))).unwrap();
+    (out, serde_json::from_str(&json).unwrap())
+}
+
+/// Every row's ANT by policy.
+fn ants(row: &Value) -> Vec<(String, f64)> {
+    row["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["policy"].as_str().unwrap().to_string(), c["ant"].as_f64().unwrap()))
+        .collect()
+}
+
+fn ant(row: &Value, policy: &str) -> f64 {
+    ants(row).into_iter().find(|(p, _)| p == policy).unwrap_or_else(|| panic!("{policy} in {row}")).1
+}
+
+fn sections(json: &Value) -> &Vec<Value> {
+    json["sections"].as_array().unwrap()
+}
+
+#[test]
+fn single_runs_the_whole_ladder_and_the_oracle_bounds_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, json) = experiment(dir.path(), &["single", "--episodes", "24"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("### ship, 5x5, uniform cost") && stdout.contains("diffvas / no-cgm"), "{stdout}");
+    assert_eq!(sections(&json).len(), 4, "ship and plane, uniform and manhattan");
+    for s in sections(&json) {
+        let manhattan = s["title"].as_str().unwrap().contains("manhattan");
+        for row in s["rows"].as_array().unwrap() {
+            let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
+            assert_eq!(
+                names,
+                ["random", "prior", "terrain", "oracle", "no-cgm", "diffvas", "greedy-cgm", "fullview"],
+                "every rung, in the ladder's order"
+            );
+            let budget = row["x"].as_f64().unwrap();
+            for c in row["cells"].as_array().unwrap() {
+                let path = c["path"].as_f64().unwrap();
+                // Under manhattan cost the first query costs 1 and the path the rest of the budget.
+                assert!(!manhattan || path <= budget - 1.0 + 1e-9, "{} flew {path} at B = {budget}", c["policy"]);
+                assert_eq!(c["episodes"].as_u64(), Some(24));
+            }
+            if !manhattan {
+                // With uniform cost the oracle's B queries are the B best cells.
+                let best = ant(row, "oracle");
+                assert!(ants(row).iter().all(|(_, a)| *a <= best + 1e-9), "oracle bounds {row}");
+            }
+        }
+    }
+    let ship = &sections(&json)[0]["rows"][0];
+    assert!(ant(ship, "fullview") > ant(ship, "random") + 0.5, "fullview finds ships: {ship}");
+}
+
+#[test]
+fn noise_leaves_an_outcome_blind_policy_unchanged_and_caches_its_planners() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, json) = experiment(dir.path(), &["noise", "--episodes", "16"]);
+    assert_eq!(sections(&json).len(), 2, "false negatives and false positives");
+    for s in sections(&json) {
+        let rows = s["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 2, "rates 0 and 0.3");
+        // Random never reads an outcome and ANT counts true targets: noise cannot move it.
+        assert_eq!(ant(&rows[0], "random"), ant(&rows[1], "random"));
+        let names: Vec<String> = ants(&rows[1]).into_iter().map(|(p, _)| p).collect();
+        assert!(names.contains(&"diffvas-noise-trained".to_string()) && names.contains(&"tta-greedy-cgm".to_string()));
+    }
+    // Both planners were trained (tiny), each in its own cache entry; a rerun trains nothing.
+    assert_eq!(std::fs::read_dir(dir.path().join("cache")).unwrap().count(), 2);
+    let (out, _) = experiment(dir.path(), &["noise", "--episodes", "4"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("trained planner found in the cache").count(), 2, "{stderr}");
+    assert!(!stderr.contains("training a planner"), "{stderr}");
+}
+
+#[test]
+fn multi_and_tta_compare_on_the_same_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, multi) = experiment(dir.path(), &["multi", "--episodes", "16"]);
+    let titles: Vec<&str> = sections(&multi).iter().map(|s| s["title"].as_str().unwrap()).collect();
+    assert_eq!(titles, ["ship + harbor", "plane + helicopter"]);
+    for s in sections(&multi) {
+        let row = &s["rows"][0];
+        let best = ant(row, "oracle");
+        assert!(ants(row).iter().all(|(_, a)| *a <= best + 1e-9), "oracle bounds {row}");
+    }
+    let (_, tta) = experiment(dir.path(), &["tta", "--episodes", "16"]);
+    let row = &sections(&tta)[0]["rows"][0];
+    let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
+    assert_eq!(names, ["random", "prior", "tta-no-cgm", "no-cgm", "tta-greedy-cgm", "greedy-cgm", "diffvas"]);
+}
+
+#[test]
+fn zero_shot_and_ablation_train_their_variants_at_one_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, zero) = experiment(dir.path(), &["zero-shot", "--episodes", "8"]);
+    let ship = &sections(&zero)[0];
+    assert!(ship["title"].as_str().unwrap().starts_with("ship (never trained on"), "{ship}");
+    let labels: Vec<&str> = ship["rows"].as_array().unwrap().iter().map(|r| r["label"].as_str().unwrap()).collect();
+    // "a large cargo ship" is in no table: it needs a MiniLM model, else it is named as skipped.
+    let minilm = std::env::var_os("DIFFVAS_MINILM_DIR").is_some();
+    assert_eq!(labels[..2], ["\"ship\"", "\"boat\""]);
+    assert_eq!(labels.len(), if minilm { 3 } else { 2 });
+    let notes = zero["notes"].to_string();
+    assert!(minilm || notes.contains("a large cargo ship"), "{notes}");
+    let (_, ablation) = experiment(dir.path(), &["ablation", "--episodes", "8"]);
+    let row = &sections(&ablation)[0]["rows"][0];
+    let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
+    assert_eq!(names, ["random", "AS", "AS+GR", "AS+LU", "AS+GR+LU", "AS, no CGM inputs"]);
+    // Six tiny planners, each trained its episodes: the ablation's AS run is the same
+    // configuration as zero-shot's every-category run, so it came from the cache.
+    let trained: Vec<_> = std::fs::read_dir(dir.path().join("cache")).unwrap().filter_map(|e| e.ok()).collect();
+    assert_eq!(trained.len(), 6);
+    for e in trained {
+        let meta: Value =
+            serde_json::from_str(&std::fs::read_to_string(e.path().join("policy/learner.json")).unwrap()).unwrap();
+        assert!(meta["episodes"].as_u64().unwrap() >= 200, "{}", e.path().display());
+    }
+}
+
+#[test]
+fn an_episode_is_drawn_one_row_per_query_and_animated_one_frame_per_query() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+            .args(["episode", "--seed", "2100", "--target", "ship", "--budget", "4", "--zoom", "2", "--out"])
+            .arg(out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let png = dir.path().join("ep.png");
+    let said = run(&png, &[]);
+    assert!(said.contains("in 4 queries"), "{said}");
+    let img = image::open(&png).unwrap();
+    // 80-px scenes at zoom 2: a row per query and one for the truth, each 160 + 8 px, under a
+    // header of one text line.
+    let header = img.height() - 5 * 168;
+    assert!((10..40).contains(&header), "height {}", img.height());
+    let gif = dir.path().join("ep.gif");
+    run(&gif, &["--gif"]);
+    let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gif).unwrap()));
+    let frames = image::AnimationDecoder::into_frames(decoder.unwrap()).count();
+    assert_eq!(frames, 5, "a frame per query and the truth");
+}
