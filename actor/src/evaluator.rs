@@ -13,13 +13,13 @@ use std::{
 
 use diffvas_common::{
     category::Category,
-    config::{EpisodeConfig, ScheduleConfig},
+    config::{EpisodeConfig, ScheduleConfig, TrainConfig},
     keys::Role,
     msg::{Evaluation, RoleStats},
     scene::GriddedScene,
     text::TargetEncoder,
     transport::{Outbox, Session, announce, serve_stats},
-    world::{Split, World},
+    world::Split,
 };
 use indicatif::ProgressBar;
 
@@ -46,8 +46,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
-    let world = World::new(cfg.train.world());
-    let scenes: Vec<_> = world.gridded_split(Split::Val);
+    let scenes: Vec<_> = cfg.train.scenes(Split::Val)?;
     let s = cfg.train.schedule.clone();
     let categories: Vec<Category> = s.eval_categories.iter().map(|c| Category::new(c)).collect();
     let text = TargetEncoder::new()?.embed_categories(&categories)?;
@@ -78,7 +77,7 @@ pub async fn run(
         samples: cfg.train.recon_samples(),
         concurrent: CONCURRENT,
     };
-    log_references(&world, &scenes, &categories, &s, &cfg.train.episodes);
+    log_references(&cfg.train, &scenes, &categories);
     let mut done: Option<u64> = None;
     loop {
         policy.refresh();
@@ -150,17 +149,14 @@ fn val_config(category: &Category, s: &ScheduleConfig, episodes: &EpisodeConfig)
 
 /// Logs `random` and `prior` (fitted on the train split) on the val episodes: the references
 /// of the val curve.
-fn log_references(
-    world: &World,
-    scenes: &[GriddedScene],
-    categories: &[Category],
-    s: &ScheduleConfig,
-    episodes: &EpisodeConfig,
-) {
-    let fit = world.gridded_split(Split::Train);
-    let hidden = ProgressBar::hidden();
+fn log_references(train: &TrainConfig, scenes: &[GriddedScene], categories: &[Category]) {
+    let fit = match train.scenes(Split::Train) {
+        Ok(fit) => fit,
+        Err(e) => return tracing::warn!("no val references: {e}"),
+    };
+    let (s, hidden) = (&train.schedule, ProgressBar::hidden());
     for c in categories {
-        let eval = val_config(c, s, episodes);
+        let eval = val_config(c, s, &train.episodes);
         let mut prior = PriorPolicy::fit(&fit, std::slice::from_ref(c));
         for policy in [&mut RandomPolicy as &mut dyn SearchPolicy, &mut prior] {
             if let Ok(r) = evaluate(policy, scenes, &eval, &hidden) {

@@ -1,6 +1,7 @@
 //! Training episodes: a target category drawn uniformly from the configured ones (so a category
-//! in a tenth of the scenes trains as often as one in nine tenths), a new scene of the world's
-//! unbounded train stream that holds it, and a budget uniform in `budget_min..=budget_max`.
+//! in a tenth of the scenes trains as often as one in nine tenths), a scene that holds it — a
+//! new one of the world's unbounded train stream, or one of a real dataset's train images —
+//! and a budget uniform in `budget_min..=budget_max`.
 
 use std::{collections::BTreeMap, sync::Arc};
 
@@ -18,9 +19,17 @@ use crate::lockstep::EpisodeSpec;
 /// Scenes kept per category from the search for another one (generating scenes costs CPU).
 const SPARES: usize = 4;
 
-/// Draws training episodes from the train stream.
+/// Where training scenes come from.
+pub enum TrainScenes {
+    /// The embedded world's unbounded train stream.
+    Stream(World),
+    /// A fixed set (a real dataset's train split).
+    Fixed(Vec<Arc<GriddedScene>>),
+}
+
+/// Draws training episodes.
 pub struct EpisodeSampler {
-    world: World,
+    scenes: TrainScenes,
     categories: Vec<Category>,
     /// Scenes generated while looking for one category that hold others, kept for those.
     spares: BTreeMap<Category, Vec<Arc<GriddedScene>>>,
@@ -30,17 +39,22 @@ pub struct EpisodeSampler {
 }
 
 impl EpisodeSampler {
-    /// A sampler over `world`'s train stream for the configured categories that occur in its
-    /// train split (the others are logged and left out); `None` when none does.
-    pub fn new(world: World, cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
+    /// A sampler over `scenes` for the configured categories that occur in them (for the
+    /// stream: in the world's train split; the others are logged and left out); `None` when
+    /// none does.
+    pub fn new(scenes: TrainScenes, cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
         let wanted: Vec<Category> = cfg.categories.iter().map(|c| Category::new(c)).collect();
         let mut seen = vec![false; wanted.len()];
-        for i in world.split(Split::Train) {
-            let scene = world.gridded(i);
+        let mut note = |scene: &GriddedScene| {
             wanted.iter().zip(&mut seen).for_each(|(c, s)| *s |= scene.target_count(c) > 0);
-            if seen.iter().all(|&s| s) {
-                break;
+        };
+        match &scenes {
+            TrainScenes::Stream(world) => {
+                for i in world.split(Split::Train) {
+                    note(&world.gridded(i));
+                }
             }
+            TrainScenes::Fixed(all) => all.iter().for_each(|s| note(s)),
         }
         let (categories, absent): (Vec<_>, Vec<_>) = wanted.into_iter().zip(seen).partition(|(_, s)| *s);
         if !absent.is_empty() {
@@ -49,7 +63,7 @@ impl EpisodeSampler {
         }
         let categories: Vec<Category> = categories.into_iter().map(|(c, _)| c).collect();
         (!categories.is_empty()).then_some(EpisodeSampler {
-            world,
+            scenes,
             categories,
             spares: BTreeMap::new(),
             budgets: cfg.budget_min..=cfg.budget_max,
@@ -77,14 +91,22 @@ impl EpisodeSampler {
         }
     }
 
-    /// A spare scene holding `target`, or new stream scenes until one does. Ends: `target` was
-    /// seen in the train split, so stream scenes hold it with positive probability.
+    /// A scene holding `target`: of a fixed set, one drawn uniformly among those that hold it;
+    /// of the stream, a spare, or new stream scenes until one does. Ends: `target` was seen in
+    /// the train split, so stream scenes hold it with positive probability.
     fn scene_holding(&mut self, target: &Category) -> Arc<GriddedScene> {
+        let world = match &self.scenes {
+            TrainScenes::Fixed(all) => {
+                let holding: Vec<&Arc<GriddedScene>> = all.iter().filter(|s| s.target_count(target) > 0).collect();
+                return Arc::clone(holding.choose(&mut self.rng).expect("the category was seen in these scenes"));
+            }
+            TrainScenes::Stream(world) => world,
+        };
         if let Some(scene) = self.spares.get_mut(target).and_then(Vec::pop) {
             return scene;
         }
         loop {
-            let scene = Arc::new(self.world.gridded_train(self.rng.random_range(0..TRAIN_STREAM_LEN)));
+            let scene = Arc::new(world.gridded_train(self.rng.random_range(0..TRAIN_STREAM_LEN)));
             if scene.target_count(target) > 0 {
                 return scene;
             }
@@ -117,7 +139,7 @@ mod tests {
             budget_max: 6,
             ..EpisodeConfig::default()
         };
-        let mut s = EpisodeSampler::new(world, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let mut s = EpisodeSampler::new(TrainScenes::Stream(world), &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
         let mut budgets = std::collections::BTreeSet::new();
         let mut per_category: BTreeMap<String, usize> = BTreeMap::new();
         let mut names = std::collections::BTreeSet::new();
@@ -141,9 +163,22 @@ mod tests {
     fn categories_absent_from_the_world_are_left_out() {
         let world = World::new(WorldConfig { scenes: 40, ..WorldConfig::default() });
         let cfg = EpisodeConfig { categories: vec!["ship".into(), "windmill".into()], ..EpisodeConfig::default() };
-        let s = EpisodeSampler::new(world, &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let s = EpisodeSampler::new(TrainScenes::Stream(world), &cfg, ChaCha8Rng::seed_from_u64(1)).unwrap();
         assert_eq!(s.categories(), [Category::new("ship")]);
         let none = EpisodeConfig { categories: vec!["windmill".into()], ..EpisodeConfig::default() };
-        assert!(EpisodeSampler::new(world, &none, ChaCha8Rng::seed_from_u64(1)).is_none());
+        assert!(EpisodeSampler::new(TrainScenes::Stream(world), &none, ChaCha8Rng::seed_from_u64(1)).is_none());
+    }
+
+    #[test]
+    fn a_fixed_set_serves_only_its_scenes_that_hold_the_target() {
+        let world = World::new(WorldConfig { scenes: 60, ..WorldConfig::default() });
+        let fixed: Vec<Arc<GriddedScene>> = (0..12).map(|i| Arc::new(world.gridded(i))).collect();
+        let cfg = EpisodeConfig { categories: vec!["ship".into(), "windmill".into()], ..EpisodeConfig::default() };
+        let mut s = EpisodeSampler::new(TrainScenes::Fixed(fixed.clone()), &cfg, ChaCha8Rng::seed_from_u64(3)).unwrap();
+        assert_eq!(s.categories(), [Category::new("ship")], "windmill is in none of them");
+        let holding: std::collections::BTreeSet<String> =
+            fixed.iter().filter(|f| f.target_count(&Category::new("ship")) > 0).map(|f| f.name.clone()).collect();
+        let drawn: std::collections::BTreeSet<String> = (0..200).map(|_| s.draw().scene.name.clone()).collect();
+        assert_eq!(drawn, holding, "every ship scene of the set, and only those");
     }
 }

@@ -17,7 +17,7 @@ use diffvas_common::{
     nn::device,
     text::TargetEncoder,
     transport::{Outbox, ReconClient, TransportError, WeightsFeed, WeightsIn, announce, serve_stats, watch_members},
-    world::World,
+    world::{Split, World},
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -26,7 +26,7 @@ use crate::{
     current_policy::CurrentPolicy,
     lockstep::{Lockstep, LockstepConfig},
     planner::Mode,
-    sampler::EpisodeSampler,
+    sampler::{EpisodeSampler, TrainScenes},
 };
 
 /// One actor's settings.
@@ -62,6 +62,9 @@ pub enum ActorError {
         /// The categories.
         categories: Vec<String>,
     },
+    /// The training scenes could not be read.
+    #[error(transparent)]
+    Data(#[from] diffvas_common::data::DataError),
     /// The weights feed closed before any weights fitted.
     #[error("the weights feed closed before any usable weights arrived")]
     NoWeights,
@@ -144,8 +147,11 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
-    let world = World::new(cfg.train.world());
-    let mut sampler = EpisodeSampler::new(world, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
+    let scenes = match &cfg.train.episodes.dota {
+        None => TrainScenes::Stream(World::new(cfg.train.world())),
+        Some(_) => TrainScenes::Fixed(cfg.train.scenes(Split::Train)?.into_iter().map(Arc::new).collect()),
+    };
+    let mut sampler = EpisodeSampler::new(scenes, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
         .ok_or_else(|| ActorError::NoScene { split: "train", categories: cfg.train.episodes.categories.clone() })?;
     let text: HashMap<Category, Vec<f32>> = TargetEncoder::new()?.embed_categories(sampler.categories())?;
 

@@ -23,7 +23,7 @@ use diffvas_common::{
     keys::{Keys, Role},
     nn::tcpm::View,
     transport::{Endpoints, open, query_stats},
-    world::{Split, World},
+    world::Split,
 };
 use diffvas_learner::checkpoint::{EvalPoint, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -33,7 +33,6 @@ use crate::{
     eval::{LearnedPolicies, write_json},
     fleet::{Fleet, FleetSpec, System, start},
     plot::plot_history,
-    roles::load_config,
 };
 
 /// Flags of `diffvas train`.
@@ -59,6 +58,14 @@ pub struct TrainArgs {
     /// (their true latents: the ceiling of the planner); overrides the config's [model] view.
     #[arg(long)]
     view: Option<View>,
+    /// Train on a DOTA directory (images/ + labelTxt/): episodes on its first half of images
+    /// by name, the val curve on the next sixth, the final table on the last third. Pair it
+    /// with a CGM trained on the same directory (`diffvas train-cgm --dota DIR`, then --cgm).
+    #[arg(long)]
+    dota: Option<PathBuf>,
+    /// Cut the --dota images into square tiles of this many pixels first (0: whole images).
+    #[arg(long, default_value_t = 0)]
+    tile: u32,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
@@ -82,16 +89,33 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
-    let mut cfg = match (&args.config, args.full) {
-        (Some(p), _) => load_config(Some(p))?,
-        (None, true) => TrainConfig::full(),
-        (None, false) => TrainConfig::default(),
+    // Flags override the file before it is checked (`--dota` changes which categories exist).
+    let flags = |cfg: &mut TrainConfig| {
+        if let Some(view) = args.view {
+            cfg.model.view = view;
+        }
+        if args.no_cgm {
+            cfg.model.view = View::Revealed;
+        }
+        if let Some(dir) = &args.dota {
+            cfg.episodes.dota = Some(dir.clone());
+            cfg.episodes.tile = args.tile;
+        }
     };
-    if let Some(view) = args.view {
-        cfg.model.view = view;
-    }
-    if args.no_cgm {
-        cfg.model.view = View::Revealed;
+    let mut cfg = match (&args.config, args.full) {
+        (Some(p), _) => TrainConfig::load_with(p, flags)?,
+        (None, full) => {
+            let mut cfg = if full { TrainConfig::full() } else { TrainConfig::default() };
+            flags(&mut cfg);
+            cfg
+        }
+    };
+    // The final table searches for what the val curve was meant to follow, whatever the val
+    // split lacks.
+    let final_categories = cfg.schedule.eval_categories.clone();
+    if cfg.episodes.dota.is_some() {
+        cfg.validate()?;
+        keep_val_categories_present(&mut cfg)?;
     }
     cfg.validate()?;
     if args.print_config {
@@ -111,7 +135,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let episodes = args.eval_episodes.unwrap_or(if args.full { 500 } else { 100 });
     if episodes > 0 {
-        final_eval(&args, &cfg, &policy_dir, episodes)?;
+        final_eval(&args, &cfg, &final_categories, &policy_dir, episodes)?;
     }
     Ok(())
 }
@@ -133,9 +157,18 @@ pub struct TrainSystem<'a> {
 /// as it is.
 pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume: bool) -> Result<()> {
     anyhow::ensure!(system.actors > 0 && system.workers > 0, "need at least one actor and one worker");
-    diffvas_diffusion_worker::cgm::read_meta(system.cgm).with_context(|| {
+    let cgm = diffvas_diffusion_worker::cgm::read_meta(system.cgm).with_context(|| {
         format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", system.cgm.display())
     })?;
+    let cgm_on_real = cgm.training.get("dota").is_some_and(|d| !d.is_null());
+    if cfg.episodes.dota.is_some() != cgm_on_real {
+        tracing::warn!(
+            cgm = %system.cgm.display(),
+            "the CGM was trained on {} but the planner trains on {}: its reconstructions will not fit the scenes",
+            if cgm_on_real { "real images" } else { "the embedded world" },
+            if cfg.episodes.dota.is_some() { "real images" } else { "the embedded world" },
+        );
+    }
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let config_path = out.join("train.toml");
@@ -161,6 +194,23 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
         meta.version,
         policy_dir.display()
     );
+    Ok(())
+}
+
+/// Leaves out of the val curve the categories no val scene holds (a small real dataset may
+/// lack some); without any left, the run has no val curve.
+fn keep_val_categories_present(cfg: &mut TrainConfig) -> Result<()> {
+    let val = cfg.scenes(Split::Val)?;
+    let s = &mut cfg.schedule;
+    let (kept, absent): (Vec<String>, Vec<String>) =
+        s.eval_categories.iter().cloned().partition(|c| val.iter().any(|v| v.target_count(&Category::new(c)) > 0));
+    if !absent.is_empty() {
+        tracing::warn!(?absent, "no val scene holds these categories: left out of the val curve");
+    }
+    s.eval_categories = kept;
+    if s.eval_categories.is_empty() {
+        s.eval_every = 0;
+    }
     Ok(())
 }
 
@@ -266,13 +316,18 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
 }
 
 /// The trained policy next to random and prior on the test split.
-fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: usize) -> Result<()> {
-    let world = World::new(cfg.world());
-    let scenes: Vec<_> = world.gridded_split(Split::Test);
-    let fit: Vec<_> = world.gridded_split(Split::Train);
+fn final_eval(
+    args: &TrainArgs,
+    cfg: &TrainConfig,
+    categories: &[String],
+    policy_dir: &Path,
+    episodes: usize,
+) -> Result<()> {
+    let scenes = cfg.scenes(Split::Test)?;
+    let fit = cfg.scenes(Split::Train)?;
     let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], args.sampler.load(&args.cgm)?.0)?;
     let mut all = Vec::new();
-    for cat in &cfg.schedule.eval_categories {
+    for cat in categories {
         let targets = vec![Category::new(cat)];
         let eval = EvalConfig {
             targets: targets.clone(),
@@ -287,10 +342,14 @@ fn final_eval(args: &TrainArgs, cfg: &TrainConfig, policy_dir: &Path, episodes: 
             ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})")
                 .expect("valid template"),
         );
-        let mut reports = vec![
-            evaluate(&mut RandomPolicy, &scenes, &eval, &bar)?,
-            evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?,
-        ];
+        let random = match evaluate(&mut RandomPolicy, &scenes, &eval, &bar) {
+            Ok(r) => r,
+            Err(e) => {
+                println!("{cat}: not evaluated ({e})");
+                continue;
+            }
+        };
+        let mut reports = vec![random, evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?];
         reports.extend(learned.evaluate(&scenes, &eval, 32, false, &bar)?);
         bar.finish_and_clear();
         print!("{}", format_table(&reports));

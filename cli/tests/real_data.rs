@@ -103,4 +103,39 @@ fn dota_sample_trains_a_cgm_that_the_planners_then_search_real_images_with() {
     let out = (out.status.success(), String::from_utf8_lossy(&out.stdout).to_string(), out.stderr);
     assert!(out.0, "{}", String::from_utf8_lossy(&out.2));
     assert!(out.1.lines().any(|l| l.starts_with("diffvas")), "{}", out.1);
+
+    // A planner trained on the same images with that CGM, its val curve on their val sixth,
+    // then the test table.
+    let (run, train_config) = (dir.path().join("run"), dir.path().join("tiny.toml"));
+    std::fs::write(
+        &train_config,
+        "[episodes]\nconcurrent = 4\nrecon_samples = 2\n[ppo]\nsteps_per_update = 48\nminibatch = 24\nepochs = 1\n\
+         [schedule]\ntotal_episodes = 120\neval_every = 2\neval_episodes = 10\ncheckpoint_every = 1\n\
+         eval_categories = [\"plane\", \"ship\", \"windmill-free-category\"]\n",
+    )
+    .unwrap();
+    let bad = diffvas(&sample, &["train", "--tile", "512", "--config", train_config.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("windmill-free-category") && err.contains("DOTA class"), "{err}");
+    let toml = std::fs::read_to_string(&train_config).unwrap().replace(", \"windmill-free-category\"", "");
+    std::fs::write(&train_config, toml).unwrap();
+    let out = diffvas(
+        &sample,
+        &["train", "--tile", "512", "--cgm", cgm.to_str().unwrap(), "--config", train_config.to_str().unwrap()]
+            .into_iter()
+            .chain(["--actors", "1", "--out", run.to_str().unwrap(), "--eval-episodes", "10", "--budgets", "5"])
+            .collect::<Vec<_>>(),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("policy/learner.json")).unwrap()).unwrap();
+    assert!(meta["episodes"].as_u64().unwrap() >= 120, "{}", meta["episodes"]);
+    assert!(meta["train"]["episodes"]["dota"].as_str().unwrap().ends_with("dota-sample"));
+    let actor_log = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
+    assert!(actor_log.contains("actor rolling out") && !actor_log.contains("panicked"), "{actor_log}");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("results.json")).unwrap()).unwrap();
+    let policies: Vec<&str> = results.as_array().unwrap().iter().map(|r| r["policy"].as_str().unwrap()).collect();
+    assert!(policies.contains(&"diffvas") && policies.contains(&"random"), "{policies:?}\n{stdout}");
 }

@@ -7,10 +7,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    category::{Category, WORLD_CATEGORIES},
+    category::{Category, DOTA_CATEGORIES, WORLD_CATEGORIES},
+    data::{DataError, dota_split, load_dota_dir},
     env::{CostModel, DetectorNoise, EnvOptions},
     nn::tcpm::{TcpmConfig, View, feature_width},
-    world::WorldConfig,
+    scene::GriddedScene,
+    world::{Split, World, WorldConfig},
 };
 
 /// Everything a training run needs.
@@ -53,6 +55,12 @@ pub struct EpisodeConfig {
     pub false_negative: f64,
     /// Detector false-positive rate of training episodes (an empty cell reported a hit).
     pub false_positive: f64,
+    /// Train (and validate) on a DOTA directory's images instead of the embedded world: its
+    /// first half by name (the val sixth for the val curve). Every process of the run reads it
+    /// at this path.
+    pub dota: Option<PathBuf>,
+    /// Cut the DOTA images into square tiles of this many pixels first (0: whole images).
+    pub tile: u32,
 }
 
 impl Default for EpisodeConfig {
@@ -69,6 +77,8 @@ impl Default for EpisodeConfig {
             concurrent: 8,
             false_negative: 0.0,
             false_positive: 0.0,
+            dota: None,
+            tile: 0,
         }
     }
 }
@@ -272,10 +282,17 @@ impl TrainConfig {
 
     /// Reads and checks a TOML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::load_with(path, |_| {})
+    }
+
+    /// Reads a TOML file, applies `edit` (command-line flags over the file), then checks it; an
+    /// error names the file.
+    pub fn load_with(path: &Path, edit: impl FnOnce(&mut TrainConfig)) -> Result<Self, ConfigError> {
         let text =
             std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
-        let cfg: TrainConfig =
+        let mut cfg: TrainConfig =
             toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), msg: e.to_string() })?;
+        edit(&mut cfg);
         cfg.validate().map_err(|e| ConfigError::Parse { path: path.to_path_buf(), msg: e.to_string() })?;
         Ok(cfg)
     }
@@ -298,12 +315,15 @@ impl TrainConfig {
         if e.categories.is_empty() {
             return bad("episodes.categories is empty".into());
         }
+        let (known, source) = if e.dota.is_some() {
+            (DOTA_CATEGORIES, "a DOTA class")
+        } else {
+            (WORLD_CATEGORIES, "drawn by the embedded world")
+        };
         for name in e.categories.iter().chain(&self.schedule.eval_categories) {
             let c = Category::new(name);
-            if !WORLD_CATEGORIES.contains(&c.as_str()) {
-                return bad(format!(
-                    "category {name:?} is not drawn by the embedded world (it has {WORLD_CATEGORIES:?})"
-                ));
+            if !known.contains(&c.as_str()) {
+                return bad(format!("category {name:?} is not {source} (the classes are {known:?})"));
             }
         }
         for (name, rate) in [("false_negative", e.false_negative), ("false_positive", e.false_positive)] {
@@ -367,6 +387,19 @@ impl TrainConfig {
             return bad(format!("model: {why}"));
         }
         Ok(())
+    }
+
+    /// The `split` scenes of this run, gridded: the embedded world's, or with `episodes.dota`
+    /// that directory's (its unreadable files skipped, each named in a warning).
+    pub fn scenes(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
+        let e = &self.episodes;
+        let Some(dir) = &e.dota else { return Ok(World::new(self.world()).gridded_split(split)) };
+        let loaded = load_dota_dir(dir)?;
+        for skipped in &loaded.skipped {
+            tracing::warn!("skipped: {skipped}");
+        }
+        let world = self.world();
+        dota_split(dir, &loaded, split, e.tile, world.grid, world.cell_px)
     }
 
     /// The world the episodes come from.
