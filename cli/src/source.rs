@@ -6,10 +6,11 @@ use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_common::{
     GridSpec,
-    data::{dota_split, load_dota_dir},
+    data::{Gridding, decode_dota, log_progress},
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
 };
+use indicatif::{ProgressBar, ProgressStyle};
 
 /// Scene-source flags shared by the commands.
 #[derive(Args, Debug, Clone)]
@@ -79,14 +80,27 @@ impl SourceArgs {
             return Ok((self.world_split(self.split), train));
         };
         let context = || format!("reading DOTA data in {}", dir.display());
-        let loaded = load_dota_dir(dir).with_context(context)?;
-        for e in &loaded.skipped {
+        let gridding = Gridding { tile: self.tile, grid: self.grid, cell_px: self.cell_px };
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template("decoding [{bar:40}] {pos}/{len} images ({eta})").expect("valid template"),
+        );
+        let decoded = decode_dota(dir, gridding, None, &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            if bar.is_hidden() {
+                log_progress(done, total);
+            }
+        })
+        .with_context(context)?;
+        bar.finish_and_clear();
+        for e in &decoded.skipped {
             tracing::warn!("skipped: {e}");
         }
-        let split = |s| dota_split(dir, &loaded, s, self.tile, self.grid, self.cell_px).with_context(context);
+        let split = |s| decoded.split(s).with_context(context);
         let scenes = split(self.split)?;
         let train = if fit { split(Split::Train)? } else { Vec::new() };
-        tracing::info!(split = ?self.split, skipped = loaded.skipped.len(), scenes = scenes.len(), "loaded DOTA");
+        tracing::info!(split = ?self.split, skipped = decoded.skipped.len(), scenes = scenes.len(), cached = decoded.from_cache, "loaded DOTA");
         Ok((scenes, train))
     }
 

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     category::{Category, DOTA_CATEGORIES, WORLD_CATEGORIES},
-    data::{DataError, dota_split, load_dota_dir},
+    data::{DataError, Gridding, decode_dota, log_progress},
     env::{CostModel, DetectorNoise, EnvOptions},
     nn::tcpm::{TcpmConfig, View, feature_width},
     scene::GriddedScene,
@@ -394,12 +394,13 @@ impl TrainConfig {
     pub fn scenes(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
         let e = &self.episodes;
         let Some(dir) = &e.dota else { return Ok(World::new(self.world()).gridded_split(split)) };
-        let loaded = load_dota_dir(dir)?;
-        for skipped in &loaded.skipped {
+        let world = self.world();
+        let gridding = Gridding { tile: e.tile, grid: world.grid, cell_px: world.cell_px };
+        let decoded = decode_dota(dir, gridding, None, &log_progress)?;
+        for skipped in &decoded.skipped {
             tracing::warn!("skipped: {skipped}");
         }
-        let world = self.world();
-        dota_split(dir, &loaded, split, e.tile, world.grid, world.cell_px)
+        decoded.split(split)
     }
 
     /// The world the episodes come from.

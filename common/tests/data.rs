@@ -7,8 +7,9 @@ use std::{collections::BTreeMap, path::PathBuf};
 
 use diffvas_common::{
     Category, GridSpec,
-    data::{DataError, load_dota_dir, load_xview, parse_dota_labels, tile},
+    data::{DataError, DecodedDota, Gridding, decode_dota, load_dota_dir, load_xview, parse_dota_labels, tile},
     scene::GriddedScene,
+    world::Split,
 };
 
 /// The six-image DOTA sample: `DIFFVAS_DOTA_SAMPLE`, or `shared/data/dota-sample` beside the repository.
@@ -203,4 +204,78 @@ fn bad_xview_features_are_errors_naming_the_feature() {
     assert!(e.to_string().contains("labels.geojson:1: feature 1: bounds_imcoords"), "{e}");
     std::fs::write(&geo, "{\"features\": [").unwrap();
     assert!(matches!(load_xview(&geo, dir.path()).unwrap_err(), DataError::Parse { .. }));
+}
+
+/// A DOTA folder of `n` generated 240-px images with a ship each, plus one corrupt image.
+fn folder_with_a_corrupt_image(n: usize) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    for k in 0..n {
+        let img = image::RgbImage::from_fn(240, 240, |x, y| image::Rgb([(x + k as u32) as u8, y as u8, 90]));
+        img.save(dir.path().join(format!("images/P{k:04}.png"))).unwrap();
+        std::fs::write(dir.path().join(format!("labelTxt/P{k:04}.txt")), "10 10 60 10 60 40 10 40 ship 0\n").unwrap();
+    }
+    std::fs::write(dir.path().join("images/P9999.png"), b"not a png").unwrap();
+    std::fs::write(dir.path().join("labelTxt/P9999.txt"), "10 10 60 10 60 40 10 40 ship 0\n").unwrap();
+    dir
+}
+
+#[test]
+fn a_directory_is_decoded_once_in_parallel_and_read_back_from_the_cache() {
+    let dir = folder_with_a_corrupt_image(7);
+    let cache = tempfile::tempdir().unwrap();
+    let gridding = Gridding { tile: 120, grid: GridSpec::new(5, 5), cell_px: 16 };
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let count = |_: usize, total: usize| {
+        assert_eq!(total, 8);
+        calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    };
+    let first = decode_dota(dir.path(), gridding, Some(cache.path()), &count).unwrap();
+    assert!(!first.from_cache);
+    assert_eq!(calls.into_inner(), 8, "progress once per image");
+    assert_eq!(first.images.len(), 7);
+    assert!(first.images.iter().all(|i| i.scenes.len() == 4), "240 px in 120-px tiles: 4 each");
+    assert_eq!(first.skipped.len(), 1);
+    assert!(first.skipped[0].contains("P9999.png"), "{:?}", first.skipped);
+    let again = decode_dota(dir.path(), gridding, Some(cache.path()), &|_, _| panic!("nothing decoded")).unwrap();
+    assert!(again.from_cache);
+    assert_eq!(again.skipped, first.skipped, "the skipped images are still named");
+    let pixels = |d: &DecodedDota| -> Vec<(String, Vec<u8>, usize)> {
+        d.split(Split::Train)
+            .unwrap()
+            .iter()
+            .map(|s| (s.name.clone(), s.image.as_raw().clone(), s.target_count(&Category::new("ship"))))
+            .collect()
+    };
+    assert_eq!(pixels(&again), pixels(&first));
+    // 7 images: train is the first 3 (50%), every tile of each.
+    assert_eq!(first.split(Split::Train).unwrap().len(), 12);
+    // Another gridding is another entry.
+    let other = Gridding { tile: 0, ..gridding };
+    assert!(!decode_dota(dir.path(), other, Some(cache.path()), &|_, _| {}).unwrap().from_cache);
+}
+
+#[test]
+fn a_changed_file_or_a_damaged_cache_decodes_again() {
+    let dir = folder_with_a_corrupt_image(3);
+    let cache = tempfile::tempdir().unwrap();
+    let gridding = Gridding { tile: 0, grid: GridSpec::new(5, 5), cell_px: 16 };
+    let decode = || decode_dota(dir.path(), gridding, Some(cache.path()), &|_, _| {}).unwrap();
+    assert!(!decode().from_cache);
+    assert!(decode().from_cache);
+    // A label file gains an object: stale.
+    std::fs::write(dir.path().join("labelTxt/P0001.txt"), "10 10 60 10 60 40 10 40 ship 0\n0 0 9 0 9 9 0 9 plane 0\n")
+        .unwrap();
+    let changed = decode();
+    assert!(!changed.from_cache);
+    assert_eq!(changed.images[1].scenes[0].target_count(&Category::new("plane")), 1);
+    // The cache file cut short: decoded again, not an error.
+    let file = std::fs::read_dir(cache.path()).unwrap().next().unwrap().unwrap().path();
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let rebuilt = decode();
+    assert!(!rebuilt.from_cache);
+    assert_eq!(rebuilt.images.len(), 3);
+    assert!(decode().from_cache, "and cached again");
 }

@@ -86,6 +86,22 @@ pub struct DotaDir {
 /// skipping the images whose files cannot be read (each reported in `skipped`). A directory
 /// with none readable is an error naming the first problem.
 pub fn load_dota_dir(dir: &Path) -> Result<DotaDir, DataError> {
+    let label_files = label_files(dir)?;
+    let (mut scenes, mut skipped) = (Vec::new(), Vec::new());
+    for label_path in &label_files {
+        match load_labelled_image(dir, label_path) {
+            Ok(scene) => scenes.push(scene),
+            Err(e) => skipped.push(e),
+        }
+    }
+    if scenes.is_empty() {
+        return Err(none_usable(dir, label_files.len(), &skipped[0].to_string()));
+    }
+    Ok(DotaDir { scenes, skipped })
+}
+
+/// The label files of a DOTA directory, sorted by name.
+pub(super) fn label_files(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
     let labels_dir =
         ["labelTxt", "labels"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).ok_or_else(|| DataError::Empty {
             path: dir.to_path_buf(),
@@ -102,23 +118,19 @@ pub fn load_dota_dir(dir: &Path) -> Result<DotaDir, DataError> {
     if label_files.is_empty() {
         return Err(DataError::Empty { path: labels_dir, hint: "no .txt label files".into() });
     }
-    let (mut scenes, mut skipped) = (Vec::new(), Vec::new());
-    for label_path in &label_files {
-        match load_labelled_image(dir, label_path) {
-            Ok(scene) => scenes.push(scene),
-            Err(e) => skipped.push(e),
-        }
-    }
-    if scenes.is_empty() {
-        return Err(DataError::Empty {
-            path: dir.to_path_buf(),
-            hint: format!("none of the {} label files could be used; the first: {}", label_files.len(), skipped[0]),
-        });
-    }
-    Ok(DotaDir { scenes, skipped })
+    Ok(label_files)
 }
 
-fn load_labelled_image(dir: &Path, label_path: &Path) -> Result<Scene, DataError> {
+/// The error of a directory none of whose `files` label files could be used.
+pub(super) fn none_usable(dir: &Path, files: usize, first: &str) -> DataError {
+    DataError::Empty {
+        path: dir.to_path_buf(),
+        hint: format!("none of the {files} label files could be used; the first: {first}"),
+    }
+}
+
+/// One label file and its image.
+pub(super) fn load_labelled_image(dir: &Path, label_path: &Path) -> Result<Scene, DataError> {
     let stem = label_path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
     let objects = parse_dota_labels(&read_text(label_path)?, label_path)?;
     let image_path = IMAGE_EXTENSIONS

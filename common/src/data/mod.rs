@@ -9,17 +9,18 @@
 //! - `dota`: `images/` + `labelTxt/` (or `labels/`) directories.
 //! - `xview`: one GeoJSON of `bounds_imcoords` boxes + an image directory.
 //! - `tiling`: windows of a large scene.
-//! - `splits`: a DOTA directory's train/val/test images, tiled and gridded for the models.
+//! - `decoded`: a DOTA directory decoded once (in parallel, cached on disk) into gridded
+//!   scenes, and its train/val/test images.
 
+mod decoded;
 mod dota;
-mod splits;
 mod tiling;
 mod xview;
 
 use std::path::{Path, PathBuf};
 
+pub use decoded::{CACHE_DIR_ENV, DecodedDota, DecodedImage, Gridding, decode_dota, default_cache_dir, log_progress};
 pub use dota::{DotaDir, load_dota_dir, parse_dota_labels};
-pub use splits::dota_split;
 pub use tiling::tile;
 pub use xview::{load_xview, parse_xview};
 

@@ -19,7 +19,7 @@ use burn::{
 };
 use diffvas_common::{
     GridSpec,
-    data::{DataError, dota_split, load_dota_dir},
+    data::{DataError, Gridding, decode_dota, log_progress},
     nn::device,
     record::CheckpointError,
     world::{Split, World, WorldConfig},
@@ -200,12 +200,13 @@ pub enum TrainingError {
 /// Where the training scenes come from: the world's stream, or a DOTA directory's train images.
 fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
     let Some(dir) = &cfg.dota else { return Ok(TrainingScenes::Stream(cfg.world())) };
-    let loaded = load_dota_dir(dir)?;
-    for e in &loaded.skipped {
+    let gridding = Gridding { tile: cfg.tile, grid: cfg.grid(), cell_px: cfg.cell_px as u32 };
+    let decoded = decode_dota(dir, gridding, None, &log_progress)?;
+    for e in &decoded.skipped {
         tracing::warn!("skipped: {e}");
     }
-    let scenes = dota_split(dir, &loaded, Split::Train, cfg.tile, cfg.grid(), cfg.cell_px as u32)?;
-    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = loaded.skipped.len(), "training on DOTA's train images");
+    let scenes = decoded.split(Split::Train)?;
+    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = decoded.skipped.len(), "training on DOTA's train images");
     Ok(TrainingScenes::Fixed(scenes))
 }
 

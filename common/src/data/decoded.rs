@@ -1,0 +1,298 @@
+//! A DOTA directory decoded once, at model resolution: every image read (in parallel), cut into
+//! tiles and gridded, the full-size pixels dropped as soon as its cells are made, so memory
+//! holds only the small gridded scenes (80 × 80 px each at the defaults) however large the
+//! dataset. The result is cached on disk, keyed by the directory's files (names, sizes,
+//! modification times) and the gridding, so the next run reads it back instead of decoding
+//! again; a cache that is missing, stale or damaged is rebuilt, never an error.
+
+use std::{
+    collections::BTreeMap,
+    path::{Path, PathBuf},
+    sync::{
+        Mutex,
+        atomic::{AtomicUsize, Ordering},
+    },
+    time::UNIX_EPOCH,
+};
+
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    DataError,
+    dota::{label_files, load_labelled_image, none_usable},
+    tile,
+};
+use crate::{GridSpec, category::Category, record::write_atomic, scene::GriddedScene, world::Split};
+
+/// Environment variable naming the cache directory (default `$HOME/.cache/diffvas`).
+pub const CACHE_DIR_ENV: &str = "DIFFVAS_CACHE_DIR";
+
+/// Bumped when the cache layout changes: older files are then rebuilt.
+const FORMAT: u32 = 1;
+
+/// How images become scenes: tiles, then a grid of cells of `cell_px` pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Gridding {
+    /// Square tile side in source pixels (0: whole images).
+    pub tile: u32,
+    /// Search grid.
+    pub grid: GridSpec,
+    /// Model pixels per cell side.
+    pub cell_px: u32,
+}
+
+/// One image's scenes (one per tile).
+#[derive(Clone, Debug)]
+pub struct DecodedImage {
+    /// The image's name (its label file's stem).
+    pub name: String,
+    /// Its tiles, gridded.
+    pub scenes: Vec<GriddedScene>,
+}
+
+/// A decoded directory.
+#[derive(Debug)]
+pub struct DecodedDota {
+    /// The directory.
+    pub dir: PathBuf,
+    /// Every usable image, in name order.
+    pub images: Vec<DecodedImage>,
+    /// One line per skipped image, naming its file and the problem.
+    pub skipped: Vec<String>,
+    /// Whether it was read back from the cache.
+    pub from_cache: bool,
+}
+
+impl DecodedDota {
+    /// Split `split` of the images in name order (50/17/33 by image, as the paper splits: the
+    /// tiles of one image never straddle splits), every tile of each.
+    pub fn split(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
+        let images = &self.images[split.of(self.images.len())];
+        if images.is_empty() {
+            return Err(DataError::Empty {
+                path: self.dir.clone(),
+                hint: format!("its {} readable images leave none for the {split:?} split", self.images.len()),
+            });
+        }
+        Ok(images.iter().flat_map(|i| i.scenes.iter().cloned()).collect())
+    }
+}
+
+/// Decodes the DOTA directory `dir` as `gridding` says, or reads it from the cache (`cache`,
+/// else [`default_cache_dir`]; `None` there: no cache). `progress(done, total)` is called as
+/// images finish. Unreadable images are skipped and named; none readable is an error.
+pub fn decode_dota(
+    dir: &Path,
+    gridding: Gridding,
+    cache: Option<&Path>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<DecodedDota, DataError> {
+    let files = label_files(dir)?;
+    let key = cache_key(dir, &files, gridding);
+    let cache_file =
+        cache.map(Path::to_path_buf).or_else(default_cache_dir).map(|d| d.join(format!("dota-{key:016x}.bin")));
+    if let Some(path) = &cache_file {
+        match read_cache(path, key) {
+            Ok(Some(cached)) => {
+                tracing::info!(dir = %dir.display(), cache = %path.display(), images = cached.images.len(), "read decoded images from the cache");
+                return Ok(cached.into_decoded(dir));
+            }
+            Ok(None) => {}
+            Err(why) => tracing::warn!(cache = %path.display(), "decoding again: the cache cannot be used ({why})"),
+        }
+    }
+    let decoded = decode_all(dir, &files, gridding, progress);
+    let (mut images, mut skipped) = (Vec::new(), Vec::new());
+    for r in decoded {
+        match r {
+            Ok(image) => images.push(image),
+            Err(e) => skipped.push(e.to_string()),
+        }
+    }
+    if images.is_empty() {
+        return Err(none_usable(dir, files.len(), &skipped[0]));
+    }
+    let result = DecodedDota { dir: dir.to_path_buf(), images, skipped, from_cache: false };
+    if let Some(path) = &cache_file {
+        if let Err(e) = write_cache(path, key, &result) {
+            tracing::warn!(cache = %path.display(), "could not write the decoded-image cache: {e}");
+        }
+    }
+    Ok(result)
+}
+
+/// A progress callback for processes without a terminal: a log line at every tenth.
+pub fn log_progress(done: usize, total: usize) {
+    if done == total || done * 10 / total.max(1) != (done - 1) * 10 / total.max(1) {
+        tracing::info!("decoded {done} of {total} images");
+    }
+}
+
+/// `$DIFFVAS_CACHE_DIR`, else `$HOME/.cache/diffvas`; `None` when neither is set.
+pub fn default_cache_dir() -> Option<PathBuf> {
+    std::env::var_os(CACHE_DIR_ENV)
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/diffvas")))
+}
+
+/// Every label file's image decoded, tiled and gridded, by as many threads as the machine has
+/// cores; results in `files` order.
+fn decode_all(
+    dir: &Path,
+    files: &[PathBuf],
+    gridding: Gridding,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Vec<Result<DecodedImage, DataError>> {
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<DecodedImage, DataError>>>> =
+        Mutex::new((0..files.len()).map(|_| None).collect());
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(files.len()).max(1);
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(label) = files.get(i) else { break };
+                    let r = load_labelled_image(dir, label).map(|scene| DecodedImage {
+                        name: scene.name.clone(),
+                        scenes: tile(&scene, gridding.tile)
+                            .iter()
+                            .map(|t| GriddedScene::new(t, gridding.grid, gridding.cell_px))
+                            .collect(),
+                    });
+                    results.lock().expect("results lock")[i] = Some(r);
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, files.len());
+                }
+            });
+        }
+    });
+    results.into_inner().expect("results lock").into_iter().map(|r| r.expect("every file decoded")).collect()
+}
+
+/// What the decoded scenes depend on: the directory, each label file and image (name, size,
+/// modification time) and the gridding.
+fn cache_key(dir: &Path, files: &[PathBuf], gridding: Gridding) -> u64 {
+    let mut text =
+        format!("{FORMAT}|{}|{gridding:?}", std::fs::canonicalize(dir).unwrap_or(dir.to_path_buf()).display());
+    let images: Vec<PathBuf> = std::fs::read_dir(dir.join("images"))
+        .map(|entries| entries.filter_map(Result::ok).map(|e| e.path()).collect())
+        .unwrap_or_default();
+    let mut stamped: Vec<&PathBuf> = files.iter().chain(&images).collect();
+    stamped.sort();
+    for path in stamped {
+        let meta = std::fs::metadata(path).ok();
+        let size = meta.as_ref().map_or(0, |m| m.len());
+        let modified = meta
+            .and_then(|m| m.modified().ok())
+            .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        text.push_str(&format!("|{}:{size}:{modified}", path.display()));
+    }
+    // FNV-1a: stable across builds, which std's hasher is not promised to be.
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The cache file's contents.
+#[derive(Serialize, Deserialize)]
+struct Cached {
+    format: u32,
+    key: u64,
+    images: Vec<(String, Vec<CachedScene>)>,
+    skipped: Vec<String>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CachedScene {
+    name: String,
+    grid: GridSpec,
+    cell_px: u32,
+    rgb: Vec<u8>,
+    labels: BTreeMap<Category, Vec<bool>>,
+}
+
+impl Cached {
+    fn into_decoded(self, dir: &Path) -> DecodedDota {
+        let images = self
+            .images
+            .into_iter()
+            .map(|(name, scenes)| DecodedImage {
+                name,
+                scenes: scenes.into_iter().map(CachedScene::into_scene).collect(),
+            })
+            .collect();
+        DecodedDota { dir: dir.to_path_buf(), images, skipped: self.skipped, from_cache: true }
+    }
+}
+
+impl CachedScene {
+    fn into_scene(self) -> GriddedScene {
+        let side = |n: usize| n as u32 * self.cell_px;
+        let image = RgbImage::from_raw(side(self.grid.cols), side(self.grid.rows), self.rgb)
+            .expect("validated when the cache was read");
+        GriddedScene {
+            name: self.name,
+            grid: self.grid,
+            cell_px: self.cell_px,
+            image,
+            labels: self.labels,
+            terrain: None,
+        }
+    }
+
+    fn valid(&self) -> bool {
+        let n = self.grid.cells();
+        let px = self.grid.rows * self.grid.cols * (self.cell_px as usize).pow(2) * 3;
+        self.rgb.len() == px && self.labels.values().all(|row| row.len() == n)
+    }
+}
+
+/// The cached directory at `path` if it is there and made under `key`; `Ok(None)` when absent,
+/// an error saying why it cannot be used otherwise.
+fn read_cache(path: &Path, key: u64) -> Result<Option<Cached>, String> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e.to_string()),
+    };
+    // The file's own size bounds what decoding may allocate.
+    let config = bincode::config::standard().with_limit::<{ 1 << 34 }>();
+    let (cached, used): (Cached, usize) =
+        bincode::serde::decode_from_slice(&bytes, config).map_err(|e| format!("unreadable: {e}"))?;
+    if used != bytes.len() || cached.format != FORMAT || cached.key != key {
+        return Err("made by another version or for other files".into());
+    }
+    if !cached.images.iter().flat_map(|(_, s)| s).all(CachedScene::valid) {
+        return Err("a scene's sizes do not match its grid".into());
+    }
+    Ok(Some(cached))
+}
+
+fn write_cache(path: &Path, key: u64, decoded: &DecodedDota) -> std::io::Result<()> {
+    let images = decoded
+        .images
+        .iter()
+        .map(|i| {
+            let scenes = i
+                .scenes
+                .iter()
+                .map(|s| CachedScene {
+                    name: s.name.clone(),
+                    grid: s.grid,
+                    cell_px: s.cell_px,
+                    rgb: s.image.as_raw().clone(),
+                    labels: s.labels.clone(),
+                })
+                .collect();
+            (i.name.clone(), scenes)
+        })
+        .collect();
+    let cached = Cached { format: FORMAT, key, images, skipped: decoded.skipped.clone() };
+    let bytes = bincode::serde::encode_to_vec(&cached, bincode::config::standard())
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    write_atomic(path, &bytes)
+}
