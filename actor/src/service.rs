@@ -147,7 +147,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, ActorError> {
     let started = Instant::now();
-    let scenes = match &cfg.train.episodes.dota {
+    let scenes = match cfg.train.episodes.real_data() {
         None => TrainScenes::Stream(World::new(cfg.train.world())),
         Some(_) => TrainScenes::Fixed(cfg.train.scenes(Split::Train)?.into_iter().map(Arc::new).collect()),
     };

@@ -8,6 +8,7 @@ use std::{
 use anyhow::{Context, Result, ensure};
 use clap::{Args, ValueEnum};
 use diffvas_common::{
+    data::RealData,
     keys::Keys,
     nn::device,
     world::{Split, World, WorldConfig},
@@ -20,7 +21,7 @@ use diffvas_diffusion_worker::{
     training::{CgmTrainingConfig, train_cgm},
 };
 
-use crate::zenoh_args::ZenohArgs;
+use crate::{source::RealDataArgs, zenoh_args::ZenohArgs};
 
 /// Which sampler reconstructs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -96,13 +97,9 @@ pub struct TrainCgmArgs {
     /// Override: steps distilling the one-step student (0: none).
     #[arg(long)]
     distill_steps: Option<usize>,
-    /// Train on this DOTA directory's train images (the first half by name; images/ +
-    /// labelTxt/) instead of the embedded world.
-    #[arg(long)]
-    dota: Option<PathBuf>,
-    /// With --dota: cut images into windows of this many pixels first (0: whole images).
-    #[arg(long, default_value_t = 0)]
-    tile: u32,
+    /// Train on a real dataset's train images (the first half by name) instead of the world.
+    #[command(flatten)]
+    real: RealDataArgs,
 }
 
 pub fn train(args: TrainCgmArgs) -> Result<()> {
@@ -116,10 +113,14 @@ pub fn train(args: TrainCgmArgs) -> Result<()> {
     cfg.ae_steps = args.ae_steps.unwrap_or(cfg.ae_steps);
     cfg.dn_steps = args.dn_steps.unwrap_or(cfg.dn_steps);
     cfg.distill_steps = args.distill_steps.unwrap_or(cfg.distill_steps);
-    if let Some(dir) = &args.dota {
+    if let Some(data) = args.real.data() {
         // Absolute: the checkpoint records where its data came from, for a resume elsewhere.
-        let dir = std::path::absolute(dir).with_context(|| format!("resolving {}", dir.display()))?;
-        (cfg.dota, cfg.tile) = (Some(dir), args.tile);
+        let dir = std::path::absolute(data.dir()).with_context(|| format!("resolving {}", data.dir().display()))?;
+        (cfg.dota, cfg.xview) = match data {
+            RealData::Dota(_) => (Some(dir), None),
+            RealData::Xview(_) => (None, Some(dir)),
+        };
+        cfg.tile = args.real.tile;
     }
     let started = std::time::Instant::now();
     let report = train_cgm(&cfg, &args.out, args.resume)?;

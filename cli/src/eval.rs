@@ -98,7 +98,7 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> Result<()> {
     let (mut baselines, checkpoints) = rungs(&args.policy, &args.models, &args.checkpoints)?;
-    if args.source.dota.is_some() && baselines.contains(&Baseline::Terrain) {
+    if args.source.real.data().is_some() && baselines.contains(&Baseline::Terrain) {
         // Real labels carry no terrain map: the terrain baseline exists only in the world.
         anyhow::ensure!(
             args.policy == "all",

@@ -41,7 +41,7 @@ pub struct RenderArgs {
 
 /// Scene `seed` of the embedded world (any split) or of the DOTA directory's split.
 pub fn scene(source: &SourceArgs, seed: usize) -> Result<GriddedScene> {
-    if source.dota.is_some() {
+    if source.real.data().is_some() {
         let mut scenes = source.scenes()?;
         ensure!(seed < scenes.len(), "--seed {seed} but the DOTA directory has {} scenes", scenes.len());
         Ok(scenes.swap_remove(seed))

@@ -1,4 +1,4 @@
-//! Where scenes come from: the embedded world (default) or a real DOTA directory.
+//! Where scenes come from: the embedded world (default) or a real DOTA or xView directory.
 
 use std::path::PathBuf;
 
@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_common::{
     GridSpec,
-    data::{Gridding, decode_dota, log_progress},
+    data::{Gridding, RealData, decode, log_progress},
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
 };
@@ -31,12 +31,37 @@ pub struct SourceArgs {
     /// Scenes in the embedded world over all splits (train 50%, val 17%, test 33%).
     #[arg(long, default_value_t = 3000)]
     pub world_scenes: usize,
-    /// Use a DOTA directory (images/ + labelTxt/) instead of the embedded world.
-    #[arg(long)]
+    #[command(flatten)]
+    pub real: RealDataArgs,
+}
+
+/// Which real dataset to read instead of the embedded world: the flags every command that
+/// reads one shares.
+#[derive(Args, Debug, Clone, Default)]
+pub struct RealDataArgs {
+    /// A DOTA directory (images/ + labelTxt/) instead of the embedded world; its images split
+    /// 50% train / 17% val / 33% test in name order.
+    #[arg(long, conflicts_with = "xview")]
     pub dota: Option<PathBuf>,
-    /// Cut real images into square tiles of this many pixels before gridding (0: whole image).
+    /// An xView directory (one .geojson; the images in images/, train_images/ or beside it),
+    /// split the same way.
+    #[arg(long)]
+    pub xview: Option<PathBuf>,
+    /// Cut the real images into square tiles of this many pixels before gridding (0: whole
+    /// images).
     #[arg(long, default_value_t = 0)]
     pub tile: u32,
+}
+
+impl RealDataArgs {
+    /// The dataset asked for, if any.
+    pub fn data(&self) -> Option<RealData> {
+        match (&self.dota, &self.xview) {
+            (Some(d), _) => Some(RealData::Dota(d.clone())),
+            (None, Some(x)) => Some(RealData::Xview(x.clone())),
+            (None, None) => None,
+        }
+    }
 }
 
 impl Default for SourceArgs {
@@ -49,8 +74,7 @@ impl Default for SourceArgs {
             split: Split::Test,
             world_seed: world.seed,
             world_scenes: world.scenes,
-            dota: None,
-            tile: 0,
+            real: RealDataArgs::default(),
         }
     }
 }
@@ -75,17 +99,17 @@ impl SourceArgs {
     /// none), from one reading of a DOTA directory. Its files that cannot be read are skipped,
     /// each named in a warning.
     pub fn scenes_and_fit(&self, fit: bool) -> Result<(Vec<GriddedScene>, Vec<GriddedScene>)> {
-        let Some(dir) = &self.dota else {
+        let Some(data) = self.real.data() else {
             let train = if fit { self.world_split(Split::Train) } else { Vec::new() };
             return Ok((self.world_split(self.split), train));
         };
-        let context = || format!("reading DOTA data in {}", dir.display());
-        let gridding = Gridding { tile: self.tile, grid: self.grid, cell_px: self.cell_px };
+        let context = || format!("reading {}", data.dir().display());
+        let gridding = Gridding { tile: self.real.tile, grid: self.grid, cell_px: self.cell_px };
         let bar = ProgressBar::new(0);
         bar.set_style(
             ProgressStyle::with_template("decoding [{bar:40}] {pos}/{len} images ({eta})").expect("valid template"),
         );
-        let decoded = decode_dota(dir, gridding, None, &|done, total| {
+        let decoded = decode(&data, gridding, None, &|done, total| {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
             if bar.is_hidden() {
@@ -100,7 +124,7 @@ impl SourceArgs {
         let split = |s| decoded.split(s).with_context(context);
         let scenes = split(self.split)?;
         let train = if fit { split(Split::Train)? } else { Vec::new() };
-        tracing::info!(split = ?self.split, skipped = decoded.skipped.len(), scenes = scenes.len(), cached = decoded.from_cache, "loaded DOTA");
+        tracing::info!(split = ?self.split, skipped = decoded.skipped.len(), scenes = scenes.len(), cached = decoded.from_cache, "loaded real data");
         Ok((scenes, train))
     }
 

@@ -19,6 +19,7 @@ use diffvas_actor::{
 use diffvas_common::{
     Category,
     config::TrainConfig,
+    data::RealData,
     env::EnvOptions,
     keys::{Keys, Role},
     nn::tcpm::View,
@@ -33,6 +34,7 @@ use crate::{
     eval::{LearnedPolicies, write_json},
     fleet::{Fleet, FleetSpec, System, start},
     plot::plot_history,
+    source::RealDataArgs,
 };
 
 /// Flags of `diffvas train`.
@@ -58,14 +60,11 @@ pub struct TrainArgs {
     /// (their true latents: the ceiling of the planner); overrides the config's [model] view.
     #[arg(long)]
     view: Option<View>,
-    /// Train on a DOTA directory (images/ + labelTxt/): episodes on its first half of images
-    /// by name, the val curve on the next sixth, the final table on the last third. Pair it
-    /// with a CGM trained on the same directory (`diffvas train-cgm --dota DIR`, then --cgm).
-    #[arg(long)]
-    dota: Option<PathBuf>,
-    /// Cut the --dota images into square tiles of this many pixels first (0: whole images).
-    #[arg(long, default_value_t = 0)]
-    tile: u32,
+    /// Train on a real dataset: episodes on its first half of images by name, the val curve
+    /// on the next sixth, the final table on the last third. Pair it with a CGM trained on
+    /// the same data (`diffvas train-cgm --dota DIR`, then --cgm).
+    #[command(flatten)]
+    real: RealDataArgs,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
@@ -97,9 +96,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if args.no_cgm {
             cfg.model.view = View::Revealed;
         }
-        if let Some(dir) = &args.dota {
-            cfg.episodes.dota = Some(dir.clone());
-            cfg.episodes.tile = args.tile;
+        if let Some(data) = args.real.data() {
+            (cfg.episodes.dota, cfg.episodes.xview) = match data {
+                RealData::Dota(d) => (Some(d), None),
+                RealData::Xview(x) => (None, Some(x)),
+            };
+            cfg.episodes.tile = args.real.tile;
         }
     };
     let mut cfg = match (&args.config, args.full) {
@@ -113,7 +115,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // The final table searches for what the val curve was meant to follow, whatever the val
     // split lacks.
     let final_categories = cfg.schedule.eval_categories.clone();
-    if cfg.episodes.dota.is_some() {
+    if cfg.episodes.real_data().is_some() {
         cfg.validate()?;
         keep_val_categories_present(&mut cfg)?;
     }
@@ -160,13 +162,14 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
     let cgm = diffvas_diffusion_worker::cgm::read_meta(system.cgm).with_context(|| {
         format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", system.cgm.display())
     })?;
-    let cgm_on_real = cgm.training.get("dota").is_some_and(|d| !d.is_null());
-    if cfg.episodes.dota.is_some() != cgm_on_real {
+    let cgm_on_real = ["dota", "xview"].iter().any(|k| cgm.training.get(k).is_some_and(|d| !d.is_null()));
+    let real = cfg.episodes.real_data().is_some();
+    if real != cgm_on_real {
         tracing::warn!(
             cgm = %system.cgm.display(),
             "the CGM was trained on {} but the planner trains on {}: its reconstructions will not fit the scenes",
             if cgm_on_real { "real images" } else { "the embedded world" },
-            if cfg.episodes.dota.is_some() { "real images" } else { "the embedded world" },
+            if real { "real images" } else { "the embedded world" },
         );
     }
     let logs = out.join("logs");

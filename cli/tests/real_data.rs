@@ -87,7 +87,7 @@ fn dota_sample_trains_a_cgm_that_the_planners_then_search_real_images_with() {
         .unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("training on DOTA's train images"), "{log}");
+    assert!(log.contains("training on the real train images"), "{log}");
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(cgm.join("cgm.json")).unwrap()).unwrap();
     assert_eq!(meta["training"]["tile"], 512, "the checkpoint records its data");
@@ -138,4 +138,62 @@ fn dota_sample_trains_a_cgm_that_the_planners_then_search_real_images_with() {
         serde_json::from_str(&std::fs::read_to_string(run.join("results.json")).unwrap()).unwrap();
     let policies: Vec<&str> = results.as_array().unwrap().iter().map(|r| r["policy"].as_str().unwrap()).collect();
     assert!(policies.contains(&"diffvas") && policies.contains(&"random"), "{policies:?}\n{stdout}");
+}
+
+/// An xView folder as released: one GeoJSON, the images in `train_images/`.
+fn xview_folder(dir: &Path) {
+    std::fs::create_dir_all(dir.join("train_images")).unwrap();
+    let mut features = Vec::new();
+    for k in 0..6 {
+        let img = image::RgbImage::from_fn(160, 160, |x, y| image::Rgb([(x + 10 * k) as u8, y as u8, 60]));
+        img.save(dir.join(format!("train_images/{}.tif", 100 + k))).unwrap();
+        // A small car (type 18) in the top-left cell of a 5 × 5 grid and a vessel (40) lower right.
+        for (id, bounds) in [(18, "4,4,20,20"), (40, "130,130,150,150")] {
+            features.push(format!(
+                r#"{{"type":"Feature","properties":{{"image_id":"{}.tif","type_id":{id},"bounds_imcoords":"{bounds}"}}}}"#,
+                100 + k
+            ));
+        }
+    }
+    let geojson = format!(r#"{{"type":"FeatureCollection","features":[{}]}}"#, features.join(","));
+    std::fs::write(dir.join("xView_train.geojson"), geojson).unwrap();
+}
+
+#[test]
+fn an_xview_folder_is_searched_and_trains_a_cgm() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("xview");
+    xview_folder(&data);
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+            .env("DIFFVAS_CACHE_DIR", dir.path().join("cache"))
+            .args(args)
+            .args(["--xview", data.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "{args:?}: {text}");
+        text
+    };
+    let eval =
+        ["eval", "--policy", "random,prior,oracle", "--target", "small car", "--episodes", "10", "--budgets", "3"];
+    let said = run(&eval);
+    // Two test images (the last third), each with its car in one cell: the oracle finds it.
+    let oracle = said.lines().find(|l| l.trim_start().starts_with("oracle")).unwrap_or_else(|| panic!("{said}"));
+    assert!(oracle.contains("1.000"), "{said}");
+    assert!(run(&eval).contains("read decoded images from the cache"), "a second run decodes nothing");
+    let cgm = dir.path().join("cgm");
+    let config = dir.path().join("tiny.json");
+    std::fs::write(
+        &config,
+        r#"{"pool_scenes": 16, "ae_steps": 10, "ae_batch": 16, "ae_channels": 8, "d_model": 16, "layers": 1,
+            "heads": 2, "dn_steps": 10, "dn_batch": 8, "distill_steps": 0, "checkpoint_every": 1000}"#,
+    )
+    .unwrap();
+    let said = run(&["train-cgm", "--out", cgm.to_str().unwrap(), "--config", config.to_str().unwrap()]);
+    assert!(said.contains("training on the real train images"), "{said}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cgm.join("cgm.json")).unwrap()).unwrap();
+    assert!(meta["training"]["xview"].as_str().unwrap().ends_with("xview"), "{}", meta["training"]);
 }

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    category::{Category, DOTA_CATEGORIES, WORLD_CATEGORIES},
-    data::{DataError, Gridding, decode_dota, log_progress},
+    category::{Category, DOTA_CATEGORIES, WORLD_CATEGORIES, XVIEW_CLASSES},
+    data::{DataError, Gridding, RealData, decode, log_progress},
     env::{CostModel, DetectorNoise, EnvOptions},
     nn::tcpm::{TcpmConfig, View, feature_width},
     scene::GriddedScene,
@@ -59,7 +59,9 @@ pub struct EpisodeConfig {
     /// first half by name (the val sixth for the val curve). Every process of the run reads it
     /// at this path.
     pub dota: Option<PathBuf>,
-    /// Cut the DOTA images into square tiles of this many pixels first (0: whole images).
+    /// Train on an xView directory instead (one `.geojson`, its images), split the same way.
+    pub xview: Option<PathBuf>,
+    /// Cut the real images into square tiles of this many pixels first (0: whole images).
     pub tile: u32,
 }
 
@@ -78,12 +80,22 @@ impl Default for EpisodeConfig {
             false_negative: 0.0,
             false_positive: 0.0,
             dota: None,
+            xview: None,
             tile: 0,
         }
     }
 }
 
 impl EpisodeConfig {
+    /// The real dataset episodes come from, if not the embedded world.
+    pub fn real_data(&self) -> Option<RealData> {
+        match (&self.dota, &self.xview) {
+            (Some(d), _) => Some(RealData::Dota(d.clone())),
+            (None, Some(x)) => Some(RealData::Xview(x.clone())),
+            (None, None) => None,
+        }
+    }
+
     /// The environment options of these episodes: detector noise where a rate is above 0.
     pub fn options(&self) -> EnvOptions {
         let noisy = self.false_negative > 0.0 || self.false_positive > 0.0;
@@ -315,14 +327,19 @@ impl TrainConfig {
         if e.categories.is_empty() {
             return bad("episodes.categories is empty".into());
         }
-        let (known, source) = if e.dota.is_some() {
-            (DOTA_CATEGORIES, "a DOTA class")
-        } else {
-            (WORLD_CATEGORIES, "drawn by the embedded world")
+        if e.dota.is_some() && e.xview.is_some() {
+            return bad("episodes: dota and xview are both set; train on one dataset".into());
+        }
+        let (known, source): (Vec<String>, &str) = match e.real_data() {
+            Some(RealData::Dota(_)) => (DOTA_CATEGORIES.iter().map(|c| c.to_string()).collect(), "a DOTA class"),
+            Some(RealData::Xview(_)) => {
+                (XVIEW_CLASSES.iter().map(|(_, n)| Category::new(n).to_string()).collect(), "an xView class")
+            }
+            None => (WORLD_CATEGORIES.iter().map(|c| c.to_string()).collect(), "drawn by the embedded world"),
         };
         for name in e.categories.iter().chain(&self.schedule.eval_categories) {
             let c = Category::new(name);
-            if !known.contains(&c.as_str()) {
+            if !known.iter().any(|k| k == c.as_str()) {
                 return bad(format!("category {name:?} is not {source} (the classes are {known:?})"));
             }
         }
@@ -390,13 +407,13 @@ impl TrainConfig {
     }
 
     /// The `split` scenes of this run, gridded: the embedded world's, or with `episodes.dota`
-    /// that directory's (its unreadable files skipped, each named in a warning).
+    /// (`xview`) that directory's (its unreadable files skipped, each named in a warning).
     pub fn scenes(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
         let e = &self.episodes;
-        let Some(dir) = &e.dota else { return Ok(World::new(self.world()).gridded_split(split)) };
+        let Some(data) = e.real_data() else { return Ok(World::new(self.world()).gridded_split(split)) };
         let world = self.world();
         let gridding = Gridding { tile: e.tile, grid: world.grid, cell_px: world.cell_px };
-        let decoded = decode_dota(dir, gridding, None, &log_progress)?;
+        let decoded = decode(&data, gridding, None, &log_progress)?;
         for skipped in &decoded.skipped {
             tracing::warn!("skipped: {skipped}");
         }

@@ -3,11 +3,11 @@
 //! the images may not be redistributed, and `.ci/run` runs them); bad input must come back as
 //! errors naming the file and line.
 
-use std::{collections::BTreeMap, path::PathBuf};
+use std::path::PathBuf;
 
 use diffvas_common::{
     Category, GridSpec,
-    data::{DataError, DecodedDota, Gridding, decode_dota, load_dota_dir, load_xview, parse_dota_labels, tile},
+    data::{DataError, DecodedData, Gridding, RealData, decode, load_dota_dir, parse_dota_labels, tile},
     scene::GriddedScene,
     world::Split,
 };
@@ -173,6 +173,13 @@ fn feature(image: &str, type_id: u32, bounds: &str) -> String {
     )
 }
 
+/// The fixture decoded on a 2 × 4 grid of 16-px cells, no cache.
+fn xview(dir: &tempfile::TempDir) -> Result<DecodedData, DataError> {
+    let gridding = Gridding { tile: 0, grid: GridSpec::new(2, 4), cell_px: 16 };
+    let cache = dir.path().join("cache");
+    decode(&RealData::Xview(dir.path().to_path_buf()), gridding, Some(&cache), &|_, _| {})
+}
+
 #[test]
 fn xview_geojson_becomes_scenes_with_class_names() {
     let fs = [
@@ -181,29 +188,26 @@ fn xview_geojson_becomes_scenes_with_class_names() {
         feature("100.png", 75, "1,1,2,2"),
         feature("200.png", 18, "1,1,5,5"),
     ];
-    let (dir, geo) = xview_fixture(&fs.join(","));
-    let scenes = load_xview(&geo, dir.path()).unwrap();
-    assert_eq!(scenes.len(), 1, "200.png is not in the directory");
-    let cats: BTreeMap<String, usize> = scenes[0].objects.iter().fold(BTreeMap::new(), |mut m, o| {
-        *m.entry(o.category.to_string()).or_default() += 1;
-        m
-    });
-    assert_eq!(cats, BTreeMap::from([("small-car".to_string(), 1), ("storage-tank".to_string(), 1)]));
-    let g = GriddedScene::new(&scenes[0], GridSpec::new(2, 4), 16);
+    let (dir, _geo) = xview_fixture(&fs.join(","));
+    let decoded = xview(&dir).unwrap();
+    assert_eq!(decoded.images.len(), 1, "200.png is not in the directory");
+    let g = &decoded.images[0].scenes[0];
+    let cats: Vec<&str> = g.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c.as_str()).collect();
+    assert_eq!(cats, ["small-car", "storage-tank"], "ids 75 and 86: one undocumented, dropped");
     assert_eq!(g.targets(&Category::new("small car")), vec![true, false, false, false, false, false, false, false]);
     assert!(g.targets(&Category::new("storage tank"))[7]);
 }
 
 #[test]
 fn bad_xview_features_are_errors_naming_the_feature() {
-    let (dir, geo) = xview_fixture(&[feature("100.png", 18, "1,1,5,5"), feature("100.png", 14, "1,1,5,5")].join(","));
-    let e = load_xview(&geo, dir.path()).unwrap_err();
+    let (dir, _) = xview_fixture(&[feature("100.png", 18, "1,1,5,5"), feature("100.png", 14, "1,1,5,5")].join(","));
+    let e = xview(&dir).unwrap_err();
     assert!(matches!(&e, DataError::UnknownCategory { line: 2, name, .. } if name == "14"), "{e}");
     let (dir, geo) = xview_fixture(&feature("100.png", 18, "1,1,five,5"));
-    let e = load_xview(&geo, dir.path()).unwrap_err();
+    let e = xview(&dir).unwrap_err();
     assert!(e.to_string().contains("labels.geojson:1: feature 1: bounds_imcoords"), "{e}");
     std::fs::write(&geo, "{\"features\": [").unwrap();
-    assert!(matches!(load_xview(&geo, dir.path()).unwrap_err(), DataError::Parse { .. }));
+    assert!(matches!(xview(&dir).unwrap_err(), DataError::Parse { .. }));
 }
 
 /// A DOTA folder of `n` generated 240-px images with a ship each, plus one corrupt image.
@@ -231,17 +235,20 @@ fn a_directory_is_decoded_once_in_parallel_and_read_back_from_the_cache() {
         assert_eq!(total, 8);
         calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     };
-    let first = decode_dota(dir.path(), gridding, Some(cache.path()), &count).unwrap();
+    let first = decode(&RealData::Dota(dir.path().to_path_buf()), gridding, Some(cache.path()), &count).unwrap();
     assert!(!first.from_cache);
     assert_eq!(calls.into_inner(), 8, "progress once per image");
     assert_eq!(first.images.len(), 7);
     assert!(first.images.iter().all(|i| i.scenes.len() == 4), "240 px in 120-px tiles: 4 each");
     assert_eq!(first.skipped.len(), 1);
     assert!(first.skipped[0].contains("P9999.png"), "{:?}", first.skipped);
-    let again = decode_dota(dir.path(), gridding, Some(cache.path()), &|_, _| panic!("nothing decoded")).unwrap();
+    let again = decode(&RealData::Dota(dir.path().to_path_buf()), gridding, Some(cache.path()), &|_, _| {
+        panic!("nothing decoded")
+    })
+    .unwrap();
     assert!(again.from_cache);
     assert_eq!(again.skipped, first.skipped, "the skipped images are still named");
-    let pixels = |d: &DecodedDota| -> Vec<(String, Vec<u8>, usize)> {
+    let pixels = |d: &DecodedData| -> Vec<(String, Vec<u8>, usize)> {
         d.split(Split::Train)
             .unwrap()
             .iter()
@@ -253,7 +260,9 @@ fn a_directory_is_decoded_once_in_parallel_and_read_back_from_the_cache() {
     assert_eq!(first.split(Split::Train).unwrap().len(), 12);
     // Another gridding is another entry.
     let other = Gridding { tile: 0, ..gridding };
-    assert!(!decode_dota(dir.path(), other, Some(cache.path()), &|_, _| {}).unwrap().from_cache);
+    assert!(
+        !decode(&RealData::Dota(dir.path().to_path_buf()), other, Some(cache.path()), &|_, _| {}).unwrap().from_cache
+    );
 }
 
 #[test]
@@ -261,7 +270,8 @@ fn a_changed_file_or_a_damaged_cache_decodes_again() {
     let dir = folder_with_a_corrupt_image(3);
     let cache = tempfile::tempdir().unwrap();
     let gridding = Gridding { tile: 0, grid: GridSpec::new(5, 5), cell_px: 16 };
-    let decode = || decode_dota(dir.path(), gridding, Some(cache.path()), &|_, _| {}).unwrap();
+    let decode =
+        || decode(&RealData::Dota(dir.path().to_path_buf()), gridding, Some(cache.path()), &|_, _| {}).unwrap();
     assert!(!decode().from_cache);
     assert!(decode().from_cache);
     // A label file gains an object: stale.

@@ -37,7 +37,10 @@ use clap::{Args, ValueEnum};
 use diffvas_common::config::TrainConfig;
 use serde::Serialize;
 
-use crate::{cgm::SamplerArgs, source::SourceArgs};
+use crate::{
+    cgm::SamplerArgs,
+    source::{RealDataArgs, SourceArgs},
+};
 pub use table::{Row, Section};
 
 /// Flags of `diffvas experiment`.
@@ -69,13 +72,10 @@ pub struct ExperimentArgs {
     /// Actor processes of a training.
     #[arg(long, default_value_t = 2)]
     actors: usize,
-    /// Use a DOTA directory (images/ + labelTxt/) for the evaluation scenes (single, multi,
-    /// noise, tta: learned rungs are the embedded world's planners unless retrained).
-    #[arg(long)]
-    dota: Option<PathBuf>,
-    /// Cut --dota images into square tiles of this many pixels (0: whole images).
-    #[arg(long, default_value_t = 0)]
-    tile: u32,
+    /// Evaluate on a real dataset's test images (single, multi, noise, tta; the learned rungs
+    /// are the embedded world's planners).
+    #[command(flatten)]
+    real: RealDataArgs,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -153,7 +153,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     let started = Instant::now();
     let episodes = args.episodes.unwrap_or(if args.quick { 40 } else { 500 });
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let source = SourceArgs { dota: args.dota.clone(), tile: args.tile, ..SourceArgs::default() };
+    let source = SourceArgs { real: args.real.clone(), ..SourceArgs::default() };
     let ctx = Context {
         quick: args.quick,
         episodes,
@@ -164,10 +164,10 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         actors: args.actors,
         source,
     };
-    if ctx.source.dota.is_some() {
+    if ctx.source.real.data().is_some() {
         anyhow::ensure!(
             matches!(args.name, Name::Single | Name::Multi | Name::Noise | Name::Tta),
-            "--dota evaluates on real images; {:?} trains on the embedded world",
+            "--dota/--xview evaluate on real images; {:?} trains on the embedded world",
             args.name
         );
     }

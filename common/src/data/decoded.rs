@@ -1,4 +1,4 @@
-//! A DOTA directory decoded once, at model resolution: every image read (in parallel), cut into
+//! A real dataset (DOTA or xView) decoded once, at model resolution: every image read (in parallel), cut into
 //! tiles and gridded, the full-size pixels dropped as soon as its cells are made, so memory
 //! holds only the small gridded scenes (80 × 80 px each at the defaults) however large the
 //! dataset. The result is cached on disk, keyed by the directory's files (names, sizes,
@@ -21,9 +21,115 @@ use serde::{Deserialize, Serialize};
 use super::{
     DataError,
     dota::{label_files, load_labelled_image, none_usable},
-    tile,
+    read_image, read_text, tile,
+    xview::parse_xview,
 };
-use crate::{GridSpec, category::Category, record::write_atomic, scene::GriddedScene, world::Split};
+use crate::{
+    GridSpec,
+    category::Category,
+    record::write_atomic,
+    scene::{GriddedScene, LabeledObject, Scene},
+    world::Split,
+};
+
+/// A real dataset on disk.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RealData {
+    /// A DOTA directory: `images/` + `labelTxt/` (or `labels/`).
+    Dota(PathBuf),
+    /// An xView directory: one `.geojson` of labels, the images in `images/`, `train_images/`
+    /// or beside it.
+    Xview(PathBuf),
+}
+
+impl RealData {
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        match self {
+            RealData::Dota(d) | RealData::Xview(d) => d,
+        }
+    }
+}
+
+/// One image to decode.
+enum Item {
+    /// A DOTA label file (its image beside it in `images/`).
+    Dota(PathBuf),
+    /// An xView image and its objects.
+    Xview { image: PathBuf, objects: Vec<LabeledObject> },
+}
+
+impl Item {
+    fn load(&self, dir: &Path) -> Result<Scene, DataError> {
+        match self {
+            Item::Dota(label) => load_labelled_image(dir, label),
+            Item::Xview { image, objects } => Ok(Scene {
+                name: image.file_stem().unwrap_or_default().to_string_lossy().into_owned(),
+                image: read_image(image)?,
+                objects: objects.clone(),
+                terrain: None,
+            }),
+        }
+    }
+}
+
+/// The images of `data` in name order, and the files the decoded result depends on.
+fn items(data: &RealData) -> Result<(Vec<Item>, Vec<PathBuf>), DataError> {
+    match data {
+        RealData::Dota(dir) => {
+            let labels = label_files(dir)?;
+            let images: Vec<PathBuf> = std::fs::read_dir(dir.join("images"))
+                .map(|entries| entries.filter_map(Result::ok).map(|e| e.path()).collect())
+                .unwrap_or_default();
+            let stamped = labels.iter().chain(&images).cloned().collect();
+            Ok((labels.into_iter().map(Item::Dota).collect(), stamped))
+        }
+        RealData::Xview(dir) => {
+            let geojson = only_geojson(dir)?;
+            let images =
+                ["images", "train_images"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).unwrap_or(dir.clone());
+            let by_image = parse_xview(&read_text(&geojson)?, &geojson)?;
+            let (mut items, mut stamped, mut missing) = (Vec::new(), vec![geojson], 0usize);
+            for (id, objects) in by_image {
+                let image = images.join(&id);
+                if image.is_file() {
+                    stamped.push(image.clone());
+                    items.push(Item::Xview { image, objects });
+                } else {
+                    missing += 1;
+                }
+            }
+            if missing > 0 {
+                tracing::warn!(dir = %images.display(), missing, "labelled xView images not in the image directory");
+            }
+            if items.is_empty() {
+                return Err(DataError::Empty {
+                    path: images,
+                    hint: "none of the images the labels name is here".into(),
+                });
+            }
+            Ok((items, stamped))
+        }
+    }
+}
+
+/// The one `.geojson` file in `dir`.
+fn only_geojson(dir: &Path) -> Result<PathBuf, DataError> {
+    let entries = std::fs::read_dir(dir).map_err(|source| DataError::Io { path: dir.to_path_buf(), source })?;
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "geojson"))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        n => Err(DataError::Empty {
+            path: dir.to_path_buf(),
+            hint: format!("expected one .geojson label file, found {n}: {found:?}"),
+        }),
+    }
+}
 
 /// Environment variable naming the cache directory (default `$HOME/.cache/diffvas`).
 pub const CACHE_DIR_ENV: &str = "DIFFVAS_CACHE_DIR";
@@ -53,7 +159,7 @@ pub struct DecodedImage {
 
 /// A decoded directory.
 #[derive(Debug)]
-pub struct DecodedDota {
+pub struct DecodedData {
     /// The directory.
     pub dir: PathBuf,
     /// Every usable image, in name order.
@@ -64,7 +170,7 @@ pub struct DecodedDota {
     pub from_cache: bool,
 }
 
-impl DecodedDota {
+impl DecodedData {
     /// Split `split` of the images in name order (50/17/33 by image, as the paper splits: the
     /// tiles of one image never straddle splits), every tile of each.
     pub fn split(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
@@ -79,17 +185,18 @@ impl DecodedDota {
     }
 }
 
-/// Decodes the DOTA directory `dir` as `gridding` says, or reads it from the cache (`cache`,
-/// else [`default_cache_dir`]; `None` there: no cache). `progress(done, total)` is called as
-/// images finish. Unreadable images are skipped and named; none readable is an error.
-pub fn decode_dota(
-    dir: &Path,
+/// Decodes `data` as `gridding` says, or reads it from the cache (`cache`, else
+/// [`default_cache_dir`]; `None` there: no cache). `progress(done, total)` is called as images
+/// finish. Unreadable images are skipped and named; none readable is an error.
+pub fn decode(
+    data: &RealData,
     gridding: Gridding,
     cache: Option<&Path>,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<DecodedDota, DataError> {
-    let files = label_files(dir)?;
-    let key = cache_key(dir, &files, gridding);
+) -> Result<DecodedData, DataError> {
+    let dir = data.dir();
+    let (files, stamped) = items(data)?;
+    let key = cache_key(dir, &stamped, gridding);
     let cache_file =
         cache.map(Path::to_path_buf).or_else(default_cache_dir).map(|d| d.join(format!("dota-{key:016x}.bin")));
     if let Some(path) = &cache_file {
@@ -113,7 +220,7 @@ pub fn decode_dota(
     if images.is_empty() {
         return Err(none_usable(dir, files.len(), &skipped[0]));
     }
-    let result = DecodedDota { dir: dir.to_path_buf(), images, skipped, from_cache: false };
+    let result = DecodedData { dir: dir.to_path_buf(), images, skipped, from_cache: false };
     if let Some(path) = &cache_file {
         if let Err(e) = write_cache(path, key, &result) {
             tracing::warn!(cache = %path.display(), "could not write the decoded-image cache: {e}");
@@ -136,11 +243,11 @@ pub fn default_cache_dir() -> Option<PathBuf> {
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/diffvas")))
 }
 
-/// Every label file's image decoded, tiled and gridded, by as many threads as the machine has
-/// cores; results in `files` order.
+/// Every image decoded, tiled and gridded, by as many threads as the machine has cores;
+/// results in `files` order.
 fn decode_all(
     dir: &Path,
-    files: &[PathBuf],
+    files: &[Item],
     gridding: Gridding,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<Result<DecodedImage, DataError>> {
@@ -154,8 +261,8 @@ fn decode_all(
             scope.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(label) = files.get(i) else { break };
-                    let r = load_labelled_image(dir, label).map(|scene| DecodedImage {
+                    let Some(item) = files.get(i) else { break };
+                    let r = item.load(dir).map(|scene| DecodedImage {
                         name: scene.name.clone(),
                         scenes: tile(&scene, gridding.tile)
                             .iter()
@@ -213,7 +320,7 @@ struct CachedScene {
 }
 
 impl Cached {
-    fn into_decoded(self, dir: &Path) -> DecodedDota {
+    fn into_decoded(self, dir: &Path) -> DecodedData {
         let images = self
             .images
             .into_iter()
@@ -222,7 +329,7 @@ impl Cached {
                 scenes: scenes.into_iter().map(CachedScene::into_scene).collect(),
             })
             .collect();
-        DecodedDota { dir: dir.to_path_buf(), images, skipped: self.skipped, from_cache: true }
+        DecodedData { dir: dir.to_path_buf(), images, skipped: self.skipped, from_cache: true }
     }
 }
 
@@ -269,7 +376,7 @@ fn read_cache(path: &Path, key: u64) -> Result<Option<Cached>, String> {
     Ok(Some(cached))
 }
 
-fn write_cache(path: &Path, key: u64, decoded: &DecodedDota) -> std::io::Result<()> {
+fn write_cache(path: &Path, key: u64, decoded: &DecodedData) -> std::io::Result<()> {
     let images = decoded
         .images
         .iter()

@@ -9,7 +9,7 @@
 //! - `dota`: `images/` + `labelTxt/` (or `labels/`) directories.
 //! - `xview`: one GeoJSON of `bounds_imcoords` boxes + an image directory.
 //! - `tiling`: windows of a large scene.
-//! - `decoded`: a DOTA directory decoded once (in parallel, cached on disk) into gridded
+//! - `decoded`: a DOTA or xView directory decoded once (in parallel, cached on disk) into gridded
 //!   scenes, and its train/val/test images.
 
 mod decoded;
@@ -19,10 +19,12 @@ mod xview;
 
 use std::path::{Path, PathBuf};
 
-pub use decoded::{CACHE_DIR_ENV, DecodedDota, DecodedImage, Gridding, decode_dota, default_cache_dir, log_progress};
+pub use decoded::{
+    CACHE_DIR_ENV, DecodedData, DecodedImage, Gridding, RealData, decode, default_cache_dir, log_progress,
+};
 pub use dota::{DotaDir, load_dota_dir, parse_dota_labels};
 pub use tiling::tile;
-pub use xview::{load_xview, parse_xview};
+pub use xview::parse_xview;
 
 /// Why a dataset could not be read.
 #[derive(Debug, thiserror::Error)]

@@ -6,18 +6,15 @@
 //! authors never documented and every toolkit drops; they are skipped with a warning. Any other
 //! unknown id is an error.
 
-use std::{
-    collections::BTreeMap,
-    path::{Path, PathBuf},
-};
+use std::{collections::BTreeMap, path::Path};
 
 use serde_json::Value;
 
-use super::{DataError, read_image, read_text};
+use super::DataError;
 use crate::{
     category::{XVIEW_CLASSES, xview_category},
     geometry::Point,
-    scene::{LabeledObject, Scene},
+    scene::LabeledObject,
 };
 
 /// Undocumented ids in the released xView labels, dropped by convention.
@@ -82,30 +79,4 @@ pub fn parse_xview(text: &str, path: &Path) -> Result<BTreeMap<String, Vec<Label
         tracing::warn!(file = %path.display(), skipped, "skipped features with undocumented xView type ids 75/82");
     }
     Ok(out)
-}
-
-/// Loads the images of `geojson` found in `images`; an image named by labels but absent from
-/// the directory is skipped with a warning (xView ships labels for images in other splits).
-pub fn load_xview(geojson: &Path, images: &Path) -> Result<Vec<Scene>, DataError> {
-    let by_image = parse_xview(&read_text(geojson)?, geojson)?;
-    let mut scenes = Vec::new();
-    let mut missing = 0;
-    for (image_id, objects) in by_image {
-        let image_path: PathBuf = images.join(&image_id);
-        if !image_path.is_file() {
-            missing += 1;
-            continue;
-        }
-        scenes.push(Scene { name: image_id, image: read_image(&image_path)?, objects, terrain: None });
-    }
-    if missing > 0 {
-        tracing::warn!(dir = %images.display(), missing, "labelled xView images not in the image directory");
-    }
-    if scenes.is_empty() {
-        return Err(DataError::Empty {
-            path: images.to_path_buf(),
-            hint: format!("none of the images named in {}", geojson.display()),
-        });
-    }
-    Ok(scenes)
 }

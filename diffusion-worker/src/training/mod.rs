@@ -19,7 +19,7 @@ use burn::{
 };
 use diffvas_common::{
     GridSpec,
-    data::{DataError, Gridding, decode_dota, log_progress},
+    data::{DataError, Gridding, RealData, decode, log_progress},
     nn::device,
     record::CheckpointError,
     world::{Split, World, WorldConfig},
@@ -97,7 +97,10 @@ pub struct CgmTrainingConfig {
     /// Train on this DOTA directory's train images (the first half by name) instead of the
     /// embedded world's stream; the pool cycles through them.
     pub dota: Option<PathBuf>,
-    /// With `dota`: cut its images into windows of this many pixels first (0: whole images).
+    /// Train on this xView directory's train images instead (one `.geojson`, its images).
+    pub xview: Option<PathBuf>,
+    /// With `dota` or `xview`: cut the images into windows of this many pixels first (0: whole
+    /// images).
     pub tile: u32,
 }
 
@@ -129,6 +132,7 @@ impl Default for CgmTrainingConfig {
             checkpoint_every: 250,
             seed: 0,
             dota: None,
+            xview: None,
             tile: 0,
         }
     }
@@ -197,16 +201,21 @@ pub enum TrainingError {
     },
 }
 
-/// Where the training scenes come from: the world's stream, or a DOTA directory's train images.
+/// Where the training scenes come from: the world's stream, or a real dataset's train images.
 fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
-    let Some(dir) = &cfg.dota else { return Ok(TrainingScenes::Stream(cfg.world())) };
+    let data = match (&cfg.dota, &cfg.xview) {
+        (Some(d), _) => RealData::Dota(d.clone()),
+        (None, Some(x)) => RealData::Xview(x.clone()),
+        (None, None) => return Ok(TrainingScenes::Stream(cfg.world())),
+    };
+    let dir = data.dir();
     let gridding = Gridding { tile: cfg.tile, grid: cfg.grid(), cell_px: cfg.cell_px as u32 };
-    let decoded = decode_dota(dir, gridding, None, &log_progress)?;
+    let decoded = decode(&data, gridding, None, &log_progress)?;
     for e in &decoded.skipped {
         tracing::warn!("skipped: {e}");
     }
     let scenes = decoded.split(Split::Train)?;
-    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = decoded.skipped.len(), "training on DOTA's train images");
+    tracing::info!(dir = %dir.display(), scenes = scenes.len(), skipped = decoded.skipped.len(), "training on the real train images");
     Ok(TrainingScenes::Fixed(scenes))
 }
 
