@@ -56,11 +56,7 @@ pub struct RealDataArgs {
 impl RealDataArgs {
     /// The dataset asked for, if any.
     pub fn data(&self) -> Option<RealData> {
-        match (&self.dota, &self.xview) {
-            (Some(d), _) => Some(RealData::Dota(d.clone())),
-            (None, Some(x)) => Some(RealData::Xview(x.clone())),
-            (None, None) => None,
-        }
+        RealData::from_settings(self.dota.as_deref(), self.xview.as_deref())
     }
 }
 

@@ -89,11 +89,7 @@ impl Default for EpisodeConfig {
 impl EpisodeConfig {
     /// The real dataset episodes come from, if not the embedded world.
     pub fn real_data(&self) -> Option<RealData> {
-        match (&self.dota, &self.xview) {
-            (Some(d), _) => Some(RealData::Dota(d.clone())),
-            (None, Some(x)) => Some(RealData::Xview(x.clone())),
-            (None, None) => None,
-        }
+        RealData::from_settings(self.dota.as_deref(), self.xview.as_deref())
     }
 
     /// The environment options of these episodes: detector noise where a rate is above 0.

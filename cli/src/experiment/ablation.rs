@@ -3,16 +3,14 @@
 //! the same budget from the same preset, evaluated on the same episodes.
 
 use anyhow::Result;
-use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
+use diffvas_actor::baselines::Baseline;
 use diffvas_common::{
-    Category,
     config::{RewardWeights, TrainConfig},
-    env::{CostModel, EnvOptions},
     nn::tcpm::View,
 };
 
 use super::{
-    Context, Findings, Section,
+    Context, Findings,
     cache::trained,
     lineup::{Lineup, Planner},
 };
@@ -44,25 +42,9 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         lineup.planners.push(Planner::at(trained(ctx, &format!("ablation-{label}"), &cfg)?, name));
     }
     let (scenes, fit) = ctx.source.scenes_and_fit(false)?;
-    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
-    for &name in categories {
-        let cfg = EvalConfig {
-            targets: vec![Category::new(name)],
-            budgets: budgets.clone(),
-            episodes: ctx.episodes,
-            cost: CostModel::Uniform,
-            options: EnvOptions::default(),
-            seed: 0,
-        };
-        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
-        tracing::info!(category = name, "evaluated");
-        findings.sections.push(Section::by_budget(name, &reports).with_ratios(&[
-            ("AS+GR", "AS"),
-            ("AS+LU", "AS"),
-            ("AS+GR+LU", "AS"),
-            ("AS", "AS, no CGM inputs"),
-        ]));
-    }
+    let ratios = [("AS+GR", "AS"), ("AS+LU", "AS"), ("AS+GR+LU", "AS"), ("AS", "AS, no CGM inputs")];
+    let sections = lineup.sections_per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
+    let mut findings = Findings { sections, notes: Vec::new() };
     findings.notes.push(format!(
         "every variant trained {} episodes from the same preset; R^GR and R^LU weighted {AUX_WEIGHT} where on (R^AS 1)",
         preset.schedule.total_episodes

@@ -11,7 +11,7 @@ use diffvas_actor::{
 use diffvas_common::{Category, scene::GriddedScene};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::Context;
+use super::{Context, Section};
 use crate::eval::LearnedPolicies;
 
 /// A learned planner in a lineup.
@@ -68,6 +68,24 @@ impl Lineup {
     pub fn baselines_only(mut self) -> Lineup {
         self.planners.clear();
         self
+    }
+
+    /// One section per category — its rows the budgets, `ratios` beside — on the scenes.
+    pub fn sections_per_category(
+        &self,
+        ctx: &Context,
+        (scenes, fit): (&[GriddedScene], &[GriddedScene]),
+        categories: &[&str],
+        budgets: &[u32],
+        ratios: &[(&str, &str)],
+    ) -> Result<Vec<Section>> {
+        let mut sections = Vec::new();
+        for &name in categories {
+            let reports = self.evaluate(ctx, scenes, fit, &ctx.eval_config(&[name], budgets), None)?;
+            tracing::info!(category = name, "evaluated");
+            sections.push(Section::by_budget(name, &reports).with_ratios(ratios));
+        }
+        Ok(sections)
     }
 
     /// One report per policy on the episodes of `cfg` over `scenes` (baselines fitted on

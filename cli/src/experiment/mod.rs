@@ -34,7 +34,12 @@ use std::{path::PathBuf, time::Instant};
 
 use anyhow::{Context as _, Result};
 use clap::{Args, ValueEnum};
-use diffvas_common::config::TrainConfig;
+use diffvas_actor::eval::EvalConfig;
+use diffvas_common::{
+    Category,
+    config::TrainConfig,
+    env::{CostModel, EnvOptions},
+};
 use serde::Serialize;
 
 use crate::{
@@ -125,6 +130,21 @@ impl Context {
             cfg.schedule.checkpoint_every = 2;
         }
         cfg
+    }
+}
+
+impl Context {
+    /// The test episodes of one comparison: `targets` searched for together at `budgets`,
+    /// uniform cost, an exact detector.
+    pub fn eval_config(&self, targets: &[&str], budgets: &[u32]) -> EvalConfig {
+        EvalConfig {
+            targets: targets.iter().map(|t| Category::new(t)).collect(),
+            budgets: budgets.to_vec(),
+            episodes: self.episodes,
+            cost: CostModel::Uniform,
+            options: EnvOptions::default(),
+            seed: 0,
+        }
     }
 }
 

@@ -1,11 +1,8 @@
 //! `multi`: multi-target search — the planners multiply their per-category distributions
 //! (greedy-cgm sums expected hits) — on pairs of categories, against the baselines.
 
-use anyhow::Result;
-use diffvas_actor::eval::EvalConfig;
-use diffvas_common::{Category, env::CostModel, env::EnvOptions};
-
 use super::{Context, Findings, Section, lineup::Lineup};
+use anyhow::Result;
 
 /// The category pairs searched for together.
 pub const PAIRS: [[&str; 2]; 4] =
@@ -18,14 +15,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let lineup = Lineup::ladder(ctx);
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for pair in pairs {
-        let cfg = EvalConfig {
-            targets: pair.iter().map(|c| Category::new(c)).collect(),
-            budgets: budgets.clone(),
-            episodes: ctx.episodes,
-            cost: CostModel::Uniform,
-            options: EnvOptions::default(),
-            seed: 0,
-        };
+        let cfg = ctx.eval_config(pair, &budgets);
         let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
         let title = format!("{} + {}", pair[0], pair[1]);
         tracing::info!(%title, "evaluated");

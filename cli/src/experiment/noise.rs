@@ -7,10 +7,7 @@ use diffvas_actor::{
     baselines::Baseline,
     eval::{EvalConfig, EvalReport},
 };
-use diffvas_common::{
-    Category,
-    env::{CostModel, DetectorNoise, EnvOptions},
-};
+use diffvas_common::env::{DetectorNoise, EnvOptions};
 
 use super::{
     Context, Findings, Row, Section,
@@ -44,14 +41,8 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     for &name in categories {
         let at = |false_negative: f64, false_positive: f64| -> Result<Vec<EvalReport>> {
             let noise = DetectorNoise { false_negative, false_positive };
-            let cfg = EvalConfig {
-                targets: vec![Category::new(name)],
-                budgets: vec![budget],
-                episodes: ctx.episodes,
-                cost: CostModel::Uniform,
-                options: EnvOptions { detector_noise: Some(noise), reveal_path: false },
-                seed: 0,
-            };
+            let options = EnvOptions { detector_noise: Some(noise), reveal_path: false };
+            let cfg = EvalConfig { options, ..ctx.eval_config(&[name], &[budget]) };
             lineup.evaluate(ctx, &scenes, &fit, &cfg, None)
         };
         let exact = at(0.0, 0.0)?;

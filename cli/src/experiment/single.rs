@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use diffvas_actor::eval::{EvalConfig, EvalError};
-use diffvas_common::{Category, GridSpec, env::CostModel, env::EnvOptions};
+use diffvas_common::{GridSpec, env::CostModel};
 use diffvas_learner::checkpoint::read_meta;
 
 use super::{Context, Findings, Section, lineup::Lineup};
@@ -32,14 +32,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
             for &name in categories {
-                let cfg = EvalConfig {
-                    targets: vec![Category::new(name)],
-                    budgets: budgets.clone(),
-                    episodes: ctx.episodes,
-                    cost,
-                    options: EnvOptions::default(),
-                    seed: 0,
-                };
+                let cfg = EvalConfig { cost, ..ctx.eval_config(&[name], &budgets) };
                 let title = format!("{name}, {grid}, {cost} cost");
                 match lineup.evaluate(ctx, &scenes, &fit, &cfg, None) {
                     Ok(reports) => {

@@ -4,14 +4,10 @@
 //! network), against the same networks without adaptation and DiffVAS.
 
 use anyhow::Result;
-use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
-use diffvas_common::{
-    Category,
-    env::{CostModel, EnvOptions},
-};
+use diffvas_actor::baselines::Baseline;
 
 use super::{
-    Context, Findings, Section,
+    Context, Findings,
     lineup::{Lineup, Planner},
 };
 
@@ -28,24 +24,9 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     }
     lineup.planners.extend(Planner::shipped(ctx, "diffvas"));
     let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
-    let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
-    for &name in categories {
-        let cfg = EvalConfig {
-            targets: vec![Category::new(name)],
-            budgets: budgets.clone(),
-            episodes: ctx.episodes,
-            cost: CostModel::Uniform,
-            options: EnvOptions::default(),
-            seed: 0,
-        };
-        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
-        tracing::info!(category = name, "evaluated");
-        findings.sections.push(Section::by_budget(name, &reports).with_ratios(&[
-            ("tta-greedy-cgm", "greedy-cgm"),
-            ("tta-no-cgm", "no-cgm"),
-            ("tta-greedy-cgm", "diffvas"),
-        ]));
-    }
+    let ratios = [("tta-greedy-cgm", "greedy-cgm"), ("tta-no-cgm", "no-cgm"), ("tta-greedy-cgm", "diffvas")];
+    let sections = lineup.sections_per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
+    let mut findings = Findings { sections, notes: Vec::new() };
     findings.notes.push(format!(
         "tta-X: X's presence head refitted after every query to the episode's outcomes (MAP, the trained head as prior, \
          strength {})",

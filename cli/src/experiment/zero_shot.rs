@@ -6,16 +6,8 @@
 use std::collections::HashMap;
 
 use anyhow::Result;
-use diffvas_actor::{
-    baselines::Baseline,
-    eval::{EvalConfig, EvalReport},
-};
-use diffvas_common::{
-    Category,
-    category::WORLD_CATEGORIES,
-    env::{CostModel, EnvOptions},
-    text::TargetEncoder,
-};
+use diffvas_actor::{baselines::Baseline, eval::EvalReport};
+use diffvas_common::{Category, category::WORLD_CATEGORIES, text::TargetEncoder};
 
 use super::{
     Context, Findings, Row, Section,
@@ -56,14 +48,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for (category, texts) in names {
         let target = Category::new(category);
-        let cfg = EvalConfig {
-            targets: vec![target.clone()],
-            budgets: vec![budget],
-            episodes: ctx.episodes,
-            cost: CostModel::Uniform,
-            options: EnvOptions::default(),
-            seed: 0,
-        };
+        let cfg = ctx.eval_config(&[category], &[budget]);
         let base: Vec<EvalReport> = references.evaluate(ctx, &scenes, &fit, &cfg, None)?;
         let mut rows = Vec::new();
         for (i, text) in texts.iter().enumerate() {

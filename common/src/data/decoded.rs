@@ -43,6 +43,16 @@ pub enum RealData {
 }
 
 impl RealData {
+    /// The dataset a pair of `--dota` / `--xview` settings names (DOTA if both are given;
+    /// callers refuse that), if any.
+    pub fn from_settings(dota: Option<&Path>, xview: Option<&Path>) -> Option<RealData> {
+        match (dota, xview) {
+            (Some(d), _) => Some(RealData::Dota(d.to_path_buf())),
+            (None, Some(x)) => Some(RealData::Xview(x.to_path_buf())),
+            (None, None) => None,
+        }
+    }
+
     /// The directory.
     pub fn dir(&self) -> &Path {
         match self {
@@ -198,7 +208,7 @@ pub fn decode(
     let (files, stamped) = items(data)?;
     let key = cache_key(dir, &stamped, gridding);
     let cache_file =
-        cache.map(Path::to_path_buf).or_else(default_cache_dir).map(|d| d.join(format!("dota-{key:016x}.bin")));
+        cache.map(Path::to_path_buf).or_else(default_cache_dir).map(|d| d.join(format!("decoded-{key:016x}.bin")));
     if let Some(path) = &cache_file {
         match read_cache(path, key) {
             Ok(Some(cached)) => {

@@ -203,10 +203,8 @@ pub enum TrainingError {
 
 /// Where the training scenes come from: the world's stream, or a real dataset's train images.
 fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
-    let data = match (&cfg.dota, &cfg.xview) {
-        (Some(d), _) => RealData::Dota(d.clone()),
-        (None, Some(x)) => RealData::Xview(x.clone()),
-        (None, None) => return Ok(TrainingScenes::Stream(cfg.world())),
+    let Some(data) = RealData::from_settings(cfg.dota.as_deref(), cfg.xview.as_deref()) else {
+        return Ok(TrainingScenes::Stream(cfg.world()));
     };
     let dir = data.dir();
     let gridding = Gridding { tile: cfg.tile, grid: cfg.grid(), cell_px: cfg.cell_px as u32 };
