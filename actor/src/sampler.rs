@@ -45,16 +45,15 @@ impl EpisodeSampler {
     pub fn new(scenes: TrainScenes, cfg: &EpisodeConfig, rng: ChaCha8Rng) -> Option<Self> {
         let wanted: Vec<Category> = cfg.categories.iter().map(|c| Category::new(c)).collect();
         let mut seen = vec![false; wanted.len()];
+        // Notes what `scene` holds; true once every category has been seen.
         let mut note = |scene: &GriddedScene| {
             wanted.iter().zip(&mut seen).for_each(|(c, s)| *s |= scene.target_count(c) > 0);
+            seen.iter().all(|&s| s)
         };
         match &scenes {
-            TrainScenes::Stream(world) => {
-                for i in world.split(Split::Train) {
-                    note(&world.gridded(i));
-                }
-            }
-            TrainScenes::Fixed(all) => all.iter().for_each(|s| note(s)),
+            // Gridding costs CPU: stop once every category has been seen.
+            TrainScenes::Stream(world) => _ = world.split(Split::Train).any(|i| note(&world.gridded(i))),
+            TrainScenes::Fixed(all) => _ = all.iter().any(|s| note(s)),
         }
         let (categories, absent): (Vec<_>, Vec<_>) = wanted.into_iter().zip(seen).partition(|(_, s)| *s);
         if !absent.is_empty() {

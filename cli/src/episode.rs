@@ -17,7 +17,7 @@ pub struct EpisodeArgs {
     /// The planner (a `diffvas train` policy directory, or a shipped one).
     #[arg(long, default_value = "models/planner/diffvas")]
     checkpoint: PathBuf,
-    /// Scene index in the embedded world (any split), or in the --dota directory's --split.
+    /// Scene index in the embedded world (any split), or in the --dota/--xview dataset's --split.
     #[arg(long, default_value_t = 0)]
     seed: usize,
     /// Target category (repeat for multi-target search).

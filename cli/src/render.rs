@@ -12,7 +12,7 @@ use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Scene index in the embedded world (any split), or in the --dota directory's --split.
+    /// Scene index in the embedded world (any split), or in the --dota/--xview dataset's --split.
     #[arg(long, default_value_t = 0)]
     seed: usize,
     /// Categories whose target cells to outline (default: ship, plane, large-vehicle).
@@ -39,11 +39,11 @@ pub struct RenderArgs {
     source: SourceArgs,
 }
 
-/// Scene `seed` of the embedded world (any split) or of the DOTA directory's split.
+/// Scene `seed` of the embedded world (any split) or of the real dataset's split.
 pub fn scene(source: &SourceArgs, seed: usize) -> Result<GriddedScene> {
     if source.real.data().is_some() {
         let mut scenes = source.scenes()?;
-        ensure!(seed < scenes.len(), "--seed {seed} but the DOTA directory has {} scenes", scenes.len());
+        ensure!(seed < scenes.len(), "--seed {seed} but the dataset's split has {} scenes", scenes.len());
         Ok(scenes.swap_remove(seed))
     } else {
         ensure!(seed < source.world_scenes, "--seed {seed} is beyond --world-scenes {}", source.world_scenes);

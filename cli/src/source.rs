@@ -86,13 +86,13 @@ impl SourceArgs {
         })
     }
 
-    /// The evaluation scenes (`--split` of the world or of the DOTA directory), gridded.
+    /// The evaluation scenes (`--split` of the world or of the real dataset), gridded.
     pub fn scenes(&self) -> Result<Vec<GriddedScene>> {
         Ok(self.scenes_and_fit(false)?.0)
     }
 
     /// The evaluation scenes and, with `fit`, the train split to fit baselines on (else
-    /// none), from one reading of a DOTA directory. Its files that cannot be read are skipped,
+    /// none), from one reading of a real dataset. Its files that cannot be read are skipped,
     /// each named in a warning.
     pub fn scenes_and_fit(&self, fit: bool) -> Result<(Vec<GriddedScene>, Vec<GriddedScene>)> {
         let Some(data) = self.real.data() else {

@@ -102,7 +102,7 @@ fn noise_leaves_an_outcome_blind_policy_unchanged_and_caches_its_planners() {
 }
 
 #[test]
-fn multi_and_tta_compare_on_the_same_episodes() {
+fn multi_and_tta_run_their_lineups() {
     let dir = tempfile::tempdir().unwrap();
     let (_, multi) = experiment(dir.path(), &["multi", "--episodes", "16"]);
     let titles: Vec<&str> = sections(&multi).iter().map(|s| s["title"].as_str().unwrap()).collect();
@@ -114,6 +114,7 @@ fn multi_and_tta_compare_on_the_same_episodes() {
     }
     let (_, tta) = experiment(dir.path(), &["tta", "--episodes", "16"]);
     let row = &sections(&tta)[0]["rows"][0];
+    assert!(row["cells"].as_array().unwrap().iter().all(|c| c["episodes"] == 16), "{row}");
     let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
     assert_eq!(names, ["random", "prior", "tta-no-cgm", "no-cgm", "tta-greedy-cgm", "greedy-cgm", "diffvas"]);
 }
@@ -166,7 +167,7 @@ fn an_episode_is_drawn_one_row_per_query_and_animated_one_frame_per_query() {
     let img = image::open(&png).unwrap();
     // 80-px scenes at zoom 2: a row per query and one for the truth, each 160 + 8 px, under a
     // header of one text line.
-    let header = img.height() - 5 * 168;
+    let header = img.height().checked_sub(5 * 168).unwrap_or_else(|| panic!("height {}", img.height()));
     assert!((10..40).contains(&header), "height {}", img.height());
     let gif = dir.path().join("ep.gif");
     run(&gif, &["--gif"]);

@@ -5,8 +5,11 @@
 use std::{path::Path, process::Command};
 
 fn diffvas(dir: &Path, args: &[&str]) -> std::process::Output {
+    // Decoded images are cached beside the data, not in the user's ~/.cache.
+    let cache = std::env::temp_dir().join(format!("diffvas-test-cache-{}", std::process::id()));
     Command::new(env!("CARGO_BIN_EXE_diffvas"))
         .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+        .env("DIFFVAS_CACHE_DIR", cache)
         .args(args)
         .args(["--dota", dir.to_str().unwrap()])
         .output()
@@ -181,7 +184,8 @@ fn an_xview_folder_is_searched_and_trains_a_cgm() {
     let said = run(&eval);
     // Two test images (the last third), each with its car in one cell: the oracle finds it.
     let oracle = said.lines().find(|l| l.trim_start().starts_with("oracle")).unwrap_or_else(|| panic!("{said}"));
-    assert!(oracle.contains("1.000"), "{said}");
+    let ant: f64 = oracle.split_whitespace().nth(3).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{said}"));
+    assert_eq!(ant, 1.0, "one car per image, found by the oracle's first query: {said}");
     assert!(run(&eval).contains("read decoded images from the cache"), "a second run decodes nothing");
     let cgm = dir.path().join("cgm");
     let config = dir.path().join("tiny.json");

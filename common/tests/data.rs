@@ -226,7 +226,7 @@ fn folder_with_a_corrupt_image(n: usize) -> tempfile::TempDir {
 }
 
 #[test]
-fn a_directory_is_decoded_once_in_parallel_and_read_back_from_the_cache() {
+fn a_directory_is_decoded_once_and_read_back_from_the_cache() {
     let dir = folder_with_a_corrupt_image(7);
     let cache = tempfile::tempdir().unwrap();
     let gridding = Gridding { tile: 120, grid: GridSpec::new(5, 5), cell_px: 16 };
@@ -280,10 +280,13 @@ fn a_changed_file_or_a_damaged_cache_decodes_again() {
     let changed = decode();
     assert!(!changed.from_cache);
     assert_eq!(changed.images[1].scenes[0].target_count(&Category::new("plane")), 1);
+    // The stale entry was replaced, not kept beside the new one.
+    let files: Vec<_> = std::fs::read_dir(cache.path()).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
     // The cache file cut short: decoded again, not an error.
-    let file = std::fs::read_dir(cache.path()).unwrap().next().unwrap().unwrap().path();
-    let bytes = std::fs::read(&file).unwrap();
-    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let file = &files[0];
+    let bytes = std::fs::read(file).unwrap();
+    std::fs::write(file, &bytes[..bytes.len() / 2]).unwrap();
     let rebuilt = decode();
     assert!(!rebuilt.from_cache);
     assert_eq!(rebuilt.images.len(), 3);

@@ -43,8 +43,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     }
     let (scenes, fit) = ctx.source.scenes_and_fit(false)?;
     let ratios = [("AS+GR", "AS"), ("AS+LU", "AS"), ("AS+GR+LU", "AS"), ("AS", "AS, no CGM inputs")];
-    let sections = lineup.sections_per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
-    let mut findings = Findings { sections, notes: Vec::new() };
+    let mut findings = lineup.per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
     findings.notes.push(format!(
         "every variant trained {} episodes from the same preset; R^GR and R^LU weighted {AUX_WEIGHT} where on (R^AS 1)",
         preset.schedule.total_episodes

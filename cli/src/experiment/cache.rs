@@ -2,11 +2,11 @@
 //! configuration, the CGM its workers serve and their sampler — so a rerun only evaluates and
 //! an interrupted training resumes.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context as _, Result};
 use diffvas_common::config::TrainConfig;
-use diffvas_learner::checkpoint::read_meta;
+use diffvas_learner::checkpoint::{meta_path, read_meta};
 
 use super::Context;
 use crate::train::{TrainSystem, train_policy};
@@ -18,7 +18,9 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf>
     cfg.validate()?;
     let cgm_meta = std::fs::read(ctx.cgm.join("cgm.json"))
         .with_context(|| format!("reading {}", ctx.cgm.join("cgm.json").display()))?;
-    let key = [cfg.to_toml().as_bytes(), &cgm_meta, format!("{:?}", ctx.sampler).as_bytes()].concat();
+    // The actors' count sets their seeds; the version stands for the training code.
+    let system = format!("{:?}|actors {}|{}", ctx.sampler, ctx.actors, env!("CARGO_PKG_VERSION"));
+    let key = [cfg.to_toml().as_bytes(), &cgm_meta, system.as_bytes()].concat();
     let dir = ctx.cache.join(format!("{:016x}", fnv1a(&key)));
     let policy = dir.join("policy");
     if read_meta(&policy).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes) {
@@ -27,13 +29,9 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf>
     }
     tracing::info!(%label, dir = %dir.display(), episodes = cfg.schedule.total_episodes, "training a planner");
     let system = TrainSystem { actors: ctx.actors, workers: 1, cgm: &ctx.cgm, sampler: &ctx.sampler };
-    let resume = has_checkpoint(&policy);
+    let resume = meta_path(&policy).exists();
     train_policy(cfg, &dir, &system, resume).with_context(|| format!("training {label} in {}", dir.display()))?;
     Ok(policy)
-}
-
-fn has_checkpoint(policy: &Path) -> bool {
-    policy.join("learner.json").exists()
 }
 
 /// 64-bit FNV-1a: stable across builds and platforms, which `std`'s hasher is not promised to be.

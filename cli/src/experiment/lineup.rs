@@ -6,12 +6,12 @@ use std::{collections::HashMap, path::PathBuf};
 use anyhow::Result;
 use diffvas_actor::{
     baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
-    eval::{EvalConfig, EvalReport, evaluate},
+    eval::{EvalConfig, EvalError, EvalReport, evaluate},
 };
 use diffvas_common::{Category, scene::GriddedScene};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{Context, Section};
+use super::{Context, Findings, Section};
 use crate::eval::LearnedPolicies;
 
 /// A learned planner in a lineup.
@@ -52,6 +52,23 @@ pub struct Lineup {
     pub planners: Vec<Planner>,
 }
 
+/// An evaluation's reports, or `None` with a note when no scene holds the targets (a real
+/// dataset may lack a category); other errors pass.
+pub fn skip_absent(
+    reports: Result<Vec<EvalReport>>,
+    title: &str,
+    findings: &mut Findings,
+) -> Result<Option<Vec<EvalReport>>> {
+    match reports {
+        Ok(r) => Ok(Some(r)),
+        Err(e) if e.downcast_ref::<EvalError>().is_some() => {
+            findings.notes.push(format!("{title}: {e}"));
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// The learned rungs of the ladder, in its order.
 pub const RUNGS: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
 
@@ -70,22 +87,25 @@ impl Lineup {
         self
     }
 
-    /// One section per category — its rows the budgets, `ratios` beside — on the scenes.
-    pub fn sections_per_category(
+    /// One section per category — its rows the budgets, `ratios` beside — on the scenes; a
+    /// category no scene holds (real data) is a note instead.
+    pub fn per_category(
         &self,
         ctx: &Context,
         (scenes, fit): (&[GriddedScene], &[GriddedScene]),
         categories: &[&str],
         budgets: &[u32],
         ratios: &[(&str, &str)],
-    ) -> Result<Vec<Section>> {
-        let mut sections = Vec::new();
+    ) -> Result<Findings> {
+        let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
         for &name in categories {
-            let reports = self.evaluate(ctx, scenes, fit, &ctx.eval_config(&[name], budgets), None)?;
-            tracing::info!(category = name, "evaluated");
-            sections.push(Section::by_budget(name, &reports).with_ratios(ratios));
+            let cfg = ctx.eval_config(&[name], budgets);
+            if let Some(reports) = skip_absent(self.evaluate(ctx, scenes, fit, &cfg, None), name, &mut findings)? {
+                tracing::info!(category = name, "evaluated");
+                findings.sections.push(Section::by_budget(name, &reports).with_ratios(ratios));
+            }
         }
-        Ok(sections)
+        Ok(findings)
     }
 
     /// One report per policy on the episodes of `cfg` over `scenes` (baselines fitted on

@@ -110,7 +110,7 @@ pub struct Context {
     pub cache: PathBuf,
     /// Actors per training.
     pub actors: usize,
-    /// Evaluation scenes (the world's test split, or a DOTA directory's).
+    /// Evaluation scenes (the world's test split, or a real dataset's).
     pub source: SourceArgs,
 }
 

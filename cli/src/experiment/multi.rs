@@ -1,7 +1,10 @@
 //! `multi`: multi-target search — the planners multiply their per-category distributions
 //! (greedy-cgm sums expected hits) — on pairs of categories, against the baselines.
 
-use super::{Context, Findings, Section, lineup::Lineup};
+use super::{
+    Context, Findings, Section,
+    lineup::{Lineup, skip_absent},
+};
 use anyhow::Result;
 
 /// The category pairs searched for together.
@@ -16,8 +19,10 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for pair in pairs {
         let cfg = ctx.eval_config(pair, &budgets);
-        let reports = lineup.evaluate(ctx, &scenes, &fit, &cfg, None)?;
         let title = format!("{} + {}", pair[0], pair[1]);
+        let Some(reports) = skip_absent(lineup.evaluate(ctx, &scenes, &fit, &cfg, None), &title, &mut findings)? else {
+            continue;
+        };
         tracing::info!(%title, "evaluated");
         findings.sections.push(Section::by_budget(title, &reports).with_ratios(&[
             ("diffvas", "random"),

@@ -2,11 +2,14 @@
 //! table — with the path each policy flies (a reviewer's efficiency question).
 
 use anyhow::Result;
-use diffvas_actor::eval::{EvalConfig, EvalError};
+use diffvas_actor::eval::EvalConfig;
 use diffvas_common::{GridSpec, env::CostModel};
 use diffvas_learner::checkpoint::read_meta;
 
-use super::{Context, Findings, Section, lineup::Lineup};
+use super::{
+    Context, Findings, Section,
+    lineup::{Lineup, skip_absent},
+};
 
 /// The categories of the paper's single-target table.
 pub const CATEGORIES: [&str; 5] = ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"];
@@ -34,22 +37,16 @@ pub fn run(ctx: &Context) -> Result<Findings> {
             for &name in categories {
                 let cfg = EvalConfig { cost, ..ctx.eval_config(&[name], &budgets) };
                 let title = format!("{name}, {grid}, {cost} cost");
-                match lineup.evaluate(ctx, &scenes, &fit, &cfg, None) {
-                    Ok(reports) => {
-                        tracing::info!(%title, "evaluated");
-                        findings.sections.push(
-                            Section::by_budget(title, &reports)
-                                .with_ratios(&[
-                                    ("diffvas", "random"),
-                                    ("diffvas", "no-cgm"),
-                                    ("diffvas", "greedy-cgm"),
-                                    ("diffvas", "fullview"),
-                                ])
-                                .with_path(),
-                        )
-                    }
-                    Err(e) if e.downcast_ref::<EvalError>().is_some() => findings.notes.push(format!("{title}: {e}")),
-                    Err(e) => return Err(e),
+                let reports = skip_absent(lineup.evaluate(ctx, &scenes, &fit, &cfg, None), &title, &mut findings)?;
+                if let Some(reports) = reports {
+                    tracing::info!(%title, "evaluated");
+                    let ratios = [
+                        ("diffvas", "random"),
+                        ("diffvas", "no-cgm"),
+                        ("diffvas", "greedy-cgm"),
+                        ("diffvas", "fullview"),
+                    ];
+                    findings.sections.push(Section::by_budget(title, &reports).with_ratios(&ratios).with_path());
                 }
             }
         }

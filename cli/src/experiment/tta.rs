@@ -25,8 +25,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     lineup.planners.extend(Planner::shipped(ctx, "diffvas"));
     let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
     let ratios = [("tta-greedy-cgm", "greedy-cgm"), ("tta-no-cgm", "no-cgm"), ("tta-greedy-cgm", "diffvas")];
-    let sections = lineup.sections_per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
-    let mut findings = Findings { sections, notes: Vec::new() };
+    let mut findings = lineup.per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
     findings.notes.push(format!(
         "tta-X: X's presence head refitted after every query to the episode's outcomes (MAP, the trained head as prior, \
          strength {})",

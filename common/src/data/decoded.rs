@@ -83,42 +83,49 @@ impl Item {
     }
 }
 
-/// The images of `data` in name order, and the files the decoded result depends on.
-fn items(data: &RealData) -> Result<(Vec<Item>, Vec<PathBuf>), DataError> {
+/// The files the decoded result depends on, found without reading them: label files and
+/// images (DOTA), the `.geojson` and the image directory's files (xView).
+fn stamped(data: &RealData) -> Result<Vec<PathBuf>, DataError> {
+    let listing = |dir: &Path| -> Vec<PathBuf> {
+        std::fs::read_dir(dir)
+            .map(|entries| entries.filter_map(Result::ok).map(|e| e.path()).collect())
+            .unwrap_or_default()
+    };
+    Ok(match data {
+        RealData::Dota(dir) => label_files(dir)?.into_iter().chain(listing(&dir.join("images"))).collect(),
+        RealData::Xview(dir) => std::iter::once(only_geojson(dir)?).chain(listing(&xview_images(dir))).collect(),
+    })
+}
+
+/// Where an xView directory's images are.
+fn xview_images(dir: &Path) -> PathBuf {
+    ["images", "train_images"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).unwrap_or(dir.to_path_buf())
+}
+
+/// The images of `data` in name order (reading the xView labels).
+fn items(data: &RealData) -> Result<Vec<Item>, DataError> {
     match data {
-        RealData::Dota(dir) => {
-            let labels = label_files(dir)?;
-            let images: Vec<PathBuf> = std::fs::read_dir(dir.join("images"))
-                .map(|entries| entries.filter_map(Result::ok).map(|e| e.path()).collect())
-                .unwrap_or_default();
-            let stamped = labels.iter().chain(&images).cloned().collect();
-            Ok((labels.into_iter().map(Item::Dota).collect(), stamped))
-        }
+        RealData::Dota(dir) => Ok(label_files(dir)?.into_iter().map(Item::Dota).collect()),
         RealData::Xview(dir) => {
             let geojson = only_geojson(dir)?;
-            let images =
-                ["images", "train_images"].iter().map(|d| dir.join(d)).find(|d| d.is_dir()).unwrap_or(dir.clone());
+            let images = xview_images(dir);
             let by_image = parse_xview(&read_text(&geojson)?, &geojson)?;
-            let (mut items, mut stamped, mut missing) = (Vec::new(), vec![geojson], 0usize);
-            for (id, objects) in by_image {
-                let image = images.join(&id);
-                if image.is_file() {
-                    stamped.push(image.clone());
-                    items.push(Item::Xview { image, objects });
-                } else {
-                    missing += 1;
-                }
-            }
-            if missing > 0 {
-                tracing::warn!(dir = %images.display(), missing, "labelled xView images not in the image directory");
+            let labelled = by_image.len();
+            let items: Vec<Item> = by_image
+                .into_iter()
+                .map(|(id, objects)| Item::Xview { image: images.join(id), objects })
+                .filter(|item| matches!(item, Item::Xview { image, .. } if image.is_file()))
+                .collect();
+            if items.len() < labelled {
+                tracing::warn!(dir = %images.display(), missing = labelled - items.len(), "labelled xView images not in the image directory");
             }
             if items.is_empty() {
                 return Err(DataError::Empty {
                     path: images,
-                    hint: "none of the images the labels name is here".into(),
+                    hint: format!("none of the {labelled} images {} names is here", geojson.display()),
                 });
             }
-            Ok((items, stamped))
+            Ok(items)
         }
     }
 }
@@ -161,7 +168,7 @@ pub struct Gridding {
 /// One image's scenes (one per tile).
 #[derive(Clone, Debug)]
 pub struct DecodedImage {
-    /// The image's name (its label file's stem).
+    /// The image's name: its DOTA label file's stem, or its xView image file's.
     pub name: String,
     /// Its tiles, gridded.
     pub scenes: Vec<GriddedScene>,
@@ -205,12 +212,13 @@ pub fn decode(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<DecodedData, DataError> {
     let dir = data.dir();
-    let (files, stamped) = items(data)?;
-    let key = cache_key(dir, &stamped, gridding);
-    let cache_file =
-        cache.map(Path::to_path_buf).or_else(default_cache_dir).map(|d| d.join(format!("decoded-{key:016x}.bin")));
+    let key = cache_key(dir, &stamped(data)?, gridding);
+    // One file per directory and gridding: a newer decoding replaces the older one.
+    let stem = format!("decoded-{:016x}-", fnv1a(&format!("{}|{gridding:?}", canonical(dir).display())));
+    let cache_dir = cache.map(Path::to_path_buf).or_else(default_cache_dir);
+    let cache_file = cache_dir.as_ref().map(|d| d.join(format!("{stem}{key:016x}.bin")));
     if let Some(path) = &cache_file {
-        match read_cache(path, key) {
+        match read_cache(path, key, gridding) {
             Ok(Some(cached)) => {
                 tracing::info!(dir = %dir.display(), cache = %path.display(), images = cached.images.len(), "read decoded images from the cache");
                 return Ok(cached.into_decoded(dir));
@@ -219,6 +227,7 @@ pub fn decode(
             Err(why) => tracing::warn!(cache = %path.display(), "decoding again: the cache cannot be used ({why})"),
         }
     }
+    let files = items(data)?;
     let decoded = decode_all(dir, &files, gridding, progress);
     let (mut images, mut skipped) = (Vec::new(), Vec::new());
     for r in decoded {
@@ -232,8 +241,9 @@ pub fn decode(
     }
     let result = DecodedData { dir: dir.to_path_buf(), images, skipped, from_cache: false };
     if let Some(path) = &cache_file {
-        if let Err(e) = write_cache(path, key, &result) {
-            tracing::warn!(cache = %path.display(), "could not write the decoded-image cache: {e}");
+        match write_cache(path, key, &result) {
+            Ok(()) => remove_older(path, &stem),
+            Err(e) => tracing::warn!(cache = %path.display(), "could not write the decoded-image cache: {e}"),
         }
     }
     Ok(result)
@@ -289,14 +299,11 @@ fn decode_all(
 }
 
 /// What the decoded scenes depend on: the directory, each label file and image (name, size,
-/// modification time) and the gridding.
-fn cache_key(dir: &Path, files: &[PathBuf], gridding: Gridding) -> u64 {
-    let mut text =
-        format!("{FORMAT}|{}|{gridding:?}", std::fs::canonicalize(dir).unwrap_or(dir.to_path_buf()).display());
-    let images: Vec<PathBuf> = std::fs::read_dir(dir.join("images"))
-        .map(|entries| entries.filter_map(Result::ok).map(|e| e.path()).collect())
-        .unwrap_or_default();
-    let mut stamped: Vec<&PathBuf> = files.iter().chain(&images).collect();
+/// modification time), the gridding and this code's version (a release may grid differently).
+fn cache_key(dir: &Path, stamped: &[PathBuf], gridding: Gridding) -> u64 {
+    let version = env!("CARGO_PKG_VERSION");
+    let mut text = format!("{FORMAT}|{version}|{}|{gridding:?}", canonical(dir).display());
+    let mut stamped: Vec<&PathBuf> = stamped.iter().collect();
     stamped.sort();
     for path in stamped {
         let meta = std::fs::metadata(path).ok();
@@ -307,8 +314,28 @@ fn cache_key(dir: &Path, files: &[PathBuf], gridding: Gridding) -> u64 {
             .map_or(0, |d| d.as_nanos());
         text.push_str(&format!("|{}:{size}:{modified}", path.display()));
     }
-    // FNV-1a: stable across builds, which std's hasher is not promised to be.
+    fnv1a(&text)
+}
+
+fn canonical(dir: &Path) -> PathBuf {
+    std::fs::canonicalize(dir).unwrap_or(dir.to_path_buf())
+}
+
+/// 64-bit FNV-1a: stable across builds, which std's hasher is not promised to be.
+fn fnv1a(text: &str) -> u64 {
     text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// Removes the other cache files of the same directory and gridding (`stem`) than `kept`.
+fn remove_older(kept: &Path, stem: &str) {
+    let Some(dir) = kept.parent() else { return };
+    for e in std::fs::read_dir(dir).into_iter().flatten().filter_map(Result::ok) {
+        let path = e.path();
+        let ours = path.file_name().is_some_and(|n| n.to_string_lossy().starts_with(stem));
+        if ours && path != kept {
+            let _ = std::fs::remove_file(&path);
+        }
+    }
 }
 
 /// The cache file's contents.
@@ -358,29 +385,35 @@ impl CachedScene {
         }
     }
 
-    fn valid(&self) -> bool {
-        let n = self.grid.cells();
-        let px = self.grid.rows * self.grid.cols * (self.cell_px as usize).pow(2) * 3;
-        self.rgb.len() == px && self.labels.values().all(|row| row.len() == n)
+    /// Whether it is a scene of `gridding` (sizes checked without overflow: they come from disk).
+    fn valid(&self, gridding: Gridding) -> bool {
+        let px = (self.cell_px as usize)
+            .checked_mul(self.cell_px as usize)
+            .and_then(|p| p.checked_mul(self.grid.cells()))
+            .and_then(|p| p.checked_mul(3));
+        self.grid == gridding.grid
+            && self.cell_px == gridding.cell_px
+            && px == Some(self.rgb.len())
+            && self.labels.values().all(|row| row.len() == self.grid.cells())
     }
 }
 
 /// The cached directory at `path` if it is there and made under `key`; `Ok(None)` when absent,
 /// an error saying why it cannot be used otherwise.
-fn read_cache(path: &Path, key: u64) -> Result<Option<Cached>, String> {
+fn read_cache(path: &Path, key: u64, gridding: Gridding) -> Result<Option<Cached>, String> {
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e.to_string()),
     };
-    // The file's own size bounds what decoding may allocate.
+    // A bound on what decoding may allocate, far above any dataset's cells (16 GiB).
     let config = bincode::config::standard().with_limit::<{ 1 << 34 }>();
     let (cached, used): (Cached, usize) =
         bincode::serde::decode_from_slice(&bytes, config).map_err(|e| format!("unreadable: {e}"))?;
     if used != bytes.len() || cached.format != FORMAT || cached.key != key {
         return Err("made by another version or for other files".into());
     }
-    if !cached.images.iter().flat_map(|(_, s)| s).all(CachedScene::valid) {
+    if !cached.images.iter().flat_map(|(_, s)| s).all(|s| s.valid(gridding)) {
         return Err("a scene's sizes do not match its grid".into());
     }
     Ok(Some(cached))

@@ -191,6 +191,9 @@ pub enum TrainingError {
     /// The training images cannot be read.
     #[error(transparent)]
     Data(#[from] DataError),
+    /// The configuration asks for something impossible.
+    #[error("CGM training configuration: {0}")]
+    Invalid(String),
     /// The saved configuration cannot be read back.
     #[error("{path}: saved training configuration is invalid: {msg}")]
     Config {
@@ -203,6 +206,9 @@ pub enum TrainingError {
 
 /// Where the training scenes come from: the world's stream, or a real dataset's train images.
 fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingError> {
+    if cfg.dota.is_some() && cfg.xview.is_some() {
+        return Err(TrainingError::Invalid("dota and xview are both set; train on one dataset".into()));
+    }
     let Some(data) = RealData::from_settings(cfg.dota.as_deref(), cfg.xview.as_deref()) else {
         return Ok(TrainingScenes::Stream(cfg.world()));
     };
