@@ -244,7 +244,7 @@ impl LearnedPolicies {
     }
 
     /// Loads every checkpoint to search by its presence head refitted online to each episode's
-    /// outcomes (MPS-VAS-style test-time adaptation), each named `tta-<rung>`.
+    /// outcomes (MPS-VAS-style test-time adaptation); callers name them (`Planner::adapted`).
     pub fn load_adaptive(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
         Self::load_as(checkpoints, cgm, true)
     }
@@ -254,8 +254,7 @@ impl LearnedPolicies {
         let mut policies: Vec<Learned> = Vec::new();
         for dir in checkpoints {
             let (model, meta) = load_policy(dir, &dev)?;
-            let rung = meta.train.policy_name();
-            let mut name = if adaptive { format!("tta-{rung}") } else { rung.to_string() };
+            let mut name = meta.train.policy_name().to_string();
             if policies.iter().any(|p| p.name == name) {
                 name = format!("{name}:{}", dir.display());
             }
