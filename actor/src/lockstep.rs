@@ -26,6 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::{
     current_policy::CurrentPolicy,
     planner::{AdaptiveHead, Mode, PlannerInput, cell_features, decide, decide_adaptive, scores},
+    synonyms::TargetNames,
 };
 
 /// One episode to run.
@@ -109,11 +110,14 @@ struct Slot {
     /// The episode's own presence head ([`Mode::Adaptive`]).
     head: Option<AdaptiveHead>,
     trace: Vec<TracedStep>,
+    /// The embedding each target is searched for by in this episode.
+    text: Vec<Vec<f32>>,
 }
 
 /// The set of episodes in flight.
 pub struct Lockstep<'s> {
     text: &'s HashMap<Category, Vec<f32>>,
+    synonyms: Option<&'s TargetNames>,
     cfg: LockstepConfig,
     slots: Vec<Slot>,
     rng: ChaCha8Rng,
@@ -124,7 +128,19 @@ impl<'s> Lockstep<'s> {
     /// Episodes with the target embeddings in `text`.
     pub fn new(text: &'s HashMap<Category, Vec<f32>>, cfg: LockstepConfig) -> Self {
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        Lockstep { text, cfg, slots: Vec::new(), rng, next_request: 0 }
+        Lockstep { text, synonyms: None, cfg, slots: Vec::new(), rng, next_request: 0 }
+    }
+
+    /// Each new episode searches for its targets by names drawn from `names` (training's
+    /// text augmentation); a category `names` lacks is searched for by its embedding in `text`.
+    pub fn with_synonyms(mut self, names: &'s TargetNames) -> Self {
+        self.synonyms = Some(names);
+        self
+    }
+
+    /// Keeps `n` episodes in flight from the next round on (those over it finish first).
+    pub fn set_concurrent(&mut self, n: usize) {
+        self.cfg.concurrent = n.max(1);
     }
 
     /// Episodes in flight.
@@ -154,6 +170,14 @@ impl<'s> Lockstep<'s> {
                 spec.seed,
             );
             let head = (self.cfg.mode == Mode::Adaptive).then(|| AdaptiveHead::new(policy.model.presence_head()));
+            let text = spec
+                .targets
+                .iter()
+                .map(|t| match self.synonyms.and_then(|n| n.draw(t, &mut self.rng)) {
+                    Some(v) => v.to_vec(),
+                    None => self.text[t].clone(),
+                })
+                .collect();
             self.slots.push(Slot {
                 spec,
                 env,
@@ -162,6 +186,7 @@ impl<'s> Lockstep<'s> {
                 pending_gr: None,
                 head,
                 trace: Vec::new(),
+                text,
             });
         }
         if self.slots.is_empty() {
@@ -263,7 +288,7 @@ impl<'s> Lockstep<'s> {
         let targets = slot.env.targets();
         PlannerInput {
             rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.view)).collect(),
-            text: targets.iter().map(|t| self.text[t].clone()).collect(),
+            text: slot.text.clone(),
             legal,
         }
     }
@@ -273,7 +298,7 @@ impl<'s> Lockstep<'s> {
             last.done = true;
         }
         Finished {
-            text: slot.spec.targets.iter().flat_map(|t| self.text[t].iter().copied()).collect(),
+            text: slot.text.concat(),
             found: slot.env.found(),
             target_cells: slot.spec.scene.targets(&slot.spec.targets[0]),
             queries: slot.env.history().to_vec(),
@@ -344,7 +369,7 @@ mod rounds {
     use super::*;
     use crate::test_support::{FEATURES, StubRecon, tiny_policy};
 
-    async fn run_all(reward: RewardWeights, budgets: &[u32]) -> Vec<Finished> {
+    async fn run_all(reward: RewardWeights, budgets: &[u32], names: Option<&TargetNames>) -> Vec<Finished> {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| Arc::new(world.gridded(i))).collect();
         let policy = tiny_policy(scenes[0].grid, 3, 7);
@@ -361,6 +386,9 @@ mod rounds {
             trace: false,
         };
         let mut lock = Lockstep::new(&text, lock_cfg);
+        if let Some(names) = names {
+            lock = lock.with_synonyms(names);
+        }
         let mut specs = budgets.to_vec().into_iter().enumerate().map(|(i, budget)| EpisodeSpec {
             id: i,
             scene: scenes[i].clone(),
@@ -383,7 +411,7 @@ mod rounds {
     #[tokio::test(flavor = "multi_thread")]
     async fn every_reward_is_exactly_as_search_plus_weighted_uncertainty_and_gain() {
         let reward = RewardWeights { w_as: 1.0, w_gr: 0.5, w_lu: 0.25 };
-        let done = run_all(reward, &[2, 3, 4, 5, 6]).await;
+        let done = run_all(reward, &[2, 3, 4, 5, 6], None).await;
         let cat = Category::new("ship");
         let mut gains = [0usize; 3];
         for f in &done {
@@ -420,7 +448,7 @@ mod rounds {
 
     #[tokio::test(flavor = "multi_thread")]
     async fn active_search_alone_rewards_hits_only() {
-        let done = run_all(RewardWeights::ACTIVE_SEARCH, &[4, 4, 4]).await;
+        let done = run_all(RewardWeights::ACTIVE_SEARCH, &[4, 4, 4], None).await;
         let cat = Category::new("ship");
         for f in &done {
             let truth = f.spec.scene.targets(&cat);
@@ -428,5 +456,16 @@ mod rounds {
                 assert_eq!(s.reward, f32::from(u8::from(truth[q])));
             }
         }
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn with_synonyms_each_episode_searches_by_one_of_its_names() {
+        let (own, other) = (vec![0.1, 0.2, 0.3], vec![0.3, 0.2, 0.1]);
+        let names = TargetNames::from_embeddings([(Category::new("ship"), vec![own.clone(), other.clone()])]);
+        let plain = run_all(RewardWeights::ACTIVE_SEARCH, &[2; 8], None).await;
+        assert!(plain.iter().all(|f| f.text == own));
+        let drawn = run_all(RewardWeights::ACTIVE_SEARCH, &[2; 8], Some(&names)).await;
+        assert!(drawn.iter().all(|f| f.text == own || f.text == other));
+        assert!(drawn.iter().any(|f| f.text == own) && drawn.iter().any(|f| f.text == other), "both names drawn");
     }
 }

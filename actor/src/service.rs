@@ -23,10 +23,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::{
+    concurrency::{ConcurrencyTuner, WorkerRate},
     current_policy::CurrentPolicy,
     lockstep::{Lockstep, LockstepConfig},
     planner::Mode,
     sampler::{EpisodeSampler, TrainScenes},
+    synonyms::TargetNames,
 };
 
 /// One actor's settings.
@@ -80,6 +82,8 @@ struct Counters {
     /// Trajectories published while no learner listened (dropped by Zenoh at once).
     unsent: u64,
     policy_version: u64,
+    /// Episodes in flight, as tuned.
+    concurrent: usize,
     recent_found: VecDeque<f64>,
     /// Episodes per target category (the sampler balances them).
     per_category: BTreeMap<String, u64>,
@@ -153,7 +157,10 @@ pub async fn run(
     };
     let mut sampler = EpisodeSampler::new(scenes, &cfg.train.episodes, ChaCha8Rng::seed_from_u64(cfg.seed))
         .ok_or_else(|| ActorError::NoScene { split: "train", categories: cfg.train.episodes.categories.clone() })?;
-    let text: HashMap<Category, Vec<f32>> = TargetEncoder::new()?.embed_categories(sampler.categories())?;
+    let encoder = TargetEncoder::new()?;
+    let text: HashMap<Category, Vec<f32>> = encoder.embed_categories(sampler.categories())?;
+    let names =
+        if cfg.train.episodes.synonyms { Some(TargetNames::embed(&encoder, sampler.categories())?) } else { None };
 
     let follower = Arc::new(Follower::join(&session, &cfg.keys, &cfg.train).await?);
     let counters = Arc::new(Mutex::new(Counters::default()));
@@ -187,6 +194,12 @@ pub async fn run(
         trace: false,
     };
     let mut lockstep = Lockstep::new(&text, lock_cfg);
+    if let Some(names) = &names {
+        lockstep = lockstep.with_synonyms(names);
+    }
+    let mut tuner = ConcurrencyTuner::new(e.concurrent, e.concurrent_cap());
+    let mut worker_rate = (e.concurrent_cap() > e.concurrent).then(|| WorkerRate::start(&session, &cfg.keys));
+    counters.lock().expect("counters lock").concurrent = tuner.current();
     let recon = follower.client.clone();
     let mut next = || Some(sampler.draw());
     let mut backoff = MIN_BACKOFF;
@@ -218,10 +231,18 @@ pub async fn run(
             }
         };
         backoff = MIN_BACKOFF;
+        let rate = worker_rate.as_mut().and_then(WorkerRate::fresh);
+        let concurrent = rate.map_or(tuner.current(), |r| tuner.window(r));
+        lockstep.set_concurrent(concurrent);
         {
             let mut c = counters.lock().expect("counters lock");
             c.rounds += 1;
             c.policy_version = policy.version;
+            if c.concurrent != concurrent {
+                let workers_per_s = format!("{:.0}", rate.unwrap_or(0.0));
+                tracing::info!(id = %cfg.id, from = c.concurrent, to = concurrent, workers_per_s, "episodes in flight");
+            }
+            c.concurrent = concurrent;
         }
         for f in finished {
             let traj = Trajectory {
@@ -265,6 +286,7 @@ fn stats_now(counters: &Mutex<Counters>, follower: &Follower, id: &str, started:
         .metric("charts/steps", c.steps as f64)
         .metric("charts/recent_found", mean)
         .metric("actor/rounds", c.rounds as f64)
+        .metric("actor/concurrent", c.concurrent as f64)
         .metric("recon/failures", c.recon_failures as f64)
         .metric("trajectories/unsent", c.unsent as f64);
     for (category, n) in &c.per_category {

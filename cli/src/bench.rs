@@ -31,6 +31,9 @@ pub struct BenchArgs {
     /// Diffusion workers (system).
     #[arg(long, default_value_t = 1)]
     workers: usize,
+    /// What the default training system is compared with (train).
+    #[arg(long, value_enum, default_value = "ddim-10")]
+    before: crate::bench_train::Before,
     /// Simulated requests ask for decoded images, as a reward with w_gr ≠ 0 does (system).
     #[arg(long)]
     decode: bool,
@@ -42,8 +45,8 @@ enum BenchKind {
     World,
     /// CGM reconstruction latency and throughput, GEMM speed, Zenoh overhead, per sampler.
     Recon,
-    /// Episodes/s and reconstructions/s of `diffvas train` with the defaults, DDIM-10 workers vs
-    /// the default sampler.
+    /// Episodes/s and reconstructions/s of `diffvas train` with the defaults against the system
+    /// before a change (`--before`).
     Train,
     /// Simulated actors (random policy, real messages, real Zenoh) against in-process workers.
     System,
@@ -53,7 +56,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchKind::World => bench_world(args.scenes),
         BenchKind::Recon => return crate::bench_recon::run_bench(args.json.as_deref()),
-        BenchKind::Train => return crate::bench_train::run_bench(args.seconds.unwrap_or(120), args.json.as_deref()),
+        BenchKind::Train => {
+            return crate::bench_train::run_bench(args.seconds.unwrap_or(120), args.before, args.json.as_deref());
+        }
         BenchKind::System => {
             let seconds = args.seconds.unwrap_or(20);
             return crate::bench_system::run_bench(

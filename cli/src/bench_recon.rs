@@ -18,7 +18,8 @@ use diffvas_common::{
     transport::{Endpoints, ReconClient, listening_locators, open},
 };
 use diffvas_diffusion_worker::{
-    cgm::{Cgm, ReconInput, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
+    batch_size::synthetic_requests,
+    cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{WorkerConfig, run},
 };
 use serde::Serialize;
@@ -94,14 +95,6 @@ fn denoiser_flops(cells: usize, latent: usize, d: usize, layers: usize) -> f64 {
     2.0 * (input + time + layers as f64 * block + output)
 }
 
-fn requests(grid: GridSpec, px: usize, count: usize) -> Vec<ReconInput> {
-    (0..count)
-        .map(|i| ReconInput {
-            observed: (0..3).map(|k| ((i + 7 * k) % grid.cells(), vec![(i * 37 + k) as u8; px * px * 3])).collect(),
-        })
-        .collect()
-}
-
 pub fn run_bench(json: Option<&Path>) -> Result<()> {
     let dev = device::cpu();
     let grid = GridSpec::new(5, 5);
@@ -139,7 +132,7 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
             per_batch: Vec::new(),
         };
         for batch in [1usize, 4, 16, BATCH] {
-            let reqs = requests(grid, ae.patch_px, batch);
+            let reqs = synthetic_requests(grid, ae.patch_px, batch);
             let t = median(if batch == 1 { 21 } else { 7 }, || {
                 std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
             });

@@ -1,9 +1,10 @@
 //! `diffvas bench train`: episodes/s and reconstructions/s of the `diffvas train` system with the
 //! defaults (2 actors, 1 worker, the learner and the evaluator as processes, the default
-//! configuration), measured twice in one run — with the workers sampling by 10-step DDIM (the
-//! reconstruction path before the distilled student) and with the default sampler — so the
-//! ratio comes from one machine in one state. Each phase warms up until the learner has
-//! published its first update, then counts for `seconds`.
+//! configuration), measured twice in one run — first as it was before a change (`--before`:
+//! workers sampling by 10-step DDIM, or the default sampler with fixed episodes in flight and a
+//! fixed largest batch), then with the defaults — so the ratio comes from one machine in one
+//! state. Each phase warms up until the learner has published its first update, then counts
+//! for `seconds`.
 
 use std::{
     collections::BTreeMap,
@@ -13,6 +14,7 @@ use std::{
 };
 
 use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
 use diffvas_common::{
     config::TrainConfig,
     keys::{Keys, Role},
@@ -28,15 +30,60 @@ use crate::{
     fleet::{FleetSpec, System, start},
 };
 
+/// What the defaults are measured against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Before {
+    /// Workers sampling by 10-step DDIM: the reconstruction path before the distilled student.
+    #[value(name = "ddim-10")]
+    Ddim10,
+    /// The default sampler with the constants that sizing by measurement replaced: 8 episodes
+    /// in flight per actor and batches of at most 32 requests.
+    Fixed,
+}
+
+/// How one phase's system runs.
+struct Setup {
+    label: &'static str,
+    sampler: SamplerArgs,
+    /// Workers' largest batch (`None`: measured by each).
+    max_batch: Option<usize>,
+    /// Actors keep `episodes.concurrent` in flight instead of tuning it.
+    fixed_concurrency: bool,
+}
+
+impl Setup {
+    fn before(before: Before) -> Self {
+        match before {
+            Before::Ddim10 => Setup {
+                label: "ddim-10",
+                sampler: SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10 },
+                max_batch: None,
+                fixed_concurrency: false,
+            },
+            Before::Fixed => {
+                Setup { label: "fixed", sampler: SamplerArgs::default(), max_batch: Some(32), fixed_concurrency: true }
+            }
+        }
+    }
+
+    fn defaults() -> Self {
+        Setup { label: "default", sampler: SamplerArgs::default(), max_batch: None, fixed_concurrency: false }
+    }
+}
+
 /// One measured phase.
 #[derive(Serialize)]
 struct Phase {
-    sampler: String,
+    label: String,
     seconds: f64,
     episodes_per_s: f64,
     recons_per_s: f64,
     /// CPU cores each process used over the window (user + system time / wall time).
     cores: BTreeMap<String, f64>,
+    /// Episodes in flight per actor at the end of the window.
+    concurrent: Vec<f64>,
+    /// Each worker's largest batch.
+    max_batch: Vec<f64>,
 }
 
 /// What `--json` writes: the default sampler's figures at the top level.
@@ -44,31 +91,42 @@ struct Phase {
 struct TrainBench {
     episodes_per_s: f64,
     recons_per_s: f64,
-    /// The same figures with 10-step DDIM workers.
+    /// The same figures as before the change (`--before`).
     before: Phase,
     after: Phase,
     /// after / before.
     episodes_ratio: f64,
 }
 
-pub fn run_bench(seconds: u64, json: Option<&Path>) -> Result<()> {
+pub fn run_bench(seconds: u64, before: Before, json: Option<&Path>) -> Result<()> {
     let root = std::env::temp_dir().join(format!("diffvas-bench-train-{}", std::process::id()));
-    let ddim = SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10 };
-    let phases = measure(&root, "ddim-10", &ddim, seconds)
-        .and_then(|before| Ok((before, measure(&root, "default", &SamplerArgs::default(), seconds)?)));
+    let phases = measure(&root, &Setup::before(before), seconds)
+        .and_then(|before| Ok((before, measure(&root, &Setup::defaults(), seconds)?)));
     let _ = std::fs::remove_dir_all(&root);
     let (before, after) = phases?;
-    println!("{:>10} {:>10} {:>12} {:>12}", "sampler", "seconds", "episodes/s", "recons/s");
+    println!(
+        "{:>10} {:>10} {:>12} {:>12} {:>20} {:>10}",
+        "system", "seconds", "episodes/s", "recons/s", "in flight per actor", "max batch"
+    );
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(" ");
     for p in [&before, &after] {
-        println!("{:>10} {:>10.0} {:>12.2} {:>12.1}", p.sampler, p.seconds, p.episodes_per_s, p.recons_per_s);
+        println!(
+            "{:>10} {:>10.0} {:>12.2} {:>12.1} {:>20} {:>10}",
+            p.label,
+            p.seconds,
+            p.episodes_per_s,
+            p.recons_per_s,
+            list(&p.concurrent),
+            list(&p.max_batch)
+        );
     }
     println!("CPU cores used per process over the window:");
     for p in [&before, &after] {
         let shares: Vec<String> = p.cores.iter().map(|(id, c)| format!("{id} {c:.2}")).collect();
-        println!("{:>10}: {}", p.sampler, shares.join(", "));
+        println!("{:>10}: {}", p.label, shares.join(", "));
     }
     let ratio = after.episodes_per_s / before.episodes_per_s.max(1e-9);
-    println!("default vs ddim-10 workers: {ratio:.2}x episodes/s");
+    println!("default vs {}: {ratio:.2}x episodes/s", before.label);
     if let Some(path) = json {
         let out = TrainBench {
             episodes_per_s: after.episodes_per_s,
@@ -82,12 +140,16 @@ pub fn run_bench(seconds: u64, json: Option<&Path>) -> Result<()> {
     Ok(())
 }
 
-/// Starts the default system in `root/<label>` with `sampler`, counts, and stops it.
-fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Result<Phase> {
+/// Starts the default system in `root/<label>` as `setup` says, counts, and stops it.
+fn measure(root: &Path, setup: &Setup, seconds: u64) -> Result<Phase> {
+    let label = setup.label;
     let dir = root.join(label);
     let logs = dir.join("logs");
     std::fs::create_dir_all(&logs)?;
     let mut cfg = TrainConfig::default();
+    if setup.fixed_concurrency {
+        cfg.episodes.concurrent_max = Some(cfg.episodes.concurrent);
+    }
     // Never finishes on its own: the bench stops it.
     cfg.schedule.total_episodes = 1 << 40;
     let config = dir.join("train.toml");
@@ -97,7 +159,8 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
         actors: 2,
         workers: 1,
         cgm: Path::new("models/cgm"),
-        sampler,
+        sampler: &setup.sampler,
+        max_batch: setup.max_batch,
         resume: false,
         evaluator: cfg.schedule.eval_every > 0,
         config: &config,
@@ -132,11 +195,13 @@ fn measure(root: &Path, label: &str, sampler: &SamplerArgs, seconds: u64) -> Res
             .collect();
         session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
         Ok::<_, anyhow::Error>(Phase {
-            sampler: label.to_string(),
+            label: label.to_string(),
             seconds: dt,
             episodes_per_s: (last.episodes - first.episodes) / dt,
             recons_per_s: (last.recons - first.recons) / dt,
             cores,
+            concurrent: last.concurrent,
+            max_batch: last.max_batch,
         })
     });
     for (id, child) in &mut fleet.children {
@@ -153,15 +218,24 @@ struct Counts {
     version: u64,
     episodes: f64,
     recons: f64,
+    concurrent: Vec<f64>,
+    max_batch: Vec<f64>,
 }
 
 /// The learner's episodes and every worker's served reconstructions now.
 async fn snapshot(session: &Session, keys: &Keys) -> Option<Counts> {
     let all: Vec<RoleStats> = query_stats(session, &keys.stats_any(), Duration::from_secs(2)).await.ok()?;
     let learner = all.iter().find(|s| s.role == Role::Learner.to_string())?;
-    let recons =
-        all.iter().filter(|s| s.role == Role::DiffusionWorker.to_string()).map(|s| s.get("recon/served")).sum();
-    Some(Counts { version: learner.version, episodes: learner.get("charts/episodes"), recons })
+    let of = |role: Role, metric: &str| -> Vec<f64> {
+        all.iter().filter(|s| s.role == role.to_string()).map(|s| s.get(metric)).collect()
+    };
+    Some(Counts {
+        version: learner.version,
+        episodes: learner.get("charts/episodes"),
+        recons: of(Role::DiffusionWorker, "recon/served").iter().sum(),
+        concurrent: of(Role::Actor, "actor/concurrent"),
+        max_batch: of(Role::DiffusionWorker, "recon/max_batch"),
+    })
 }
 
 /// CPU seconds of every child so far.

@@ -14,6 +14,7 @@ use diffvas_common::{
     world::{Split, World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
+    batch_size,
     cgm::{Cgm, CgmMeta, Sampler, load_cgm},
     picture::reconstruction_panel,
     quality::{TerrainProbe, evaluate_quality, format_quality},
@@ -224,6 +225,29 @@ pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
     Ok(())
 }
 
+/// A worker's largest batch: measured, or given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MaxBatch {
+    /// Measured at start ([`batch_size::calibrate`]).
+    Auto,
+    /// This many requests.
+    Fixed(usize),
+}
+
+impl std::str::FromStr for MaxBatch {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(MaxBatch::Auto),
+            n => match n.parse::<usize>() {
+                Ok(n) if n >= 1 => Ok(MaxBatch::Fixed(n)),
+                _ => Err(format!("{n:?}: expected `auto` or a batch size >= 1")),
+            },
+        }
+    }
+}
+
 /// Flags of `diffvas diffusion-worker`.
 #[derive(Args, Debug)]
 pub struct WorkerArgs {
@@ -233,9 +257,10 @@ pub struct WorkerArgs {
     /// Instance id (unique per run).
     #[arg(long, default_value = "diffusion-worker-0")]
     id: String,
-    /// Largest batch, in requests.
-    #[arg(long, default_value_t = 32)]
-    max_batch: usize,
+    /// Largest batch, in requests: `auto` times the model at batch sizes 1…64 before serving
+    /// and takes the smallest within 90% of the best throughput.
+    #[arg(long, default_value = "auto")]
+    max_batch: MaxBatch,
     /// Longest a batch waits for more requests, ms.
     #[arg(long, default_value_t = 5)]
     max_wait_ms: u64,
@@ -248,10 +273,14 @@ pub struct WorkerArgs {
 pub fn worker(args: WorkerArgs) -> Result<()> {
     let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let keys = Keys::new(&args.zenoh.run)?;
+    let max_batch = match args.max_batch {
+        MaxBatch::Auto => batch_size::calibrate(&cgm).0,
+        MaxBatch::Fixed(n) => n,
+    };
     let cfg = WorkerConfig {
         id: args.id.clone(),
         keys,
-        max_batch: args.max_batch.max(1),
+        max_batch,
         max_wait: Duration::from_millis(args.max_wait_ms),
         queue: 1024,
         checkpoint: meta.id,
@@ -290,5 +319,14 @@ mod tests {
         assert_eq!(ddim.to_args(), ["--sampler", "ddim", "--steps", "3"]);
         let mean = SamplerArgs { sampler: SamplerChoice::DistilledMean, steps: 10 };
         assert_eq!(mean.to_args()[1], "distilled-mean");
+    }
+
+    #[test]
+    fn max_batch_is_auto_or_a_positive_count() {
+        assert_eq!("auto".parse::<MaxBatch>(), Ok(MaxBatch::Auto));
+        assert_eq!("16".parse::<MaxBatch>(), Ok(MaxBatch::Fixed(16)));
+        for bad in ["0", "-3", "big", ""] {
+            assert!(bad.parse::<MaxBatch>().is_err(), "{bad:?} accepted");
+        }
     }
 }

@@ -25,6 +25,8 @@ pub struct FleetSpec<'a> {
     pub cgm: &'a Path,
     /// How the workers sample.
     pub sampler: &'a SamplerArgs,
+    /// The workers' largest batch (`None`: each measures its own).
+    pub max_batch: Option<usize>,
     /// The learner continues the checkpoint in `policy_dir`.
     pub resume: bool,
     /// Start the evaluator too.
@@ -139,6 +141,9 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
         let mut a = common("diffusion-worker", &id);
         a.extend(["--checkpoint".to_string(), cgm.clone()]);
         a.extend(spec.sampler.to_args());
+        if let Some(n) = spec.max_batch {
+            a.extend(["--max-batch".to_string(), n.to_string()]);
+        }
         a.extend(peer.clone());
         fleet.spawn(&id, &a, spec.logs)?;
     }

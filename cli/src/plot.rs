@@ -80,6 +80,9 @@ pub struct Panel {
     pub lines: Vec<Vec<(f64, f64)>>,
     /// Gridline spacing on y.
     pub y_grid: f64,
+    /// Names of the x values 0, 1, 2, … where x is not a quantity (the names a category is
+    /// searched for by): then each series is drawn as bars, grouped per name. Empty: lines.
+    pub categories: Vec<String>,
 }
 
 /// `panels` side by side, `columns` to a row, as one PNG.
@@ -90,7 +93,11 @@ pub fn plot_panels(panels: &[Panel], columns: usize, path: &Path) -> Result<()> 
     for (k, p) in panels.iter().enumerate() {
         let y_label = format!("{}: {}", p.title, p.y_label);
         let chart = Chart { x_label: &p.x_label, y_label: &y_label, names: &p.names, y_grid: p.y_grid };
-        let img = chart_image(&p.lines, &chart);
+        let img = if p.categories.is_empty() {
+            chart_image(&p.lines, &chart)
+        } else {
+            bar_chart_image(&p.lines, &p.categories, &chart)
+        };
         let (col, row) = (k as u32 % columns, k as u32 / columns);
         image::imageops::replace(&mut figure, &img, i64::from(col * W), i64::from(row * H));
     }
@@ -118,17 +125,7 @@ fn chart_image(lines: &[Vec<(f64, f64)>], chart: &Chart) -> RgbImage {
     let y_max = (points().map(|p| p.1).fold(y_grid, f64::max) / y_grid).ceil() * y_grid;
     let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
     let to_px = |x: f64, y: f64| -> (f64, f64) { (x0 + x / x_max * (x1 - x0), y0 - y / y_max * (y0 - y1)) };
-
-    // y: a gridline and its value every `y_grid` (thinned to at most ~10 labels).
-    let y_step = y_grid * (y_max / y_grid / 10.0).ceil().max(1.0);
-    let mut g = 0.0;
-    while g <= y_max + 1e-9 {
-        let (_, y) = to_px(0.0, g);
-        line(&mut img, (x0, y), (x1, y), GRID);
-        let label = tick_label(g, y_step);
-        text(&mut img, LEFT - 6 - text_width(&label), y as u32 - HEIGHT / 2 - 1, &label, INK);
-        g += y_step;
-    }
+    y_axis(&mut img, y_max, y_grid);
     // x: a tick at every multiple of a round step, at most five steps.
     for k in 0..=(x_max / x_step).round() as u32 {
         let v = x_step * f64::from(k);
@@ -137,10 +134,7 @@ fn chart_image(lines: &[Vec<(f64, f64)>], chart: &Chart) -> RgbImage {
         let label = tick_label(v, x_step);
         text(&mut img, (x as u32).saturating_sub(text_width(&label) / 2), BOTTOM + 6, &label, INK);
     }
-    line(&mut img, (x0, y0), (x1, y0), INK);
-    line(&mut img, (x0, y0), (x0, y1), INK);
-    text(&mut img, (LEFT + RIGHT - text_width(chart.x_label)) / 2, H - HEIGHT - 6, chart.x_label, INK);
-    text(&mut img, 8, TOP - HEIGHT - 8, chart.y_label, INK);
+    frame(&mut img, chart);
 
     for (k, series) in lines.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
@@ -158,6 +152,59 @@ fn chart_image(lines: &[Vec<(f64, f64)>], chart: &Chart) -> RgbImage {
     }
     legend(&mut img, chart.names);
     img
+}
+
+/// Grouped bars: a group per category (x = its index), a bar per series. The y axis leaves the
+/// top third free for the legend.
+fn bar_chart_image(series: &[Vec<(f64, f64)>], categories: &[String], chart: &Chart) -> RgbImage {
+    let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
+    let y_grid = chart.y_grid;
+    let top = series.iter().flatten().map(|p| p.1).fold(y_grid, f64::max) * 1.5;
+    let y_max = (top / y_grid).ceil() * y_grid;
+    let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
+    let to_y = |y: f64| y0 - y / y_max * (y0 - y1);
+    y_axis(&mut img, y_max, y_grid);
+    let group = (x1 - x0) / categories.len().max(1) as f64;
+    let bar = group * 0.8 / series.len().max(1) as f64;
+    for (k, name) in categories.iter().enumerate() {
+        let centre = x0 + group * (k as f64 + 0.5);
+        text(&mut img, (centre as u32).saturating_sub(text_width(name) / 2), BOTTOM + 6, name, INK);
+    }
+    for (s, points) in series.iter().enumerate() {
+        let colour = COLOURS[s % COLOURS.len()];
+        for &(x, v) in points {
+            let left = x0 + group * (x + 0.1) + bar * s as f64;
+            for px in left.round() as u32..(left + bar - 1.0).round() as u32 {
+                line(&mut img, (f64::from(px), y0), (f64::from(px), to_y(v)), colour);
+            }
+        }
+    }
+    frame(&mut img, chart);
+    legend(&mut img, chart.names);
+    img
+}
+
+/// y from 0 to `y_max`: a gridline and its value every `y_grid` (thinned to at most ~10 labels).
+fn y_axis(img: &mut RgbImage, y_max: f64, y_grid: f64) {
+    let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
+    let y_step = y_grid * (y_max / y_grid / 10.0).ceil().max(1.0);
+    let mut g = 0.0;
+    while g <= y_max + 1e-9 {
+        let y = y0 - g / y_max * (y0 - y1);
+        line(img, (x0, y), (x1, y), GRID);
+        let label = tick_label(g, y_step);
+        text(img, LEFT - 6 - text_width(&label), y as u32 - HEIGHT / 2 - 1, &label, INK);
+        g += y_step;
+    }
+}
+
+/// The axes' lines and the x and y labels.
+fn frame(img: &mut RgbImage, chart: &Chart) {
+    let (x0, y0, x1, y1) = (f64::from(LEFT), f64::from(BOTTOM), f64::from(RIGHT), f64::from(TOP));
+    line(img, (x0, y0), (x1, y0), INK);
+    line(img, (x0, y0), (x0, y1), INK);
+    text(img, (LEFT + RIGHT - text_width(chart.x_label)) / 2, H - HEIGHT - 6, chart.x_label, INK);
+    text(img, 8, TOP - HEIGHT - 8, chart.y_label, INK);
 }
 
 /// A swatch and name per series, top left inside the plot area, on white.

@@ -60,6 +60,10 @@ pub struct TrainArgs {
     /// (their true latents: the ceiling of the planner); overrides the config's [model] view.
     #[arg(long)]
     view: Option<View>,
+    /// Search each training episode's category by its name or one of its synonyms
+    /// (`[episodes] synonyms = true`): text augmentation for zero-shot search.
+    #[arg(long)]
+    synonyms: bool,
     /// Train on a real dataset: episodes on its first half of images by name, the val curve
     /// on the next sixth, the final table on the last third. Pair it with a CGM trained on
     /// the same data (`diffvas train-cgm --dota DIR`, then --cgm).
@@ -96,6 +100,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if args.no_cgm {
             cfg.model.view = View::Revealed;
         }
+        cfg.episodes.synonyms |= args.synonyms;
         if let Some(data) = args.real.data() {
             (cfg.episodes.dota, cfg.episodes.xview) = match data {
                 RealData::Dota(d) => (Some(d), None),
@@ -254,6 +259,7 @@ fn train_fleet(
         workers: system.workers,
         cgm: system.cgm,
         sampler: system.sampler,
+        max_batch: None,
         resume,
         evaluator: cfg.schedule.eval_every > 0,
         config,

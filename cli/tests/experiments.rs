@@ -132,14 +132,24 @@ fn zero_shot_and_ablation_train_their_variants_at_one_budget() {
     assert_eq!(labels.len(), if minilm { 3 } else { 2 });
     let notes = zero["notes"].to_string();
     assert!(minilm || notes.contains("a large cargo ship"), "{notes}");
+    assert!(ship["rows"][0]["x"].is_null(), "names are not a quantity: the chart draws them as bar groups");
+    // --replot redraws the same table and a figure from the JSON alone.
+    let md = dir.path().join("zero-shot-quick.md");
+    let table = std::fs::read_to_string(&md).unwrap();
+    std::fs::remove_file(&md).unwrap();
+    std::fs::remove_file(dir.path().join("zero-shot-quick.png")).unwrap();
+    let (replotted, _) = experiment(dir.path(), &["zero-shot", "--replot"]);
+    assert_eq!(std::fs::read_to_string(&md).unwrap(), table);
+    assert!(String::from_utf8_lossy(&replotted.stdout).contains(&table));
     let (_, ablation) = experiment(dir.path(), &["ablation", "--episodes", "8"]);
     let row = &sections(&ablation)[0]["rows"][0];
     let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
     assert_eq!(names, ["random", "AS", "AS+GR", "AS+LU", "AS+GR+LU", "AS, no CGM inputs"]);
-    // Six tiny planners, each trained its episodes: the ablation's AS run is the same
-    // configuration as zero-shot's every-category run, so it came from the cache.
+    // Seven tiny planners (zero-shot's three, ablation's five), each trained its episodes: the
+    // ablation's AS run is the same configuration as zero-shot's every-category run, so it came
+    // from the cache.
     let trained: Vec<_> = std::fs::read_dir(dir.path().join("cache")).unwrap().filter_map(|e| e.ok()).collect();
-    assert_eq!(trained.len(), 6);
+    assert_eq!(trained.len(), 7);
     for e in trained {
         let meta: Value =
             serde_json::from_str(&std::fs::read_to_string(e.path().join("policy/learner.json")).unwrap()).unwrap();

@@ -178,6 +178,13 @@ fn the_monitor_lists_every_process_of_a_running_train_and_sigterm_stops_them_all
         .map(|p| p["stats"]["labels"]["pid"].as_str().unwrap().parse().unwrap())
         .collect();
     assert_eq!(pids.len(), expected.len(), "{listed:?}");
+    // Batch size and episodes in flight are measured, within their bounds (1..=64 each).
+    let metric = |name: &str, m: &str| {
+        let p = listed.iter().find(|p| p["name"] == name).unwrap();
+        p["stats"]["metrics"][m].as_f64().unwrap_or_else(|| panic!("{name} has no {m}: {p}"))
+    };
+    assert!((1.0..=64.0).contains(&metric(expected[1], "recon/max_batch")));
+    assert!((1.0..=64.0).contains(&metric(expected[2], "actor/concurrent")));
 
     // SIGTERM to `train` alone (as a service manager sends it): every process of the run stops.
     assert!(Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap().success());

@@ -49,8 +49,12 @@ pub struct EpisodeConfig {
     pub cost: CostModel,
     /// Diffusion samples per reconstruction (their spread is the uncertainty).
     pub recon_samples: u8,
-    /// Episodes each actor keeps in flight, so that its reconstruction requests batch.
+    /// Episodes each actor keeps in flight at first, so that its reconstruction requests
+    /// batch; the actor then tunes it to its measured rate (`actor::concurrency`).
     pub concurrent: usize,
+    /// The most episodes an actor tunes itself up to (`concurrent` here keeps it fixed; at
+    /// most [`MAX_IN_FLIGHT`]); unset, 64 or `concurrent`, whichever is larger.
+    pub concurrent_max: Option<usize>,
     /// Detector false-negative rate of training episodes (a target cell reported empty).
     pub false_negative: f64,
     /// Detector false-positive rate of training episodes (an empty cell reported a hit).
@@ -63,6 +67,10 @@ pub struct EpisodeConfig {
     pub xview: Option<PathBuf>,
     /// Cut the real images into square tiles of this many pixels first (0: whole images).
     pub tile: u32,
+    /// Search each training episode's category by a name drawn from its own and its
+    /// synonyms (`actor::synonyms`), not always by its own: text augmentation for zero-shot
+    /// search.
+    pub synonyms: bool,
 }
 
 impl Default for EpisodeConfig {
@@ -77,16 +85,26 @@ impl Default for EpisodeConfig {
             cost: CostModel::Uniform,
             recon_samples: 4,
             concurrent: 8,
+            concurrent_max: None,
             false_negative: 0.0,
             false_positive: 0.0,
             dota: None,
             xview: None,
             tile: 0,
+            synonyms: false,
         }
     }
 }
 
+/// Most episodes one actor may keep in flight: a worker queues at most 1024 requests.
+pub const MAX_IN_FLIGHT: usize = 1024;
+
 impl EpisodeConfig {
+    /// The most episodes an actor keeps in flight ([`Self::concurrent_max`] resolved).
+    pub fn concurrent_cap(&self) -> usize {
+        self.concurrent_max.unwrap_or(self.concurrent.max(64))
+    }
+
     /// The real dataset episodes come from, if not the embedded world.
     pub fn real_data(&self) -> Option<RealData> {
         RealData::from_settings(self.dota.as_deref(), self.xview.as_deref())
@@ -344,8 +362,15 @@ impl TrainConfig {
                 return bad(format!("episodes.{name} = {rate} must lie in 0..=1"));
             }
         }
-        if !(1..=64).contains(&e.recon_samples) || e.concurrent == 0 {
-            return bad("episodes: recon_samples must be 1..=64 and concurrent >= 1".into());
+        if !(1..=64).contains(&e.recon_samples) {
+            return bad(format!("episodes.recon_samples = {} must lie in 1..=64", e.recon_samples));
+        }
+        if !(1..=e.concurrent_cap()).contains(&e.concurrent) || e.concurrent_cap() > MAX_IN_FLIGHT {
+            return bad(format!(
+                "episodes: need 1 <= concurrent <= concurrent_max <= {MAX_IN_FLIGHT}, got concurrent = {} and concurrent_max = {}",
+                e.concurrent,
+                e.concurrent_cap()
+            ));
         }
         let p = &self.ppo;
         if p.minibatch == 0 || p.epochs == 0 || p.steps_per_update == 0 || p.lr.is_nan() || p.lr <= 0.0 {
@@ -461,6 +486,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn episodes_in_flight_are_capped_at_64_unless_more_are_asked_for() {
+        let mut e = EpisodeConfig::default();
+        assert_eq!(e.concurrent_cap(), 64);
+        e.concurrent = 100;
+        assert_eq!(e.concurrent_cap(), 100, "a larger start is its own cap");
+        e.concurrent_max = Some(200);
+        assert_eq!(e.concurrent_cap(), 200);
+        let cfg = TrainConfig { episodes: e, ..TrainConfig::default() };
+        cfg.validate().unwrap();
+    }
+
+    #[test]
     fn a_typo_is_an_error_naming_the_file_and_key() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("train.toml");
@@ -486,6 +523,9 @@ mod tests {
             ("[episodes]\nworld_scenes = 0\n", "episodes.world_scenes = 0 must be >= 3"),
             ("[episodes]\nbudget_min = 0\n", "budget_min"),
             ("[episodes]\nfalse_negative = 1.5\n", "episodes.false_negative = 1.5 must lie in 0..=1"),
+            ("[episodes]\nconcurrent = 0\n", "need 1 <= concurrent <= concurrent_max"),
+            ("[episodes]\nconcurrent = 16\nconcurrent_max = 8\n", "got concurrent = 16 and concurrent_max = 8"),
+            ("[episodes]\nconcurrent_max = 5000\n", "concurrent_max <= 1024"),
             ("[schedule]\neval_budget = 0\n", "eval_budget >= 1 (is 0)"),
             ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
         ] {

@@ -112,6 +112,11 @@ impl Keys {
         Ok(format!("{}/stats/{role}/{}", self.prefix, chunk("instance id", id)?))
     }
 
+    /// The stats of every process of one role.
+    pub fn stats_of(&self, role: Role) -> String {
+        format!("{}/stats/{role}/*", self.prefix)
+    }
+
     /// Every process's stats.
     pub fn stats_any(&self) -> String {
         format!("{}/stats/**", self.prefix)
@@ -150,6 +155,7 @@ mod tests {
         assert_eq!(k.stats(Role::Evaluator, "evaluator-0").unwrap(), "diffvas/exp-1/stats/evaluator/evaluator-0");
         assert_eq!(k.stats(Role::Learner, "learner-0").unwrap(), "diffvas/exp-1/stats/learner/learner-0");
         assert_eq!(k.stats_any(), "diffvas/exp-1/stats/**");
+        assert_eq!(k.stats_of(Role::DiffusionWorker), "diffvas/exp-1/stats/diffusion-worker/*");
         assert_eq!(k.alive(Role::Actor, "actor-0").unwrap(), "diffvas/exp-1/alive/actor/actor-0");
         assert_eq!(k.alive_role(Role::DiffusionWorker), "diffvas/exp-1/alive/diffusion-worker/*");
         assert_eq!(k.alive_any(), "diffvas/exp-1/alive/**");

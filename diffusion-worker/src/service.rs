@@ -71,6 +71,7 @@ impl Counters {
             .metric("recon/rejected", rejected as f64)
             .metric("recon/dropped", self.dropped.load(Ordering::Relaxed) as f64)
             .metric("recon/batches", batches as f64)
+            .metric("recon/max_batch", cfg.max_batch as f64)
             .metric("recon/mean_batch", mean_batch)
             .metric("recon/queue_depth", self.queued.load(Ordering::Relaxed) as f64)
             .metric("recon/latency_p50_ms", pct(0.5))

@@ -40,7 +40,7 @@ use diffvas_common::{
     config::TrainConfig,
     env::{CostModel, EnvOptions},
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{
     cgm::SamplerArgs,
@@ -57,6 +57,10 @@ pub struct ExperimentArgs {
     /// The small size: minutes here, what the tests run.
     #[arg(long)]
     quick: bool,
+    /// Run nothing: redraw the table and figure from the JSON an earlier run wrote to <out>
+    /// (after a change to how they are drawn).
+    #[arg(long)]
+    replot: bool,
     /// Results go to <out>/<name>.{json,png,md} (`-quick` added with --quick).
     #[arg(long, default_value = "experiments")]
     out: PathBuf,
@@ -149,7 +153,7 @@ impl Context {
 }
 
 /// What an experiment found.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Findings {
     /// Its tables.
     pub sections: Vec<Section>,
@@ -171,6 +175,19 @@ struct Record<'a> {
 
 pub fn run(args: ExperimentArgs) -> Result<()> {
     let started = Instant::now();
+    let stem = format!(
+        "{}{}",
+        args.name.to_possible_value().expect("every name has a value").get_name(),
+        if args.quick { "-quick" } else { "" }
+    );
+    if args.replot {
+        let json = args.out.join(format!("{stem}.json"));
+        let text = std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
+        // The record's other fields (command, wall time) are left as they are.
+        let findings: Findings =
+            serde_json::from_str(&text).with_context(|| format!("{}: not an experiment's record", json.display()))?;
+        return write_findings(&findings, &args.out, &stem);
+    }
     let episodes = args.episodes.unwrap_or(if args.quick { 40 } else { 500 });
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     let source = SourceArgs { real: args.real.clone(), ..SourceArgs::default() };
@@ -199,23 +216,25 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         Name::Noise => noise::run(&ctx)?,
         Name::Tta => tta::run(&ctx)?,
     };
-    let stem = format!(
-        "{}{}",
-        args.name.to_possible_value().expect("every name has a value").get_name(),
-        if args.quick { "-quick" } else { "" }
-    );
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let markdown = table::markdown(&findings);
-    print!("{markdown}");
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let seconds = started.elapsed().as_secs_f64();
     let record = Record { experiment: args.name, quick: args.quick, episodes, command, seconds, findings: &findings };
     crate::eval::write_json(&args.out.join(format!("{stem}.json")), &record)?;
-    let md = args.out.join(format!("{stem}.md"));
+    write_findings(&findings, &args.out, &stem)?;
+    println!("\n{:.1} min; JSON in {}", seconds / 60.0, args.out.join(format!("{stem}.json")).display());
+    Ok(())
+}
+
+/// Prints the markdown tables and writes them and the figure to `<out>/<stem>.{md,png}`.
+fn write_findings(findings: &Findings, out: &std::path::Path, stem: &str) -> Result<()> {
+    let markdown = table::markdown(findings);
+    print!("{markdown}");
+    let md = out.join(format!("{stem}.md"));
     diffvas_common::record::write_atomic(&md, markdown.as_bytes())
         .with_context(|| format!("writing {}", md.display()))?;
-    let png = args.out.join(format!("{stem}.png"));
-    table::figure(&findings, &png)?;
-    println!("\n{:.1} min; {} and .json, .png beside", seconds / 60.0, md.display());
+    let png = out.join(format!("{stem}.png"));
+    table::figure(findings, &png)?;
+    println!("\n{} and {} written", md.display(), png.display());
     Ok(())
 }

@@ -72,5 +72,5 @@ pub fn run(ctx: &Context) -> Result<Findings> {
 }
 
 fn row(rate: f64, reports: &[EvalReport]) -> Row {
-    Row { label: format!("{rate:.2}"), x: rate, cells: reports.iter().map(|r| Cell::of(r, 0)).collect() }
+    Row { label: format!("{rate:.2}"), x: Some(rate), cells: reports.iter().map(|r| Cell::of(r, 0)).collect() }
 }

@@ -5,13 +5,13 @@ use std::path::Path;
 
 use anyhow::Result;
 use diffvas_actor::eval::EvalReport;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::Findings;
 use crate::plot::{Panel, plot_panels};
 
 /// One table.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Section {
     /// What it compares, e.g. `ship, 5x5, uniform cost`.
     pub title: String,
@@ -26,18 +26,19 @@ pub struct Section {
 }
 
 /// One row: every policy at one setting.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     /// e.g. `B = 5`.
     pub label: String,
-    /// Where the row sits on the chart's x axis.
-    pub x: f64,
+    /// Where the row sits on the chart's x axis; `None` where its setting is not a quantity
+    /// (a name searched for): the chart then has a bar group per row, named by its label.
+    pub x: Option<f64>,
     /// One per policy.
     pub cells: Vec<Cell>,
 }
 
 /// One policy at one setting.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Cell {
     /// Policy name.
     pub policy: String,
@@ -62,7 +63,7 @@ impl Section {
             .enumerate()
             .map(|(i, &b)| Row {
                 label: format!("B = {b}"),
-                x: f64::from(b),
+                x: Some(f64::from(b)),
                 cells: reports.iter().map(|r| Cell::of(r, i)).collect(),
             })
             .collect();
@@ -168,15 +169,19 @@ pub fn figure(findings: &Findings, path: &Path) -> Result<()> {
         .iter()
         .map(|s| {
             let names = s.policies();
+            let categorical = s.rows.iter().any(|r| r.x.is_none());
+            let at = |i: usize, r: &Row| if categorical { i as f64 } else { r.x.unwrap_or(0.0) };
             let lines = names
                 .iter()
                 .map(|p| {
                     s.rows
                         .iter()
-                        .filter_map(|r| r.cells.iter().find(|c| &c.policy == p).map(|c| (r.x, c.ant)))
+                        .enumerate()
+                        .filter_map(|(i, r)| r.cells.iter().find(|c| &c.policy == p).map(|c| (at(i, r), c.ant)))
                         .collect()
                 })
                 .collect();
+            let categories = if categorical { s.rows.iter().map(|r| r.label.clone()).collect() } else { Vec::new() };
             Panel {
                 title: s.title.clone(),
                 x_label: s.x_label.clone(),
@@ -184,6 +189,7 @@ pub fn figure(findings: &Findings, path: &Path) -> Result<()> {
                 names,
                 lines,
                 y_grid: 0.5,
+                categories,
             }
         })
         .collect();

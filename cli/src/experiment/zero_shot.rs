@@ -19,6 +19,10 @@ use super::{
 /// Categories the held-out run never trains on.
 pub const HELD_OUT: [&str; 2] = ["ship", "plane"];
 
+/// The run that never targets [`HELD_OUT`], and the same with synonym text augmentation.
+const HELD_OUT_RUN: &str = "ship, plane held out";
+const AUGMENTED_RUN: &str = "held out, trained with synonyms";
+
 /// Per evaluated category, the names it is searched for by: its own, then names no training
 /// used (the last needs a MiniLM model: it is in no table).
 pub const NAMES: [(&str, &[&str]); 4] = [
@@ -35,11 +39,14 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     held_out.episodes.categories =
         WORLD_CATEGORIES.iter().filter(|c| !HELD_OUT.contains(c)).map(|c| c.to_string()).collect();
     held_out.schedule.eval_categories = vec!["large-vehicle".into()];
+    let mut augmented = held_out.clone();
+    augmented.episodes.synonyms = true;
     let planners = Lineup {
         baselines: Vec::new(),
         planners: vec![
             Planner::at(trained(ctx, "zero-shot-every", &every)?, "trained on every category"),
-            Planner::at(trained(ctx, "zero-shot-held-out", &held_out)?, "ship, plane held out"),
+            Planner::at(trained(ctx, "zero-shot-held-out", &held_out)?, HELD_OUT_RUN),
+            Planner::at(trained(ctx, "zero-shot-held-out-synonyms", &augmented)?, AUGMENTED_RUN),
         ],
     };
     let references = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
@@ -51,7 +58,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         let cfg = ctx.eval_config(&[category], &[budget]);
         let base: Vec<EvalReport> = references.evaluate(ctx, &scenes, &fit, &cfg, None)?;
         let mut rows = Vec::new();
-        for (i, text) in texts.iter().enumerate() {
+        for text in texts.iter() {
             let embedding = match encoder.embed(text) {
                 Ok(e) => e,
                 Err(e) => {
@@ -62,7 +69,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
             let table = HashMap::from([(target.clone(), embedding)]);
             let reports = planners.evaluate(ctx, &scenes, &fit, &cfg, Some(&table))?;
             let cells = base.iter().chain(&reports).map(|r| Cell::of(r, 0)).collect();
-            rows.push(Row { label: format!("\"{text}\""), x: i as f64, cells });
+            rows.push(Row { label: format!("\"{text}\""), x: None, cells });
         }
         let seen =
             if HELD_OUT.contains(category) { "never trained on by the held-out run" } else { "trained on by both" };
@@ -72,16 +79,39 @@ pub fn run(ctx: &Context) -> Result<Findings> {
             x_label: "searched for as".into(),
             rows,
             ratios: vec![
-                ("ship, plane held out".into(), "random".into()),
-                ("ship, plane held out".into(), "trained on every category".into()),
+                (HELD_OUT_RUN.into(), "random".into()),
+                (HELD_OUT_RUN.into(), "trained on every category".into()),
+                (AUGMENTED_RUN.into(), HELD_OUT_RUN.into()),
             ],
             show_path: false,
         });
     }
     findings.notes.push(format!(
-        "both runs trained {} episodes from the same preset; the held-out run's episodes never target {}",
+        "the three runs trained {} episodes from the same preset; the held-out runs' episodes never target {}; \
+         \"{AUGMENTED_RUN}\" searched each training episode's category by its name or a synonym (actor::synonyms)",
         every.schedule.total_episodes,
         HELD_OUT.join(" or ")
     ));
     Ok(findings)
+}
+
+#[cfg(test)]
+mod tests {
+    use diffvas_actor::synonyms::SYNONYMS;
+    use diffvas_common::text::text_key;
+
+    use super::NAMES;
+
+    #[test]
+    fn no_name_the_experiment_evaluates_is_a_training_synonym() {
+        // Held-out categories' own names included: a "ship" among the harbour's names would
+        // leak the held-out category into training.
+        for (category, texts) in NAMES {
+            for text in texts.iter() {
+                let trained =
+                    SYNONYMS.iter().flat_map(|(_, names)| names.iter()).any(|n| text_key(n) == text_key(text));
+                assert!(!trained, "{category}: {text:?} is a training synonym, so not unseen");
+            }
+        }
+    }
 }
