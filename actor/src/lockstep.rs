@@ -280,6 +280,8 @@ impl<'s> Lockstep<'s> {
             samples: self.cfg.samples,
             decode,
             latent_dim,
+            // One noise seed per episode and query: an evaluation reruns to the same searches.
+            seed: slot.spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(slot.steps.len() as u64),
         }
     }
 

@@ -224,6 +224,7 @@ fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
             samples: SAMPLES as u8,
             decode: false,
             latent_dim: cgm_latent as u16,
+            seed: 0,
         };
         let mut times = Vec::new();
         for i in 0..22 {

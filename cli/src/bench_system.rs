@@ -281,6 +281,7 @@ async fn simulated_actor(
                 samples: SAMPLES,
                 decode,
                 latent_dim: PatchAutoencoderConfig::new().latent_dim as u16,
+                seed: request_id,
             };
             let sent = Instant::now();
             let reply = tokio::select! {

@@ -372,6 +372,10 @@ mod tests {
         let fullview = fullview_only.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows[0].ant;
         println!("ship, B = 5, 30 test episodes: fullview {fullview}, random {random}");
         assert!(fullview > random + 0.8, "fullview {fullview} vs random {random}");
+        // The CGM's noise comes from each request's seed: a learned evaluation reruns exactly.
+        let diffvas = LearnedPolicies::load(&[models.join("diffvas")], cgm()).unwrap();
+        let run = || format!("{:?}", diffvas.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows);
+        assert_eq!(run(), run());
     }
 
     #[test]

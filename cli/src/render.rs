@@ -64,7 +64,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
             None => viz::draw_scene(&scene, &targets, args.zoom.max(1)),
             Some(dir) => {
                 let episode = LearnedPolicies::load(std::slice::from_ref(dir), args.sampler.load(&args.cgm)?.0)?
-                    .episode(&scene, &targets[..1], args.budget, 0)?;
+                    .episode(&scene, &targets[..1], args.budget, args.seed as u64)?;
                 let queries: Vec<(usize, bool)> = episode.trace.iter().map(|t| (t.query, t.hit)).collect();
                 println!("queries (cell, hit): {queries:?}");
                 let mut revealed = vec![false; scene.grid.cells()];

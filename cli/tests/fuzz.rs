@@ -127,6 +127,7 @@ fn hostile_request(i: usize, rng: &mut ChaCha8Rng) -> Vec<u8> {
         samples: 0,
         decode: true,
         latent_dim: 3,
+        seed: i as u64,
     };
     if i % 2 == 0 { encode(&base) } else { mangle(&encode(&base), rng) }
 }

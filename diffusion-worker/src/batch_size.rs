@@ -33,6 +33,7 @@ pub fn synthetic_requests(grid: GridSpec, px: usize, count: usize) -> Vec<ReconI
     (0..count)
         .map(|i| ReconInput {
             observed: (0..3).map(|k| ((i + 7 * k) % grid.cells(), vec![(i * 37 + k) as u8; px * px * 3])).collect(),
+            seed: i as u64,
         })
         .collect()
 }

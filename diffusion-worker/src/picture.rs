@@ -15,7 +15,7 @@ pub fn reconstruction_panel(
     zoom: u32,
 ) -> RgbImage {
     let (n, d) = (cgm.grid.cells(), cgm.latent_dim);
-    let input = ReconInput { observed: observed.iter().map(|&c| (c, scene.patch(c))).collect() };
+    let input = ReconInput { observed: observed.iter().map(|&c| (c, scene.patch(c))).collect(), seed: 0 };
     let out = cgm.reconstruct(&[input], samples).remove(0);
     let cell = scene.cell_px;
     let mut seen = RgbImage::from_pixel(scene.image.width(), scene.image.height(), Rgb([0, 0, 0]));

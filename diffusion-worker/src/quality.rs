@@ -116,7 +116,11 @@ pub fn evaluate_quality(
             let inputs: Vec<ReconInput> = scenes
                 .iter()
                 .zip(&observed)
-                .map(|(s, obs)| ReconInput { observed: obs.iter().map(|&c| (c, s.patch(c))).collect() })
+                .enumerate()
+                .map(|(i, (s, obs))| ReconInput {
+                    observed: obs.iter().map(|&c| (c, s.patch(c))).collect(),
+                    seed: seed ^ ((k as u64) << 32) ^ i as u64,
+                })
                 .collect();
             let mut outputs = Vec::with_capacity(inputs.len());
             for chunk in inputs.chunks(32) {

@@ -33,6 +33,7 @@ pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction
             .iter()
             .map(|&i| ReconInput {
                 observed: requests[i].observed.iter().map(|o| (o.cell as usize, o.rgb.clone())).collect(),
+                seed: requests[i].seed,
             })
             .collect();
         let outputs = cgm.reconstruct(&inputs, samples as usize);

@@ -81,6 +81,7 @@ fn request(id: u64, observed: &[u16]) -> ReconRequest {
         samples: 3,
         decode: id == 0,
         latent_dim: 4,
+        seed: id,
     }
 }
 

@@ -75,7 +75,7 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     let (mut cgm, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
     assert_eq!(meta.id, "cgm-a60-d90-s40");
     assert_eq!(cgm.grid.cells(), 9);
-    let input = [ReconInput { observed: vec![(4, vec![90; 8 * 8 * 3])] }];
+    let input = [ReconInput { observed: vec![(4, vec![90; 8 * 8 * 3])], seed: 1 }];
     cgm.set_sampler(Sampler::Distilled).unwrap();
     let out = cgm.reconstruct(&input, 3).remove(0);
     assert!(out.uncertainty.iter().enumerate().all(|(c, &u)| (c == 4) == (u < 1e-6)), "{:?}", out.uncertainty);

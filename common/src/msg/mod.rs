@@ -59,11 +59,14 @@ pub struct ReconRequest {
     pub decode: bool,
     /// Latent width the requester's policy reads: a worker whose CGM has another refuses.
     pub latent_dim: u16,
+    /// Seed of the request's diffusion noise: the same request with the same seed gets the
+    /// same reconstruction, whichever worker and batch serve it (reproducible evaluations).
+    pub seed: u64,
 }
 
 impl Message for ReconRequest {
     const KIND: u8 = 1;
-    const VERSION: u16 = 2;
+    const VERSION: u16 = 3;
     const MAX_BYTES: usize = 4 << 20;
     const NAME: &'static str = "ReconRequest";
 }

@@ -9,6 +9,7 @@ fn request() -> ReconRequest {
         samples: 4,
         decode: false,
         latent_dim: 8,
+        seed: 7,
     }
 }
 
@@ -79,7 +80,10 @@ fn malformed_frames_are_errors_not_panics() {
     assert!(matches!(decode::<ReconReply>(&bytes), Err(MsgError::Frame { .. })), "wrong kind");
     let mut stale = bytes.clone();
     stale[3] = 0;
-    assert_eq!(decode::<ReconRequest>(&stale), Err(MsgError::Version { name: "ReconRequest", found: 0, expected: 2 }));
+    assert_eq!(
+        decode::<ReconRequest>(&stale),
+        Err(MsgError::Version { name: "ReconRequest", found: 0, expected: ReconRequest::VERSION })
+    );
     // Every truncation fails cleanly.
     for cut in 0..bytes.len() {
         assert!(decode::<ReconRequest>(&bytes[..cut]).is_err(), "truncated at {cut}");

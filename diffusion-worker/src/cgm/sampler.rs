@@ -9,13 +9,14 @@
 //! student, trained so that its single step lands where the denoiser's chain does. All
 //! requests of a batch, times S samples, run as one network forward per step.
 
-use burn::{prelude::*, tensor::Distribution};
+use burn::prelude::*;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use super::{
     autoencoder::{PatchAutoencoder, PatchAutoencoderConfig, patch_tensor},
     denoiser::{Denoiser, DenoiserConfig},
+    noise,
     schedule::{TRAIN_STEPS, alpha_bar, ddim_timesteps},
 };
 use diffvas_common::{grid::GridSpec, record::to_vec};
@@ -83,6 +84,8 @@ impl LatentNorm {
 pub struct ReconInput {
     /// Observed cells and their RGB patches (`patch_px² × 3` bytes, row-major).
     pub observed: Vec<(usize, Vec<u8>)>,
+    /// Seed of its diffusion noise ([`super::noise`]).
+    pub seed: u64,
 }
 
 /// One reconstruction.
@@ -266,14 +269,18 @@ impl Cgm {
         let repeat = |v: &[f32], width: usize| -> Vec<f32> {
             v.chunks(n * width).flat_map(|one| std::iter::repeat_n(one, s).flatten().copied()).collect()
         };
-        let noise = |rows: usize| Tensor::<3>::random([rows, n, d], Distribution::Normal(0.0, 1.0), &self.device);
         let on_device = |v: Vec<f32>, rows: usize, width: usize| {
             Tensor::<3>::from_data(TensorData::new(v, [rows, n, width]), &self.device)
+        };
+        // Each request's `per_request` rows of noise from its seed, one stream per use.
+        let seeds: Vec<u64> = requests.iter().map(|q| q.seed).collect();
+        let noise = |per_request: usize, stream: u64| {
+            on_device(noise::seeded(&seeds, per_request * n * d, stream), r * per_request, d)
         };
         // One step from pure noise is the posterior mean: one row per request.
         let posterior_mean = (self.sampler == Sampler::DistilledMean).then(|| {
             let (o, m) = (on_device(obs.clone(), r, d), on_device(mask.clone(), r, 1));
-            to_vec(ddim(&self.denoiser, noise(r), o, m, noise(r), 1))
+            to_vec(ddim(&self.denoiser, noise(1, 2), o, m, noise(1, 3), 1))
         });
         let (obs, mask) = (on_device(repeat(&obs, d), rows, d), on_device(repeat(&mask, 1), rows, 1));
         let net = match (self.sampler, &self.student) {
@@ -281,7 +288,7 @@ impl Cgm {
             (Sampler::Distilled | Sampler::DistilledMean, Some(student)) => student,
             (_, None) => unreachable!("set_sampler admits the distilled samplers only with a student"),
         };
-        let x = ddim(net, noise(rows), obs, mask, noise(rows), self.sampler.steps());
+        let x = ddim(net, noise(s, 0), obs, mask, noise(s, 1), self.sampler.steps());
         let all = to_vec(x); // [R·S, N, D]
         (0..r)
             .map(|i| {
@@ -342,4 +349,28 @@ pub(crate) fn ddim(
         x = next * keep.clone() + held * mask.clone();
     }
     x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cgm::{autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig};
+
+    #[test]
+    fn a_reconstruction_depends_on_its_seed_not_on_what_it_is_batched_with() {
+        let grid = GridSpec::new(3, 3);
+        let ae = PatchAutoencoderConfig::new().with_patch_px(8).with_latent_dim(4).with_channels(8);
+        let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
+        let mut cgm = Cgm::untrained(grid, &ae, &dn, &diffvas_common::nn::device::cpu());
+        cgm.set_sampler(Sampler::Ddim { steps: 3 }).unwrap();
+        let input = |seed: u64, cell: usize| ReconInput { observed: vec![(cell, vec![60; 8 * 8 * 3])], seed };
+        let alone = cgm.reconstruct(&[input(7, 4)], 3).remove(0);
+        let batched = cgm.reconstruct(&[input(1, 0), input(7, 4), input(2, 8)], 3).remove(1);
+        for (a, b) in alone.samples.iter().zip(&batched.samples) {
+            assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+        }
+        assert_eq!(cgm.reconstruct(&[input(7, 4)], 3)[0].samples, alone.samples, "the same seed, the same samples");
+        let other = cgm.reconstruct(&[input(8, 4)], 3).remove(0);
+        assert!(other.samples.iter().zip(&alone.samples).any(|(a, b)| (a - b).abs() > 1e-3), "another seed differs");
+    }
 }

@@ -484,20 +484,13 @@ impl DenoiserBatch {
             let ab = alpha_bar(step);
             t.push(step as f32 / TRAIN_STEPS as f32);
             for &z in &latents[s * n * d..(s + 1) * n * d] {
-                let e = gaussian(rng);
+                let e = crate::cgm::noise::gaussian(rng);
                 target.push(ab.sqrt() * e - (1.0 - ab).sqrt() * z);
                 noisy.push(ab.sqrt() * z + (1.0 - ab).sqrt() * e);
             }
         }
         DenoiserBatch { noisy, observed, target, t }
     }
-}
-
-/// A standard normal draw (Box–Muller).
-fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
-    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
 }
 
 pub(super) fn summarize(losses: &[f32]) -> Option<(f32, f32)> {

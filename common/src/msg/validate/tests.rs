@@ -97,6 +97,7 @@ fn request() -> ReconRequest {
         samples: 2,
         decode: false,
         latent_dim: 3,
+        seed: 0,
     }
 }
 
