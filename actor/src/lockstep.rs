@@ -463,7 +463,7 @@ mod rounds {
     #[tokio::test(flavor = "multi_thread")]
     async fn with_synonyms_each_episode_searches_by_one_of_its_names() {
         let (own, other) = (vec![0.1, 0.2, 0.3], vec![0.3, 0.2, 0.1]);
-        let names = TargetNames::from_embeddings([(Category::new("ship"), vec![own.clone(), other.clone()])]);
+        let names = TargetNames::from_embeddings([(Category::new("ship"), vec![other.clone()])]);
         let plain = run_all(RewardWeights::ACTIVE_SEARCH, &[2; 8], None).await;
         assert!(plain.iter().all(|f| f.text == own));
         let drawn = run_all(RewardWeights::ACTIVE_SEARCH, &[2; 8], Some(&names)).await;

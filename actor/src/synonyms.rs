@@ -34,38 +34,37 @@ pub fn synonyms_of(category: &Category) -> &'static [&'static str] {
     SYNONYMS.iter().find(|(c, _)| Category::new(c) == *category).map_or(&[], |(_, names)| names)
 }
 
-/// Each category's embeddings: its own name's first, then its synonyms'.
+/// Each category's synonyms' embeddings (its own name's is the caller's: the lockstep's text).
 #[derive(Clone, Debug, Default)]
 pub struct TargetNames {
     by_category: HashMap<Category, Vec<Vec<f32>>>,
 }
 
 impl TargetNames {
-    /// Embeds every category's own name and synonyms.
+    /// Embeds every category's synonyms.
     pub fn embed<'c>(
         encoder: &TargetEncoder,
         categories: impl IntoIterator<Item = &'c Category>,
     ) -> Result<Self, TextError> {
         let by_category = categories
             .into_iter()
-            .map(|c| {
-                let names = std::iter::once(c.text()).chain(synonyms_of(c).iter().map(|s| s.to_string()));
-                Ok((c.clone(), names.map(|n| encoder.embed(&n)).collect::<Result<_, _>>()?))
-            })
+            .map(|c| Ok((c.clone(), synonyms_of(c).iter().map(|n| encoder.embed(n)).collect::<Result<_, _>>()?)))
             .collect::<Result<_, TextError>>()?;
         Ok(TargetNames { by_category })
     }
 
-    /// Given embeddings (tests with small text widths).
+    /// Given synonym embeddings (tests with small text widths).
     #[cfg(test)]
     pub(crate) fn from_embeddings(by_category: impl IntoIterator<Item = (Category, Vec<Vec<f32>>)>) -> Self {
         TargetNames { by_category: by_category.into_iter().collect() }
     }
 
-    /// One of `category`'s embeddings, drawn uniformly; `None` for a category not embedded.
+    /// Draws one of `category`'s names uniformly, its own among them: a synonym's embedding,
+    /// or `None` for its own name (always, for a category without synonyms).
     pub fn draw(&self, category: &Category, rng: &mut impl Rng) -> Option<&[f32]> {
-        let names = self.by_category.get(category)?;
-        Some(&names[rng.random_range(0..names.len())])
+        let synonyms = self.by_category.get(category)?;
+        let k = rng.random_range(0..=synonyms.len());
+        synonyms.get(k).map(Vec::as_slice)
     }
 }
 
@@ -85,7 +84,7 @@ mod tests {
         )
         .expect("every synonym is in the embedded table");
         for c in WORLD_CATEGORIES {
-            assert!(names.by_category[&Category::new(c)].len() >= 2, "{c} has no synonym");
+            assert!(!names.by_category[&Category::new(c)].is_empty(), "{c} has no synonym");
         }
     }
 
@@ -94,15 +93,19 @@ mod tests {
         let enc = TargetEncoder::table_only();
         let ship = Category::new("ship");
         let names = TargetNames::embed(&enc, [&ship]).unwrap();
-        let own = enc.embed("ship").unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut seen = std::collections::HashSet::new();
+        let mut own = 0;
         for _ in 0..200 {
-            let v = names.draw(&ship, &mut rng).unwrap();
-            seen.insert(v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+            match names.draw(&ship, &mut rng) {
+                Some(v) => _ = seen.insert(v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()),
+                None => own += 1,
+            }
         }
-        assert_eq!(seen.len(), 1 + synonyms_of(&ship).len());
-        assert!(seen.contains(&own.iter().map(|x| x.to_bits()).collect::<Vec<_>>()));
+        assert_eq!(seen.len(), synonyms_of(&ship).len(), "every synonym drawn");
+        // Five names, uniformly: the own name about 40 times in 200.
+        assert!((20..=60).contains(&own), "own name drawn {own} times");
+        assert!(!seen.contains(&enc.embed("ship").unwrap().iter().map(|x| x.to_bits()).collect::<Vec<_>>()));
         assert!(names.draw(&Category::new("plane"), &mut rng).is_none());
     }
 }

@@ -274,7 +274,7 @@ pub fn worker(args: WorkerArgs) -> Result<()> {
     let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let keys = Keys::new(&args.zenoh.run)?;
     let max_batch = match args.max_batch {
-        MaxBatch::Auto => batch_size::calibrate(&cgm).0,
+        MaxBatch::Auto => batch_size::calibrate(&cgm),
         MaxBatch::Fixed(n) => n,
     };
     let cfg = WorkerConfig {

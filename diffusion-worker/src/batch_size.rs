@@ -8,7 +8,6 @@
 use std::time::{Duration, Instant};
 
 use diffvas_common::{config::EpisodeConfig, grid::GridSpec};
-use serde::Serialize;
 
 use crate::cgm::{Cgm, ReconInput};
 
@@ -19,7 +18,7 @@ pub const SIZES: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
 pub const KNEE: f64 = 0.9;
 
 /// How fast one batch size ran.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BatchSpeed {
     /// Requests per batch.
     pub batch: usize,
@@ -70,12 +69,12 @@ pub fn knee(speeds: &[BatchSpeed], fraction: f64) -> usize {
 
 /// Measures `cgm` (five passes over the sizes) and picks its largest batch; logs the table it
 /// chose from.
-pub fn calibrate(cgm: &Cgm) -> (usize, Vec<BatchSpeed>) {
+pub fn calibrate(cgm: &Cgm) -> usize {
     let speeds = measure(cgm, &SIZES, 5);
     let chosen = knee(&speeds, KNEE);
     let table: Vec<String> = speeds.iter().map(|s| format!("{}: {:.0}/s", s.batch, s.per_s)).collect();
     tracing::info!(max_batch = chosen, speeds = %table.join(", "), "largest batch measured");
-    (chosen, speeds)
+    chosen
 }
 
 #[cfg(test)]

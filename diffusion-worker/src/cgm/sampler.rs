@@ -274,13 +274,13 @@ impl Cgm {
         };
         // Each request's `per_request` rows of noise from its seed, one stream per use.
         let seeds: Vec<u64> = requests.iter().map(|q| q.seed).collect();
-        let noise = |per_request: usize, stream: u64| {
+        let noise = |per_request: usize, stream: noise::Stream| {
             on_device(noise::seeded(&seeds, per_request * n * d, stream), r * per_request, d)
         };
         // One step from pure noise is the posterior mean: one row per request.
         let posterior_mean = (self.sampler == Sampler::DistilledMean).then(|| {
             let (o, m) = (on_device(obs.clone(), r, d), on_device(mask.clone(), r, 1));
-            to_vec(ddim(&self.denoiser, noise(1, 2), o, m, noise(1, 3), 1))
+            to_vec(ddim(&self.denoiser, noise(1, noise::Stream::MeanStart), o, m, || unreachable!("one step"), 1))
         });
         let (obs, mask) = (on_device(repeat(&obs, d), rows, d), on_device(repeat(&mask, 1), rows, 1));
         let net = match (self.sampler, &self.student) {
@@ -288,7 +288,14 @@ impl Cgm {
             (Sampler::Distilled | Sampler::DistilledMean, Some(student)) => student,
             (_, None) => unreachable!("set_sampler admits the distilled samplers only with a student"),
         };
-        let x = ddim(net, noise(s, 0), obs, mask, noise(s, 1), self.sampler.steps());
+        let x = ddim(
+            net,
+            noise(s, noise::Stream::Start),
+            obs,
+            mask,
+            || noise(s, noise::Stream::Held),
+            self.sampler.steps(),
+        );
         let all = to_vec(x); // [R·S, N, D]
         (0..r)
             .map(|i| {
@@ -317,22 +324,24 @@ impl Cgm {
 }
 
 /// The DDIM chain (η = 0) of `net` from pure noise `x`, with observed cells held: their latent
-/// is reset after every step to the observed one noised by `hold_noise` to that step's level,
-/// and is exact at the end.
+/// is reset after every step to the observed one noised to that step's level by one draw of
+/// `hold_noise`, and is exact at the end. The draw is made only if a step ends short of clean
+/// latents: a one-step chain (the distilled samplers) needs none.
 ///
 /// # Shapes
-/// `x`, `obs`, `hold_noise`: `[B, N, D]`; `mask`: `[B, N, 1]` (1 where observed) → `[B, N, D]`.
+/// `x`, `obs`, `hold_noise()`: `[B, N, D]`; `mask`: `[B, N, 1]` (1 where observed) → `[B, N, D]`.
 pub(crate) fn ddim(
     net: &Denoiser,
     mut x: Tensor<3>,
     obs: Tensor<3>,
     mask: Tensor<3>,
-    hold_noise: Tensor<3>,
+    hold_noise: impl FnOnce() -> Tensor<3>,
     steps: usize,
 ) -> Tensor<3> {
     let rows = x.dims()[0];
     let keep = mask.ones_like() - mask.clone();
     let ts = ddim_timesteps(steps);
+    let (mut hold_noise, mut drawn) = (Some(hold_noise), None::<Tensor<3>>);
     for (i, &t) in ts.iter().enumerate() {
         let ab = alpha_bar(t);
         let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
@@ -345,7 +354,12 @@ pub(crate) fn ddim(
         let x0 = (x.clone().mul_scalar(sa) - v.clone().mul_scalar(sb)).clamp(-X0_CLIP, X0_CLIP);
         let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
         let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
-        let held = obs.clone().mul_scalar(ab_next.sqrt()) + hold_noise.clone().mul_scalar((1.0 - ab_next).sqrt());
+        let held = if ab_next < 1.0 {
+            let noise = drawn.get_or_insert_with(|| hold_noise.take().expect("drawn once")());
+            obs.clone().mul_scalar(ab_next.sqrt()) + noise.clone().mul_scalar((1.0 - ab_next).sqrt())
+        } else {
+            obs.clone()
+        };
         x = next * keep.clone() + held * mask.clone();
     }
     x

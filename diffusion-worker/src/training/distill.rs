@@ -61,11 +61,10 @@ impl Distillation<'_> {
             let (obs, mask) = (on(observed.latents, d, &inference), on(observed.mask, 1, &inference));
             let noise = |dev: &Device| Tensor::<3>::random([b, n, d], Distribution::Normal(0.0, 1.0), dev);
             let x = noise(&inference);
-            let target = ddim(&teacher, x.clone(), obs.clone(), mask.clone(), noise(&inference), cfg.teacher_steps);
+            let target = ddim(&teacher, x.clone(), obs.clone(), mask.clone(), || noise(&inference), cfg.teacher_steps);
             let move_to = |t: Tensor<3>| Tensor::<3>::from_data(t.into_data(), &dev);
             let (x, obs, mask, target) = (move_to(x), move_to(obs), move_to(mask), move_to(target));
-            // One step lands on clean latents, so the hold noise plays no part.
-            let pred = ddim(&student, x, obs.clone(), mask.clone(), obs.zeros_like(), 1);
+            let pred = ddim(&student, x, obs.clone(), mask.clone(), || unreachable!("one step"), 1);
             let loss = unobserved_mse(pred, target, mask);
             let value = loss.clone().into_scalar();
             let grads = GradientsParams::from_grads(loss.backward(), &student);
