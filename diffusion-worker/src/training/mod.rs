@@ -334,11 +334,15 @@ pub(super) fn checkpoint_id(meta: &CgmMeta) -> String {
     }
 }
 
-/// The losses of one phase, shown on a progress bar as they come.
+/// The losses of one phase, shown on a progress bar as they come (off a terminal, where the
+/// bar is hidden, as a log line every `LOG_EVERY` steps).
 pub(super) struct LossLog {
     bar: ProgressBar,
     losses: Vec<f32>,
+    log_lines: bool,
 }
+
+const LOG_EVERY: usize = 100;
 
 impl LossLog {
     /// A bar for `what`'s `len` steps, `done` of them already taken.
@@ -349,7 +353,8 @@ impl LossLog {
                 .expect("valid template"),
         );
         bar.set_message(what.to_string());
-        LossLog { bar, losses: Vec::new() }
+        let log_lines = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+        LossLog { bar, losses: Vec::new(), log_lines }
     }
 
     /// One step's loss.
@@ -357,6 +362,12 @@ impl LossLog {
         self.losses.push(value);
         self.bar.set_prefix(format!("{value:.4}"));
         self.bar.inc(1);
+        if self.log_lines && self.losses.len() % LOG_EVERY == 0 {
+            let recent = &self.losses[self.losses.len() - LOG_EVERY..];
+            let mean = recent.iter().sum::<f32>() / LOG_EVERY as f32;
+            let (step, of) = (self.bar.position(), self.bar.length().unwrap_or(0));
+            tracing::info!(step, of, loss = mean, "{}", self.bar.message());
+        }
     }
 
     /// Closes the bar, logs `what` with its step count and last loss, and returns the losses.
