@@ -20,6 +20,7 @@ use std::{
     os::unix::fs::symlink,
     path::{Path, PathBuf},
     process::Command,
+    sync::atomic::{AtomicU64, Ordering},
 };
 
 use diffvas_common::{
@@ -127,10 +128,11 @@ fn forged_weights(config: &Path, version: u64) -> Vec<u8> {
 }
 
 /// Publishes `payload` on the run's weights once someone subscribes (so the put leaves this
-/// process and it is the router that decides).
-async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64) {
+/// process and it is the router that decides), five times, stamped as round `round` of
+/// `incarnation` (later rounds continue the sequence rather than replay it).
+async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64, round: u64) {
     let publisher = support::matched_publisher(session, Keys::new(RUN).unwrap().weights()).await;
-    for seq in 0..5 {
+    for seq in round * 5..round * 5 + 5 {
         publisher.put(payload.clone()).attachment(encode(&Stamp { incarnation, seq })).await.unwrap();
     }
 }
@@ -165,11 +167,23 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     // stands in the way.
     let forged = MAX_VERSION_JUMP / 2;
     let before = roles::stats(&watcher).await;
-    timeout(T, publish_weights(&rogue, forged_weights(&config, forged), 0xbad)).await.unwrap();
+    // Each publication is repeated on every poll, so that neither the refusal below nor the
+    // adoption after it hangs on one delivery (a loaded machine once lost the race).
+    let (rounds, watching) = (AtomicU64::new(0), &watcher);
+    let republish = |session: &Session, version: u64, incarnation: u64| {
+        let (payload, round) = (forged_weights(&config, version), rounds.fetch_add(1, Ordering::Relaxed));
+        let session = session.clone();
+        async move {
+            timeout(T, publish_weights(&session, payload, incarnation, round)).await.unwrap();
+            roles::stats(watching).await
+        }
+    };
+    let forge = || republish(&rogue, forged, 0xbad);
+    forge().await;
     // Had the forgery reached the actor, it would hold its version and skip every real one
     // after it: it follows the learner past the forgery instead.
     let published = version(&roles::stats(&watcher).await, "learner-0");
-    let (after, _) = until(&watcher, "the actor adopts a version the learner published after the forgery", |s| {
+    let (after, _) = until_with(forge, "the actor adopts a version the learner published after the forgery", |s| {
         version(s, "actor-0") > published
     })
     .await;
@@ -180,8 +194,12 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     // The same message from the learner's identity is adopted: the check can fail.
     let stolen_learner = timeout(T, zenoh::open(pki.client("learner", &router))).await.unwrap().unwrap();
     let control = forged + 1000;
-    timeout(T, publish_weights(&stolen_learner, forged_weights(&config, control), 0x600d)).await.unwrap();
-    until(&watcher, "the actor adopts the learner identity's weights", |s| version(s, "actor-0") == control).await;
+    until_with(
+        || republish(&stolen_learner, control, 0x600d),
+        "the actor adopts the learner identity's weights",
+        |s| version(s, "actor-0") == control,
+    )
+    .await;
 
     // A certificate from another CA does not get a session at all.
     let other = Pki::make(&dir.join("other-ca"), &[]);

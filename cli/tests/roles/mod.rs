@@ -153,18 +153,26 @@ pub async fn until_with<F: Future<Output = Vec<RoleStats>>>(
     done: impl Fn(&[RoleStats]) -> bool,
 ) -> (Vec<RoleStats>, Duration) {
     let started = Instant::now();
+    let last = std::sync::Mutex::new(Vec::new());
     let got = timeout(T, async {
         loop {
             let all = fetch().await;
             if done(&all) {
                 return all;
             }
+            *last.lock().unwrap() = all;
             sleep(POLL).await;
         }
     })
     .await
-    .unwrap_or_else(|_| panic!("timed out waiting until {what}"));
+    .unwrap_or_else(|_| panic!("timed out waiting until {what}; last seen:\n{}", seen(&last.lock().unwrap())));
     (got, started.elapsed())
+}
+
+/// Every role's id, version and metrics, a line each: what a timeout shows to tell why.
+fn seen(all: &[RoleStats]) -> String {
+    let line = |s: &RoleStats| format!("{} v{} {:?}", s.id, s.version, s.metrics);
+    all.iter().map(line).collect::<Vec<_>>().join("\n")
 }
 
 pub fn metric(all: &[RoleStats], id: &str, name: &str) -> f64 {
