@@ -122,7 +122,7 @@ impl Default for CgmTrainingConfig {
             d_model: 96,
             layers: 3,
             heads: 4,
-            dn_steps: 2500,
+            dn_steps: 8000,
             dn_batch: 128,
             dn_lr: 5e-4,
             distill_steps: 1500,
