@@ -341,7 +341,7 @@ pub(crate) fn ddim(
     let rows = x.dims()[0];
     let keep = mask.ones_like() - mask.clone();
     let ts = ddim_timesteps(steps);
-    let (mut hold_noise, mut drawn) = (Some(hold_noise), None::<Tensor<3>>);
+    let hold_noise = std::cell::LazyCell::new(hold_noise);
     for (i, &t) in ts.iter().enumerate() {
         let ab = alpha_bar(t);
         let ab_next = ts.get(i + 1).map_or(1.0, |&tn| alpha_bar(tn));
@@ -355,8 +355,7 @@ pub(crate) fn ddim(
         let eps = x.mul_scalar(sb) + v.mul_scalar(sa);
         let next = x0.mul_scalar(ab_next.sqrt()) + eps.mul_scalar((1.0 - ab_next).sqrt());
         let held = if ab_next < 1.0 {
-            let noise = drawn.get_or_insert_with(|| hold_noise.take().expect("drawn once")());
-            obs.clone().mul_scalar(ab_next.sqrt()) + noise.clone().mul_scalar((1.0 - ab_next).sqrt())
+            obs.clone().mul_scalar(ab_next.sqrt()) + (*hold_noise).clone().mul_scalar((1.0 - ab_next).sqrt())
         } else {
             obs.clone()
         };
