@@ -235,6 +235,7 @@ pub async fn evaluate_learned(
             concurrent: run.concurrent,
             seed: cfg.seed,
             trace: false,
+            imagine: run.imagine,
         };
         let mut lockstep = Lockstep::new(text, lock_cfg);
         let mut queue = episodes.iter().enumerate();
@@ -274,6 +275,8 @@ pub struct LearnedEvalConfig {
     pub samples: u8,
     /// Episodes in flight.
     pub concurrent: usize,
+    /// Plan on each sample as if it were the scene ([`LockstepConfig::imagine`]).
+    pub imagine: bool,
 }
 
 /// Why a learned policy's evaluation failed.
@@ -399,7 +402,8 @@ mod tests {
         let policy = tiny_policy(grid, 2, 0);
         let cfg = EvalConfig { episodes: 21, ..cfg(&["small-vehicle"], vec![3, 4]) };
         let text = HashMap::from([(Category::new("small-vehicle"), vec![0.5, -0.5])]);
-        let run = LearnedEvalConfig { name: "tiny".into(), mode: Mode::Greedy, samples: 1, concurrent: 4 };
+        let run =
+            LearnedEvalConfig { name: "tiny".into(), mode: Mode::Greedy, samples: 1, concurrent: 4, imagine: false };
         let bar = ProgressBar::hidden();
         let learned = evaluate_learned(&policy, &recon, &scenes, &text, &cfg, &run, &bar).await.unwrap();
         // Same-budget episodes finish together, batch after batch: every one must still run.

@@ -76,6 +76,7 @@ pub async fn run(
         mode: if cfg.train.presence_only() { Mode::Presence } else { Mode::Greedy },
         samples: cfg.train.recon_samples(),
         concurrent: CONCURRENT,
+        imagine: false,
     };
     log_references(&cfg.train, &scenes, &categories);
     let mut done: Option<u64> = None;

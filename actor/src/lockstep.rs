@@ -9,7 +9,7 @@
 //!   after the query, from the reconstruction before the query to the one after (which the
 //!   next round fetches anyway; the last query costs one extra reconstruction).
 
-use std::{collections::HashMap, sync::Arc};
+use std::{borrow::Cow, collections::HashMap, sync::Arc};
 
 use diffvas_common::{
     category::Category,
@@ -98,6 +98,10 @@ pub struct LockstepConfig {
     pub seed: u64,
     /// Keep each step's decoded reconstruction and scores in [`Finished::trace`].
     pub trace: bool,
+    /// Plan on each of the CGM's samples as if it were the scene — the inputs a full-view
+    /// network was trained on — and rank cells by the average over samples (the `imagined`
+    /// rung). For evaluation: a trajectory keeps the first sample's inputs only.
+    pub imagine: bool,
 }
 
 struct Slot {
@@ -274,11 +278,12 @@ impl<'s> Lockstep<'s> {
             grid: scene.grid,
             cell_px: scene.cell_px as u16,
             observed: (0..obs.grid.cells())
-                .filter(|&c| obs.revealed[c] || view == View::Full)
+                .filter(|&c| obs.revealed[c] || (view == View::Full && !self.cfg.imagine))
                 .map(|c| ObservedPatch { cell: c as u16, rgb: scene.patch(c) })
                 .collect(),
             samples: self.cfg.samples,
             decode,
+            return_samples: self.cfg.imagine,
             latent_dim,
             // One noise seed per episode and query: an evaluation reruns to the same searches.
             seed: slot.spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(slot.steps.len() as u64),
@@ -287,11 +292,32 @@ impl<'s> Lockstep<'s> {
 
     fn input(&self, slot: &Slot, r: &Reconstruction, legal: Vec<bool>, policy: &CurrentPolicy) -> PlannerInput {
         let obs = slot.env.observation();
-        let targets = slot.env.targets();
+        let categories = slot.env.targets().len();
+        let worlds: Vec<(Cow<Reconstruction>, View)> = if self.cfg.imagine {
+            r.samples
+                .chunks(r.latents.len())
+                .map(|latents| {
+                    let world = Reconstruction {
+                        latent_dim: r.latent_dim,
+                        latents: latents.to_vec(),
+                        uncertainty: vec![0.0; r.uncertainty.len()],
+                        rgb: None,
+                        samples: Vec::new(),
+                    };
+                    (Cow::Owned(world), View::Full)
+                })
+                .collect()
+        } else {
+            vec![(Cow::Borrowed(r), policy.config.view)]
+        };
         PlannerInput {
-            rows: (0..targets.len()).map(|k| cell_features(&obs, k, &legal, r, policy.config.view)).collect(),
-            text: slot.text.clone(),
+            rows: worlds
+                .iter()
+                .flat_map(|(world, view)| (0..categories).map(|k| cell_features(&obs, k, &legal, world, *view)))
+                .collect(),
+            text: (0..worlds.len()).flat_map(|_| slot.text.iter().cloned()).collect(),
             legal,
+            worlds: worlds.len(),
         }
     }
 
@@ -372,6 +398,15 @@ mod rounds {
     use crate::test_support::{FEATURES, StubRecon, tiny_policy};
 
     async fn run_all(reward: RewardWeights, budgets: &[u32], names: Option<&TargetNames>) -> Vec<Finished> {
+        run_with(reward, budgets, names, false).await
+    }
+
+    async fn run_with(
+        reward: RewardWeights,
+        budgets: &[u32],
+        names: Option<&TargetNames>,
+        imagine: bool,
+    ) -> Vec<Finished> {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| Arc::new(world.gridded(i))).collect();
         let policy = tiny_policy(scenes[0].grid, 3, 7);
@@ -386,6 +421,7 @@ mod rounds {
             concurrent: 3,
             seed: 1,
             trace: false,
+            imagine,
         };
         let mut lock = Lockstep::new(&text, lock_cfg);
         if let Some(names) = names {
@@ -456,6 +492,24 @@ mod rounds {
             let truth = f.spec.scene.targets(&cat);
             for (s, &q) in f.steps.iter().zip(&f.queries) {
                 assert_eq!(s.reward, f32::from(u8::from(truth[q])));
+            }
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn imagined_planning_reads_each_sample_as_a_certain_scene() {
+        let done = run_with(RewardWeights::ACTIVE_SEARCH, &[3, 4], None, true).await;
+        let d = crate::test_support::LATENT;
+        for f in &done {
+            assert_eq!(f.steps.len() as u32, f.spec.budget);
+            // Step 0, nothing revealed: cell c's reconstruction is the first sample's latent
+            // (the stub's samples differ from its mean) and its uncertainty 0.
+            let first = &f.steps[0].inputs;
+            for c in 0..f.spec.scene.grid.cells() {
+                let row = &first[c * FEATURES..(c + 1) * FEATURES];
+                let sample: Vec<f32> = (0..d).map(|j| ((c * d + j) % 5) as f32 / 5.0).collect();
+                assert_eq!(&row[..d], sample.as_slice(), "cell {c}");
+                assert_eq!(row[2 * d], 0.0, "cell {c}: a sample is taken as certain");
             }
         }
     }

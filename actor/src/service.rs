@@ -192,6 +192,7 @@ pub async fn run(
         concurrent: e.concurrent,
         seed: cfg.seed ^ 0x5eed,
         trace: false,
+        imagine: false,
     };
     let mut lockstep = Lockstep::new(&text, lock_cfg);
     if let Some(names) = &names {

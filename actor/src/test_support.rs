@@ -43,6 +43,11 @@ impl StubRecon {
             latents: (0..n * d).map(|i| ((i + k) % 7) as f32 / 7.0).collect(),
             uncertainty: (0..n).map(|c| Self::uncertainty(c, k)).collect(),
             rgb: req.decode.then(|| vec![Self::grey(k); n * px * px * 3]),
+            samples: if req.return_samples {
+                (0..req.samples as usize * n * d).map(|i| ((i + k) % 5) as f32 / 5.0).collect()
+            } else {
+                Vec::new()
+            },
         }
     }
 }

@@ -223,6 +223,7 @@ fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
             observed: (0..3).map(|k| ObservedPatch { cell: (7 * k) as u16, rgb: vec![k as u8; px * px * 3] }).collect(),
             samples: SAMPLES as u8,
             decode: false,
+            return_samples: false,
             latent_dim: cgm_latent as u16,
             seed: 0,
         };

@@ -280,6 +280,7 @@ async fn simulated_actor(
                 observed: observed.clone(),
                 samples: SAMPLES,
                 decode,
+                return_samples: false,
                 latent_dim: PatchAutoencoderConfig::new().latent_dim as u16,
                 seed: request_id,
             };

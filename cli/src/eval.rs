@@ -7,9 +7,11 @@
 //! | `diffvas` | PPO planner on the CGM's reconstruction | `models/planner/diffvas` |
 //! | `greedy-cgm` | no RL: the presence head of a network trained by supervision alone, greedy | `models/planner/greedy-cgm` |
 //! | `fullview` | PPO planner given every cell's true latent (a perfect CGM) | `models/planner/fullview` |
+//! | `imagined` | the fullview planner on each CGM sample as if it were the scene, distributions averaged | `models/planner/fullview` |
 //!
 //! Reading it: fullview → diffvas is what the CGM loses, terrain → fullview what the planner
-//! loses, greedy-cgm vs diffvas what RL adds over acting on the belief.
+//! loses, greedy-cgm vs diffvas what RL adds over acting on the belief, imagined vs diffvas
+//! whether the CGM's samples serve a planner better than their mean and spread do.
 
 use std::{
     collections::HashMap,
@@ -20,7 +22,7 @@ use std::{
 use anyhow::{Context, Result};
 use clap::Args;
 use diffvas_actor::{
-    baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
+    baselines::Baseline,
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
     lockstep::{EpisodeSpec, Finished, Lockstep, LockstepConfig},
@@ -30,7 +32,7 @@ use diffvas_common::{
     Category,
     config::RewardWeights,
     env::{CostModel, DetectorNoise, EnvOptions},
-    nn::device,
+    nn::{device, tcpm::View},
     scene::GriddedScene,
     text::TargetEncoder,
 };
@@ -44,7 +46,8 @@ use crate::{cgm::SamplerArgs, source::SourceArgs};
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Rungs to evaluate, comma-separated: random, prior, terrain, oracle, no-cgm, diffvas,
-    /// greedy-cgm, fullview; `all` (the learned ones whose model is in --models) or `none`.
+    /// greedy-cgm, fullview, imagined; `all` (the learned ones whose model is in --models) or
+    /// `none`.
     #[arg(long, default_value = "all")]
     policy: String,
     /// Where the shipped planners are: <models>/<rung>/ for each learned rung.
@@ -92,6 +95,10 @@ pub struct EvalArgs {
     /// Learned policies draw their queries instead of taking the most likely cell.
     #[arg(long)]
     sample: bool,
+    /// CGM samples per reconstruction for the rungs that read them (diffvas, greedy-cgm,
+    /// imagined); default: what each was trained with.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=64))]
+    samples: Option<u8>,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -132,18 +139,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
         ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
     );
     let mut reports: Vec<EvalReport> = Vec::new();
+    let world = args.source.real.data().is_none().then(|| args.source.world());
     for b in baselines {
-        let mut policy: Box<dyn SearchPolicy> = match b {
-            Baseline::Random => Box::new(RandomPolicy),
-            Baseline::Prior => Box::new(PriorPolicy::fit(&fit, &targets)),
-            Baseline::Terrain => Box::new(TerrainPolicy::fit(&fit, &targets)),
-            Baseline::Oracle => Box::new(OraclePolicy),
-        };
+        let mut policy = b.policy(&fit, world.as_ref(), &targets).map_err(anyhow::Error::msg)?;
         bar.set_message(b.to_string());
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
     if !checkpoints.is_empty() {
-        let learned = LearnedPolicies::load(&checkpoints, args.sampler.load(&args.cgm)?.0)?;
+        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.sampler.load(&args.cgm)?.0)?;
+        if let Some(n) = args.samples {
+            learned.set_samples(n);
+        }
         reports.extend(learned.evaluate(&scenes, &cfg, args.batch, args.sample, &bar)?);
     }
     bar.finish_and_clear();
@@ -155,15 +161,33 @@ pub fn run(args: EvalArgs) -> Result<()> {
 }
 
 /// The learned rungs, in the ladder's order.
-const LEARNED: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
+const LEARNED: [&str; 5] = ["no-cgm", "diffvas", "greedy-cgm", "fullview", "imagined"];
 
-/// The baselines and the checkpoint directories `--policy` asks for: a learned rung comes from a
-/// `--checkpoint` of that rung, else from `<models>/<rung>`; every `--checkpoint` is evaluated.
-fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<PathBuf>)> {
+/// The rung planning on each CGM sample, and the rung whose network it runs.
+const IMAGINED: (&str, &str) = ("imagined", "fullview");
+
+/// Samples the `imagined` rung averages over: with 4 (what the other rungs read a mean and a
+/// spread from) ship ANT at B = 5 / 7 / 10 was 1.01 / 1.62 / 2.37, with 16 1.09 / 1.66 / 2.46.
+const IMAGINED_SAMPLES: u8 = 16;
+
+/// A learned rung to evaluate: a checkpoint, planning on the reconstruction or, with `imagine`,
+/// on each CGM sample as if it were the scene ([`LockstepConfig::imagine`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rung {
+    /// The checkpoint directory.
+    pub dir: PathBuf,
+    /// Plan on each sample.
+    pub imagine: bool,
+}
+
+/// The baselines and the learned rungs `--policy` asks for: a learned rung comes from a
+/// `--checkpoint` of that rung, else from `<models>/<rung>` (`imagined` from a full-view one);
+/// every `--checkpoint` is evaluated.
+fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<Rung>)> {
     let (baselines, wanted): (Vec<Baseline>, Vec<&str>) = match policy {
         "all" => (
             Baseline::ALL.to_vec(),
-            LEARNED.iter().copied().filter(|r| models.join(r).join("learner.json").exists()).collect(),
+            LEARNED.iter().copied().filter(|r| models.join(network_of(r)).join("learner.json").exists()).collect(),
         ),
         "none" => (Vec::new(), Vec::new()),
         list => {
@@ -185,19 +209,30 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
             (baselines, wanted)
         }
     };
-    let mut dirs = checkpoints.to_vec();
+    let mut out: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
     let given: Vec<&'static str> =
         checkpoints.iter().map(|d| Ok(read_meta(d)?.train.policy_name())).collect::<Result<_>>()?;
-    for rung in wanted.into_iter().filter(|r| !given.contains(r)) {
-        let dir = models.join(rung);
+    for rung in wanted {
+        let imagine = rung == IMAGINED.0;
+        let network = network_of(rung);
+        let dir = match checkpoints.iter().zip(&given).find(|(_, g)| **g == network) {
+            Some(_) if !imagine => continue,
+            Some((dir, _)) => dir.clone(),
+            None => models.join(network),
+        };
         anyhow::ensure!(
             dir.join("learner.json").exists(),
-            "no {rung} planner in {} (ship one there, or pass --checkpoint DIR)",
+            "no {network} planner in {} (ship one there, or pass --checkpoint DIR)",
             dir.display()
         );
-        dirs.push(dir);
+        out.push(Rung { dir, imagine });
     }
-    Ok((baselines, dirs))
+    Ok((baselines, out))
+}
+
+/// The rung whose trained network `rung` runs.
+fn network_of(rung: &str) -> &str {
+    if rung == IMAGINED.0 { IMAGINED.1 } else { rung }
 }
 
 /// Writes `value` as pretty JSON, atomically.
@@ -218,6 +253,8 @@ struct Learned {
     presence: bool,
     /// Refits that head to each episode's outcomes (test-time adaptation).
     adaptive: bool,
+    /// Plans on each CGM sample as if it were the scene.
+    imagine: bool,
 }
 
 /// Trained policies and the CGM they plan with.
@@ -240,30 +277,51 @@ impl Learned {
 impl LearnedPolicies {
     /// Loads every checkpoint, to plan with `cgm`.
     pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        Self::load_as(checkpoints, cgm, false)
+        let rungs: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
+        Self::load_as(&rungs, cgm, false)
+    }
+
+    /// Draws `n` CGM samples per reconstruction for every policy that reads the CGM's samples.
+    pub fn set_samples(&mut self, n: u8) {
+        for p in self.policies.iter_mut().filter(|p| p.imagine || p.policy.config.view == View::Cgm) {
+            p.samples = n;
+        }
+    }
+
+    /// Loads every rung, to plan with `cgm`.
+    pub fn load_rungs(rungs: &[Rung], cgm: Cgm) -> Result<Self> {
+        Self::load_as(rungs, cgm, false)
     }
 
     /// Loads every checkpoint to search by its presence head refitted online to each episode's
     /// outcomes (MPS-VAS-style test-time adaptation); callers name them (`Planner::adapted`).
     pub fn load_adaptive(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        Self::load_as(checkpoints, cgm, true)
+        let rungs: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
+        Self::load_as(&rungs, cgm, true)
     }
 
-    fn load_as(checkpoints: &[PathBuf], cgm: Cgm, adaptive: bool) -> Result<Self> {
+    fn load_as(rungs: &[Rung], cgm: Cgm, adaptive: bool) -> Result<Self> {
         let dev = device::cpu();
         let mut policies: Vec<Learned> = Vec::new();
-        for dir in checkpoints {
+        for Rung { dir, imagine } in rungs {
             let (model, meta) = load_policy(dir, &dev)?;
-            let mut name = meta.train.policy_name().to_string();
+            anyhow::ensure!(
+                !imagine || meta.model.view == View::Full,
+                "{}: planning on each CGM sample needs a full-view planner (this one is {})",
+                dir.display(),
+                meta.train.policy_name()
+            );
+            let mut name = if *imagine { IMAGINED.0 } else { meta.train.policy_name() }.to_string();
             if policies.iter().any(|p| p.name == name) {
                 name = format!("{name}:{}", dir.display());
             }
             tracing::info!(%name, version = meta.version, episodes = meta.episodes, "loaded policy");
             policies.push(Learned {
                 name,
-                samples: meta.train.recon_samples(),
+                samples: if *imagine { IMAGINED_SAMPLES } else { meta.train.recon_samples() },
                 presence: meta.train.presence_only(),
                 adaptive,
+                imagine: *imagine,
                 policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
             });
         }
@@ -304,6 +362,7 @@ impl LearnedPolicies {
                 mode: p.mode(sample),
                 samples: p.samples,
                 concurrent: batch.max(1),
+                imagine: p.imagine,
             };
             reports.push(rt.block_on(evaluate_learned(&p.policy, &self.recon, scenes, text, cfg, &run, bar))?);
         }
@@ -324,6 +383,7 @@ impl LearnedPolicies {
             concurrent: 1,
             seed,
             trace: true,
+            imagine: learned.imagine,
         };
         let mut lockstep = Lockstep::new(&text, cfg);
         let mut spec =
@@ -340,6 +400,7 @@ impl LearnedPolicies {
 
 #[cfg(test)]
 mod tests {
+    use diffvas_actor::baselines::RandomPolicy;
     use diffvas_common::world::{Split, World, WorldConfig};
 
     use super::*;
@@ -365,7 +426,7 @@ mod tests {
         let bar = ProgressBar::hidden();
         let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap().rows[0].ant;
         let cgm = || SamplerArgs::default().load(&root.join("models/cgm")).unwrap().0;
-        let learned = LearnedPolicies::load(&dirs, cgm()).unwrap();
+        let learned = LearnedPolicies::load_rungs(&dirs, cgm()).unwrap();
         let fullview_only = LearnedPolicies::load(&[models.join("fullview")], cgm()).unwrap();
         let names: Vec<&str> = learned.policies.iter().map(|p| p.name.as_str()).collect();
         assert_eq!(names, LEARNED);
@@ -389,15 +450,26 @@ mod tests {
         let err = rungs("random,greedy", models.path(), &[]).unwrap_err().to_string();
         assert!(err.contains("greedy") && err.contains("greedy-cgm, fullview"), "{err}");
         // A shipped rung is found by `all` and by name.
-        let shipped = models.path().join("no-cgm");
-        std::fs::create_dir_all(&shipped).unwrap();
-        std::fs::write(shipped.join("learner.json"), "{}").unwrap();
+        let dir = models.path().join("no-cgm");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("learner.json"), "{}").unwrap();
+        let shipped = Rung { dir, imagine: false };
         assert_eq!(rungs("all", models.path(), &[]).unwrap().1, vec![shipped.clone()]);
         assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped.clone()]));
         // A name given twice runs once, wherever it stands in the list.
         assert_eq!(
             rungs("prior,no-cgm,random,prior,no-cgm", models.path(), &[]).unwrap(),
-            (vec![Baseline::Prior, Baseline::Random], vec![shipped])
+            (vec![Baseline::Prior, Baseline::Random], vec![shipped.clone()])
         );
+        // `imagined` runs the full-view network: a shipped fullview gives both rungs.
+        let full = models.path().join("fullview");
+        std::fs::create_dir_all(&full).unwrap();
+        std::fs::write(full.join("learner.json"), "{}").unwrap();
+        let on_samples = Rung { dir: full.clone(), imagine: true };
+        assert_eq!(
+            rungs("all", models.path(), &[]).unwrap().1,
+            vec![shipped, Rung { dir: full, imagine: false }, on_samples.clone()]
+        );
+        assert_eq!(rungs("imagined", models.path(), &[]).unwrap().1, vec![on_samples]);
     }
 }

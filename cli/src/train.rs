@@ -75,6 +75,10 @@ pub struct TrainArgs {
     /// Continue the checkpoint in <out>/policy.
     #[arg(long)]
     resume: bool,
+    /// Start from this policy checkpoint's weights (`[model] init_from`): fine-tuning, e.g. PPO
+    /// from the supervised `models/planner/greedy-cgm`.
+    #[arg(long)]
+    init_from: Option<PathBuf>,
     /// CGM checkpoint the workers serve.
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
@@ -101,6 +105,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
             cfg.model.view = View::Revealed;
         }
         cfg.episodes.synonyms |= args.synonyms;
+        if let Some(dir) = &args.init_from {
+            cfg.model.init_from = Some(dir.clone());
+        }
         if let Some(data) = args.real.data() {
             (cfg.episodes.dota, cfg.episodes.xview) = match data {
                 RealData::Dota(d) => (Some(d), None),
@@ -125,6 +132,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         keep_val_categories_present(&mut cfg)?;
     }
     cfg.validate()?;
+    if let Some(dir) = &cfg.model.init_from {
+        read_meta(dir).with_context(|| format!("[model] init_from = {}", dir.display()))?;
+    }
     if args.print_config {
         print!("{}", cfg.to_toml());
         return Ok(());

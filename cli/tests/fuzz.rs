@@ -126,6 +126,7 @@ fn hostile_request(i: usize, rng: &mut ChaCha8Rng) -> Vec<u8> {
         observed: vec![ObservedPatch { cell: 80, rgb: vec![7; 16 * 16 * 3] }],
         samples: 0,
         decode: true,
+        return_samples: false,
         latent_dim: 3,
         seed: i as u64,
     };

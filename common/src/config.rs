@@ -230,11 +230,15 @@ pub struct ModelConfig {
     /// What the planner sees of unrevealed cells: `cgm` (DiffVAS), `revealed` (the no-CGM
     /// baseline: no reconstruction, no GR/LU rewards) or `full` (their true latents).
     pub view: View,
+    /// Start from the weights of this policy checkpoint directory instead of random ones
+    /// (fine-tuning; e.g. PPO from the supervised `greedy-cgm` network). Its network must have
+    /// this run's shape; the optimiser, version and episode count start fresh.
+    pub init_from: Option<PathBuf>,
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        ModelConfig { d_model: 64, layers: 2, heads: 4, text_tokens: 4, view: View::Cgm }
+        ModelConfig { d_model: 64, layers: 2, heads: 4, text_tokens: 4, view: View::Cgm, init_from: None }
     }
 }
 

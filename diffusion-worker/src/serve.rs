@@ -52,6 +52,7 @@ pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction
                 latents: o.latents,
                 uncertainty: o.uncertainty,
                 rgb,
+                samples: if requests[i].return_samples { o.samples } else { Vec::new() },
             };
             out[i] = Some(Ok(rec));
         }

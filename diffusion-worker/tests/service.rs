@@ -80,6 +80,7 @@ fn request(id: u64, observed: &[u16]) -> ReconRequest {
             .collect(),
         samples: 3,
         decode: id == 0,
+        return_samples: false,
         latent_dim: 4,
         seed: id,
     }

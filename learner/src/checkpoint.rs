@@ -124,6 +124,20 @@ pub fn load_policy(dir: &Path, device: &Device) -> Result<(Tcpm, LearnerMeta), C
     Ok((model, meta))
 }
 
+/// The weights a fresh run starts from (`[model] init_from`): those of the checkpoint in `dir`,
+/// refused unless its network has the shape this run builds.
+pub fn load_initial_weights(dir: &Path, expected: &TcpmConfig, device: &Device) -> Result<Tcpm, CheckpointError> {
+    let (model, meta) = load_policy(dir, device)?;
+    if &meta.model != expected {
+        return Err(CheckpointError::corrupt(
+            &meta_path(dir),
+            format!("its network {:?} is not this run's {:?}: init_from needs the same shape", meta.model, expected),
+        ));
+    }
+    tracing::info!(dir = %dir.display(), episodes = meta.episodes, "starting from a trained policy's weights");
+    Ok(model)
+}
+
 /// The optimiser state of a checkpoint.
 pub fn load_optimizer(dir: &Path, meta: &LearnerMeta) -> Result<Vec<u8>, CheckpointError> {
     read_summed(dir, &meta.optimizer_file, &meta.checksums)
@@ -176,6 +190,20 @@ mod tests {
         std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
         let err = load_policy(dir.path(), &dev).unwrap_err().to_string();
         assert!(err.contains("policy-v2.bpk"), "{err}");
+    }
+
+    #[test]
+    fn a_run_starts_from_a_checkpoint_of_its_own_shape_only() {
+        let dev = device::cpu();
+        let cfg = TcpmConfig::new(4, 3).with_text_dim(8).with_d_model(16);
+        let dir = tempfile::tempdir().unwrap();
+        let trained = cfg.init(&dev);
+        save(dir.path(), &meta(3, cfg.clone()), &trained, b"adam").unwrap();
+        let started = load_initial_weights(dir.path(), &cfg, &dev).unwrap();
+        assert_eq!(module_bytes(&started), module_bytes(&trained), "the run starts from the saved weights");
+        let wider = cfg.clone().with_d_model(32);
+        let err = load_initial_weights(dir.path(), &wider, &dev).unwrap_err().to_string();
+        assert!(err.contains("learner.json") && err.contains("same shape"), "{err}");
     }
 
     #[test]

@@ -100,7 +100,11 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
         dev.seed(cfg.train.ppo.seed);
         let model_cfg = cfg.train.tcpm(cells, cfg.latent_dim, text_dim);
         let meta = LearnerMeta::fresh(model_cfg.clone(), cfg.train.clone());
-        (model_cfg.clone(), model_cfg.init(&dev), None, meta)
+        let model = match &cfg.train.model.init_from {
+            Some(dir) => checkpoint::load_initial_weights(dir, &model_cfg, &dev)?,
+            None => model_cfg.init(&dev),
+        };
+        (model_cfg, model, None, meta)
     };
     let shape = (model_cfg.cells, model_cfg.features, model_cfg.text_dim);
     let optimizer_path = cfg.dir.join(&meta.optimizer_file);

@@ -6,11 +6,13 @@
 //! | `prior` | per-category cell frequencies of the train split | position prior |
 //! | `terrain` | the scene's terrain map (not its objects) + train-split terrain rates | shows the world has searchable structure |
 //! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
+//! | `posterior` | the dominant terrain of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
 //!
 //! Score-based baselines query the legal cell with the highest score (ties broken at random);
 //! with several targets, a cell's score is the sum over categories (expected hits).
 
 mod oracle;
+mod posterior;
 mod prior;
 mod random;
 mod terrain;
@@ -20,11 +22,12 @@ use std::{fmt, str::FromStr};
 use rand::{RngCore, seq::IndexedRandom};
 
 pub use oracle::OraclePolicy;
+pub use posterior::PosteriorPolicy;
 pub use prior::PriorPolicy;
 pub use random::RandomPolicy;
 pub use terrain::TerrainPolicy;
 
-use diffvas_common::env::SearchEnv;
+use diffvas_common::{category::Category, env::SearchEnv, scene::GriddedScene, world::World};
 
 /// A searcher: picks the next cell to query.
 pub trait SearchPolicy {
@@ -46,15 +49,45 @@ pub enum Baseline {
     Terrain,
     /// [`OraclePolicy`].
     Oracle,
+    /// [`PosteriorPolicy`]: asked for by name only (it generates its bank first).
+    Posterior,
 }
 
+/// Scenes holding the target that the `posterior` baseline banks.
+pub const POSTERIOR_BANK: u64 = 50_000;
+
 impl Baseline {
-    /// All baselines, weakest first.
+    /// The baselines of the ladder (`--policy all`), weakest first.
     pub const ALL: [Baseline; 4] = [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle];
+
+    /// Every baseline, by name.
+    const NAMED: [Baseline; 5] =
+        [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle, Baseline::Posterior];
 
     /// Whether the baseline is fitted on the train split.
     pub fn needs_fit(self) -> bool {
         matches!(self, Baseline::Prior | Baseline::Terrain)
+    }
+
+    /// The policy for `targets`: `prior` and `terrain` fitted on `fit` (the train split),
+    /// `posterior` on [`POSTERIOR_BANK`] scenes of `world`'s train stream (world scenes only).
+    pub fn policy(
+        self,
+        fit: &[GriddedScene],
+        world: Option<&World>,
+        targets: &[Category],
+    ) -> Result<Box<dyn SearchPolicy>, String> {
+        Ok(match self {
+            Baseline::Random => Box::new(RandomPolicy),
+            Baseline::Prior => Box::new(PriorPolicy::fit(fit, targets)),
+            Baseline::Terrain => Box::new(TerrainPolicy::fit(fit, targets)),
+            Baseline::Oracle => Box::new(OraclePolicy),
+            Baseline::Posterior => {
+                let world =
+                    world.ok_or("the posterior baseline draws scenes from the embedded world; not with real data")?;
+                Box::new(PosteriorPolicy::from_world(world, POSTERIOR_BANK, targets))
+            }
+        })
     }
 }
 
@@ -65,6 +98,7 @@ impl fmt::Display for Baseline {
             Baseline::Prior => "prior",
             Baseline::Terrain => "terrain",
             Baseline::Oracle => "oracle",
+            Baseline::Posterior => "posterior",
         })
     }
 }
@@ -73,10 +107,10 @@ impl FromStr for Baseline {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Baseline::ALL
+        Baseline::NAMED
             .into_iter()
             .find(|b| b.to_string() == s)
-            .ok_or_else(|| format!("policy {s:?} is not one of random, prior, terrain, oracle"))
+            .ok_or_else(|| format!("policy {s:?} is not one of random, prior, terrain, oracle, posterior"))
     }
 }
 

@@ -92,5 +92,41 @@ fn baseline_names_parse() {
     for b in Baseline::ALL {
         assert_eq!(b.to_string().parse::<Baseline>(), Ok(b));
     }
+    assert_eq!("posterior".parse::<Baseline>(), Ok(Baseline::Posterior));
     assert!("greedy".parse::<Baseline>().is_err());
+}
+
+#[test]
+fn the_posterior_believes_what_it_saw_and_searches_better_than_the_prior() {
+    let world = World::new(WorldConfig { scenes: 300, ..WorldConfig::default() });
+    let ship = vec![Category::new("ship")];
+    let mut posterior = PosteriorPolicy::from_world(&world, 1500, &ship);
+    assert_eq!(posterior.len(), 1500);
+    let fit = world.gridded_split(Split::Train);
+    let mut prior = PriorPolicy::fit(&fit, &ship);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let scenes: Vec<_> =
+        world.gridded_split(Split::Test).into_iter().filter(|s| s.target_count(&ship[0]) > 0).map(Arc::new).collect();
+    let (mut by_posterior, mut by_prior) = (0, 0);
+    let (mut on_hits, mut on_misses) = (Vec::new(), Vec::new());
+    for (i, scene) in scenes.iter().enumerate() {
+        let mut env = SearchEnv::new(scene.clone(), &ship, 5, CostModel::Uniform, EnvOptions::default(), i as u64);
+        run(&mut posterior, &mut env, &mut rng);
+        by_posterior += env.found();
+        // Outcomes seen are believed: a queried cell holds the target iff the query hit (as far as
+        // a small bank holds scenes agreeing with every outcome).
+        let hits = posterior.expected_hits(&env);
+        let truth = scene.targets(&ship[0]);
+        for &c in env.history() {
+            if truth[c] { &mut on_hits } else { &mut on_misses }.push(hits[c]);
+        }
+        let mut env = SearchEnv::new(scene.clone(), &ship, 5, CostModel::Uniform, EnvOptions::default(), i as u64);
+        run(&mut prior, &mut env, &mut rng);
+        by_prior += env.found();
+    }
+    assert!(scenes.len() >= 30, "{} test scenes with ships", scenes.len());
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+    assert!(!on_hits.is_empty() && mean(&on_hits) > 0.95, "belief in cells that hit: {on_hits:?}");
+    assert!(mean(&on_misses) < 0.05, "belief in cells that missed: {on_misses:?}");
+    assert!(by_posterior as f64 > 1.3 * by_prior as f64, "posterior {by_posterior} vs prior {by_prior} hits");
 }

@@ -27,12 +27,15 @@ use super::adapt::AdaptiveHead;
 /// One episode's state, as the policy sees it.
 #[derive(Clone, Debug)]
 pub struct PlannerInput {
-    /// Per target category: the `[cell][feature]` rows, flattened.
+    /// Per world, then per target category: the `[cell][feature]` rows, flattened.
     pub rows: Vec<Vec<f32>>,
-    /// Per target category: its text embedding.
+    /// The text embedding of each entry of `rows`.
     pub text: Vec<Vec<f32>>,
     /// Cells that may be queried now.
     pub legal: Vec<bool>,
+    /// Possible worlds `rows` describes: 1, or with imagined planning each CGM sample taken as
+    /// the true scene; the cells are ranked by the average over worlds.
+    pub worlds: usize,
 }
 
 /// How to pick from the distribution.
@@ -86,12 +89,12 @@ pub fn decide(
         .iter()
         .map(|input| {
             let k = input.rows.len();
-            let combined = combine(&logp[row * n..(row + k) * n], n, &input.legal);
+            let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
             let action = match mode {
                 Mode::Greedy => argmax(&combined),
                 Mode::Sample => sample(&combined, rng),
-                Mode::Presence => argmax(&expected_hits(&presence[row * n..(row + k) * n], n, &input.legal)),
+                Mode::Presence => argmax(&rank(&presence[row * n..(row + k) * n], input, true)),
                 Mode::Adaptive => unreachable!("refused above"),
             };
             row += k;
@@ -155,10 +158,8 @@ pub fn scores(model: &Tcpm, inputs: &[PlannerInput], mode: Mode, device: &Device
         .iter()
         .map(|input| {
             let k = input.rows.len();
-            let rows = &scores[row * n..(row + k) * n];
+            let ranked = rank(&scores[row * n..(row + k) * n], input, by_presence);
             row += k;
-            let ranked =
-                if by_presence { expected_hits(rows, n, &input.legal) } else { combine(rows, n, &input.legal) };
             ranked
                 .iter()
                 .map(|&v| match v {
@@ -185,6 +186,32 @@ fn forward(model: &Tcpm, inputs: &[PlannerInput], device: &Device) -> TcpmOutput
     let t = Tensor::<2>::from_data(TensorData::new(text, [b, td]), device);
     let m = Tensor::<2, Bool>::from_data(TensorData::new(illegal, [b, n]), device);
     model.forward(x, t, m)
+}
+
+/// What one input's `worlds × k × n` scores rank its cells by: per world the combined policy's
+/// log-probabilities ([`combine`]) or the expected hits ([`expected_hits`]), then their
+/// average over worlds (of probabilities, for the policy); illegal cells get −∞.
+fn rank(scores: &[f32], input: &PlannerInput, by_presence: bool) -> Vec<f32> {
+    let (n, legal) = (input.legal.len(), &input.legal);
+    let mut per_world = scores
+        .chunks(scores.len() / input.worlds.max(1))
+        .map(|w| if by_presence { expected_hits(w, n, legal) } else { combine(w, n, legal) });
+    if input.worlds <= 1 {
+        return per_world.next().expect("one world");
+    }
+    let mut mean = vec![0f32; n];
+    for world in per_world {
+        for (m, v) in mean.iter_mut().zip(world) {
+            *m += if by_presence { v } else { v.exp() } / input.worlds as f32;
+        }
+    }
+    (0..n)
+        .map(|c| match legal[c] {
+            false => f32::NEG_INFINITY,
+            true if by_presence => mean[c],
+            true => mean[c].ln(),
+        })
+        .collect()
 }
 
 /// Sum of per-category log-probabilities (`k × n`), renormalised over legal cells; illegal
@@ -253,6 +280,30 @@ mod tests {
         assert_eq!(e[0], f32::NEG_INFINITY);
         assert!((e[1] - 0.8).abs() < 1e-6 && (e[2] - 0.7).abs() < 1e-6);
         assert_eq!(argmax(&e), 1);
+    }
+
+    #[test]
+    fn imagined_worlds_are_ranked_by_their_average_distribution() {
+        let ln = |p: [f32; 4]| p.map(f32::ln);
+        // World 1 is sure of cell 0; world 2 splits between 1 and 2; cell 3 is illegal.
+        let scores: Vec<f32> = [ln([0.7, 0.2, 0.05, 0.05]), ln([0.05, 0.5, 0.4, 0.05])].concat();
+        let input = PlannerInput {
+            rows: vec![Vec::new(); 2],
+            text: vec![Vec::new(); 2],
+            legal: vec![true, true, true, false],
+            worlds: 2,
+        };
+        let p: Vec<f32> = rank(&scores, &input, false).iter().map(|v| v.exp()).collect();
+        let (w1, w2) = ([0.7, 0.2, 0.05].map(|v| v / 0.95), [0.05, 0.5, 0.4].map(|v| v / 0.95));
+        for c in 0..3 {
+            assert!((p[c] - (w1[c] + w2[c]) / 2.0).abs() < 1e-5, "cell {c}: {p:?}");
+        }
+        assert_eq!(p[3], 0.0);
+        // Each world puts its target elsewhere; on average the cell both find likely wins.
+        let presence = [0.9, 0.6, 0.0, 0.5, 0.0, 0.6, 0.9, 0.9];
+        let e = rank(&presence, &input, true);
+        assert!((e[0] - 0.45).abs() < 1e-6 && (e[1] - 0.6).abs() < 1e-6 && (e[2] - 0.45).abs() < 1e-6, "{e:?}");
+        assert_eq!((argmax(&e), e[3]), (1, f32::NEG_INFINITY));
     }
 
     #[test]

@@ -78,8 +78,13 @@ mod tests {
     #[test]
     fn rows_hold_what_the_table_says() {
         let grid = GridSpec::new(1, 2);
-        let recon =
-            Reconstruction { latent_dim: 2, latents: vec![1.0, 2.0, 3.0, 4.0], uncertainty: vec![0.0, 0.7], rgb: None };
+        let recon = Reconstruction {
+            latent_dim: 2,
+            latents: vec![1.0, 2.0, 3.0, 4.0],
+            uncertainty: vec![0.0, 0.7],
+            rgb: None,
+            samples: Vec::new(),
+        };
         let obs = Observation {
             grid,
             revealed: &[true, false],

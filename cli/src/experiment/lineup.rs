@@ -5,7 +5,7 @@ use std::{collections::HashMap, path::PathBuf};
 
 use anyhow::Result;
 use diffvas_actor::{
-    baselines::{Baseline, OraclePolicy, PriorPolicy, RandomPolicy, SearchPolicy, TerrainPolicy},
+    baselines::Baseline,
     eval::{EvalConfig, EvalError, EvalReport, evaluate},
 };
 use diffvas_common::{Category, scene::GriddedScene};
@@ -130,12 +130,7 @@ impl Lineup {
         );
         let mut reports = Vec::new();
         for b in baselines {
-            let mut policy: Box<dyn SearchPolicy> = match b {
-                Baseline::Random => Box::new(RandomPolicy),
-                Baseline::Prior => Box::new(PriorPolicy::fit(fit, &cfg.targets)),
-                Baseline::Terrain => Box::new(TerrainPolicy::fit(fit, &cfg.targets)),
-                Baseline::Oracle => Box::new(OraclePolicy),
-            };
+            let mut policy = b.policy(fit, None, &cfg.targets).map_err(anyhow::Error::msg)?;
             bar.set_message(b.to_string());
             reports.push(evaluate(policy.as_mut(), scenes, cfg, &bar)?);
         }

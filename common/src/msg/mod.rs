@@ -57,6 +57,8 @@ pub struct ReconRequest {
     pub samples: u8,
     /// Also return decoded RGB images of the mean reconstruction.
     pub decode: bool,
+    /// Also return every sample's latents (planning on each sample as a possible world).
+    pub return_samples: bool,
     /// Latent width the requester's policy reads: a worker whose CGM has another refuses.
     pub latent_dim: u16,
     /// Seed of the request's diffusion noise: the same request with the same seed gets the
@@ -66,7 +68,7 @@ pub struct ReconRequest {
 
 impl Message for ReconRequest {
     const KIND: u8 = 1;
-    const VERSION: u16 = 3;
+    const VERSION: u16 = 4;
     const MAX_BYTES: usize = 4 << 20;
     const NAME: &'static str = "ReconRequest";
 }
@@ -82,6 +84,8 @@ pub struct Reconstruction {
     pub uncertainty: Vec<f32>,
     /// Decoded mean image (row-major RGB), when asked for.
     pub rgb: Option<Vec<u8>>,
+    /// Every sample's latents, `[sample][cell][latent_dim]` flattened, when asked for (else empty).
+    pub samples: Vec<f32>,
 }
 
 /// Diffusion worker → actor.
@@ -97,7 +101,7 @@ pub struct ReconReply {
 
 impl Message for ReconReply {
     const KIND: u8 = 2;
-    const VERSION: u16 = 1;
+    const VERSION: u16 = 2;
     const MAX_BYTES: usize = 16 << 20;
     const NAME: &'static str = "ReconReply";
 }

@@ -8,6 +8,7 @@ fn request() -> ReconRequest {
         observed: vec![ObservedPatch { cell: 3, rgb: vec![7; 768] }, ObservedPatch { cell: 24, rgb: vec![9; 768] }],
         samples: 4,
         decode: false,
+        return_samples: false,
         latent_dim: 8,
         seed: 7,
     }
@@ -16,7 +17,13 @@ fn request() -> ReconRequest {
 fn reply() -> ReconReply {
     ReconReply {
         request_id: 42,
-        result: Ok(Reconstruction { latent_dim: 8, latents: vec![0.5; 200], uncertainty: vec![0.1; 25], rgb: None }),
+        result: Ok(Reconstruction {
+            latent_dim: 8,
+            latents: vec![0.5; 200],
+            uncertainty: vec![0.1; 25],
+            rgb: None,
+            samples: Vec::new(),
+        }),
         checkpoint: "cgm-000100".into(),
     }
 }

@@ -111,6 +111,13 @@ pub fn reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), Re
     if !plausible(&rec.latents) || !plausible(&rec.uncertainty) || rec.uncertainty.iter().any(|u| *u < 0.0) {
         return Err(refuse(what, "non-finite or absurd latents or uncertainties"));
     }
+    let sample_floats = if req.return_samples { req.samples as usize * n * d } else { 0 };
+    if rec.samples.len() != sample_floats {
+        return Err(refuse(what, format!("{} sample latents, expected {sample_floats}", rec.samples.len())));
+    }
+    if !plausible(&rec.samples) {
+        return Err(refuse(what, "non-finite or absurd sample latents"));
+    }
     let image_bytes = n * (req.cell_px as usize).pow(2) * 3;
     match (&rec.rgb, req.decode) {
         (None, false) => Ok(()),

@@ -96,6 +96,7 @@ fn request() -> ReconRequest {
         observed: vec![ObservedPatch { cell: 1, rgb: vec![0; 12] }],
         samples: 2,
         decode: false,
+        return_samples: false,
         latent_dim: 3,
         seed: 0,
     }
@@ -123,7 +124,13 @@ fn requests_are_checked_against_the_workers_model() {
 #[test]
 fn replies_must_fit_their_request() {
     let req = request();
-    let good = Reconstruction { latent_dim: 3, latents: vec![0.0; 12], uncertainty: vec![0.1; 4], rgb: None };
+    let good = Reconstruction {
+        latent_dim: 3,
+        latents: vec![0.0; 12],
+        uncertainty: vec![0.1; 4],
+        rgb: None,
+        samples: Vec::new(),
+    };
     assert_eq!(reconstruction(&req, &good), Ok(()));
     let wider = Reconstruction { latent_dim: 8, latents: vec![0.0; 32], ..good.clone() };
     assert!(reconstruction(&req, &wider).unwrap_err().why.contains("latent width 8"));
@@ -133,9 +140,20 @@ fn replies_must_fit_their_request() {
     assert!(reconstruction(&req, &nan).unwrap_err().why.contains("non-finite"));
     let decode = ReconRequest { decode: true, ..req.clone() };
     assert!(reconstruction(&decode, &good).unwrap_err().why.contains("no image"));
-    let with_image = Reconstruction { rgb: Some(vec![0; 48]), ..good };
+    let with_image = Reconstruction { rgb: Some(vec![0; 48]), ..good.clone() };
     assert_eq!(reconstruction(&decode, &with_image), Ok(()));
     assert!(reconstruction(&req, &with_image).is_err());
+    // Samples come back only when asked for, all of them, and finite.
+    let wants_samples = ReconRequest { return_samples: true, ..req.clone() };
+    let per_sample = 12;
+    let with_samples = Reconstruction { samples: vec![0.5; req.samples as usize * per_sample], ..good.clone() };
+    assert_eq!(reconstruction(&wants_samples, &with_samples), Ok(()));
+    assert!(reconstruction(&wants_samples, &good).unwrap_err().why.contains("0 sample latents"));
+    assert!(reconstruction(&req, &with_samples).unwrap_err().why.contains("sample latents, expected 0"));
+    let mut bad = with_samples.samples.clone();
+    bad[3] = f32::INFINITY;
+    let infinite = Reconstruction { samples: bad, ..good };
+    assert!(reconstruction(&wants_samples, &infinite).unwrap_err().why.contains("non-finite"));
 }
 
 #[test]
