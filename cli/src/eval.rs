@@ -180,6 +180,13 @@ pub struct Rung {
     pub imagine: bool,
 }
 
+impl Rung {
+    /// Each checkpoint planning on the reconstruction, as trained.
+    fn each(checkpoints: &[PathBuf]) -> Vec<Rung> {
+        checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect()
+    }
+}
+
 /// The baselines and the learned rungs `--policy` asks for: a learned rung comes from a
 /// `--checkpoint` of that rung, else from `<models>/<rung>` (`imagined` from a full-view one);
 /// every `--checkpoint` is evaluated.
@@ -209,7 +216,7 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
             (baselines, wanted)
         }
     };
-    let mut out: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
+    let mut out = Rung::each(checkpoints);
     let given: Vec<&'static str> =
         checkpoints.iter().map(|d| Ok(read_meta(d)?.train.policy_name())).collect::<Result<_>>()?;
     for rung in wanted {
@@ -277,8 +284,7 @@ impl Learned {
 impl LearnedPolicies {
     /// Loads every checkpoint, to plan with `cgm`.
     pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        let rungs: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
-        Self::load_as(&rungs, cgm, false)
+        Self::load_as(&Rung::each(checkpoints), cgm, false)
     }
 
     /// Draws `n` CGM samples per reconstruction for every policy that reads the CGM's samples.
@@ -296,8 +302,7 @@ impl LearnedPolicies {
     /// Loads every checkpoint to search by its presence head refitted online to each episode's
     /// outcomes (MPS-VAS-style test-time adaptation); callers name them (`Planner::adapted`).
     pub fn load_adaptive(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        let rungs: Vec<Rung> = checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect();
-        Self::load_as(&rungs, cgm, true)
+        Self::load_as(&Rung::each(checkpoints), cgm, true)
     }
 
     fn load_as(rungs: &[Rung], cgm: Cgm, adaptive: bool) -> Result<Self> {

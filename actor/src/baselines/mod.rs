@@ -6,7 +6,7 @@
 //! | `prior` | per-category cell frequencies of the train split | position prior |
 //! | `terrain` | the scene's terrain map (not its objects) + train-split terrain rates | shows the world has searchable structure |
 //! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
-//! | `posterior` | the dominant terrain of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
+//! | `posterior` | the land uses of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
 //!
 //! Score-based baselines query the legal cell with the highest score (ties broken at random);
 //! with several targets, a cell's score is the sum over categories (expected hits).

@@ -11,7 +11,7 @@
 //! `greedy-cgm` approximates with the CGM's reconstruction (pixels say more than a set of
 //! land uses, so the CGM's inputs are richer than this reference's observations).
 
-use std::collections::BTreeMap;
+use std::{borrow::Borrow, collections::BTreeMap};
 
 use rand::RngCore;
 
@@ -42,7 +42,7 @@ const OUTCOME_MISMATCHES: usize = 64;
 const MAX_DRAWS: u64 = 20;
 
 /// Greedy search on the belief a bank of generated scenes gives (see the module's docs).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct PosteriorPolicy {
     cells: usize,
     /// Land uses shown per banked scene and cell, `[scene][cell]` ([`land_uses`]).
@@ -52,13 +52,15 @@ pub struct PosteriorPolicy {
 }
 
 impl PosteriorPolicy {
-    /// Banks `scenes` (which must carry terrain maps and share one grid) for `categories`.
+    /// Banks `scenes` (which must carry terrain maps and share one grid) for `categories`; only
+    /// their land uses and target cells are kept, so a generated stream is never held whole.
     ///
     /// # Panics
     /// If a scene has no terrain map or another grid (a caller bug: the bank is generated).
-    pub fn fit<'s>(scenes: impl IntoIterator<Item = &'s GriddedScene>, categories: &[Category]) -> Self {
-        let mut bank = PosteriorPolicy { cells: 0, classes: Vec::new(), targets: BTreeMap::new() };
+    pub fn fit(scenes: impl IntoIterator<Item = impl Borrow<GriddedScene>>, categories: &[Category]) -> Self {
+        let mut bank = PosteriorPolicy::default();
         for scene in scenes {
+            let scene = scene.borrow();
             let n = scene.grid.cells();
             assert!(bank.cells == 0 || bank.cells == n, "one grid for the whole bank");
             bank.cells = n;
@@ -81,18 +83,17 @@ impl PosteriorPolicy {
                 .map(|t| {
                     s.spawn(move || {
                         let share = (t + 1) * scenes / threads - t * scenes / threads;
-                        let part: Vec<GriddedScene> = (0..share * MAX_DRAWS)
+                        let holding_a_target = (0..share * MAX_DRAWS)
                             .map(|j| world.gridded_train(j * threads + t))
                             .filter(|scene| categories.iter().any(|cat| scene.targets(cat).contains(&true)))
-                            .take(share as usize)
-                            .collect();
-                        PosteriorPolicy::fit(&part, categories)
+                            .take(share as usize);
+                        PosteriorPolicy::fit(holding_a_target, categories)
                     })
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().expect("a bank thread")).collect()
         });
-        let mut bank = PosteriorPolicy { cells: 0, classes: Vec::new(), targets: BTreeMap::new() };
+        let mut bank = PosteriorPolicy::default();
         for part in parts {
             bank.cells = bank.cells.max(part.cells);
             bank.classes.extend(part.classes);
@@ -105,13 +106,8 @@ impl PosteriorPolicy {
     }
 
     /// Scenes in the bank.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.classes.len().checked_div(self.cells).unwrap_or(0)
-    }
-
-    /// Whether the bank is empty.
-    pub fn is_empty(&self) -> bool {
-        self.classes.is_empty()
     }
 
     /// Per cell, the expected hits over the categories of `env` under the bank's posterior.
@@ -151,7 +147,8 @@ impl PosteriorPolicy {
         let total: f32 = weights.iter().sum();
         let mut hits = vec![0f32; n];
         for targets in &categories {
-            for (m, &w) in weights.iter().enumerate() {
+            // Most scenes contradict an outcome once a few queries are made: their weight is 0.
+            for (m, &w) in weights.iter().enumerate().filter(|(_, w)| **w > 0.0) {
                 for (h, &t) in hits.iter_mut().zip(&targets[m * n..(m + 1) * n]) {
                     if t {
                         *h += w;
