@@ -6,6 +6,7 @@
 //! - [`lockstep`]: many episodes of the learned planner stepped together, with the rewards.
 //! - [`concurrency`]: how many of them are in flight, tuned to the measured rate.
 //! - [`planner`]: the policy's per-cell inputs and its (multi-target) decisions.
+//! - [`route`]: under Manhattan cost, a cell valued by the best route it starts.
 //! - [`current_policy`]: the network in use, following the learner's weights after checks.
 //! - [`sampler`]: training episodes (scene, present category, budget).
 //! - [`synonyms`]: the other names training searches a category by (text augmentation).
@@ -20,6 +21,7 @@ pub mod evaluator;
 pub mod lockstep;
 pub mod planner;
 pub mod rollout;
+pub mod route;
 pub mod sampler;
 pub mod service;
 pub mod synonyms;

@@ -26,6 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::{
     current_policy::CurrentPolicy,
     planner::{AdaptiveHead, Mode, PlannerInput, cell_features, decide, decide_adaptive, scores},
+    route::Travel,
     synonyms::TargetNames,
 };
 
@@ -318,6 +319,7 @@ impl<'s> Lockstep<'s> {
             text: (0..worlds.len()).flat_map(|_| slot.text.iter().cloned()).collect(),
             legal,
             worlds: worlds.len(),
+            travel: Travel::of(&obs),
         }
     }
 

@@ -8,8 +8,9 @@
 //! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
 //! | `posterior` | the land uses of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
 //!
-//! Score-based baselines query the legal cell with the highest score (ties broken at random);
-//! with several targets, a cell's score is the sum over categories (expected hits).
+//! Score-based baselines query the legal cell with the highest score (ties broken at random;
+//! under Manhattan cost the cell starting the best route on the scores, [`crate::route`]); with
+//! several targets, a cell's score is the sum over categories (expected hits).
 
 mod oracle;
 mod posterior;
@@ -27,6 +28,7 @@ pub use prior::PriorPolicy;
 pub use random::RandomPolicy;
 pub use terrain::TerrainPolicy;
 
+use crate::route::{Travel, route_values};
 use diffvas_common::{category::Category, env::SearchEnv, scene::GriddedScene, world::World};
 
 /// A searcher: picks the next cell to query.
@@ -114,10 +116,12 @@ impl FromStr for Baseline {
     }
 }
 
-/// The legal cell with the highest score, ties broken uniformly at random.
-/// `legal` must hold at least one `true`.
-pub(crate) fn best_legal(scores: &[f32], legal: &[bool], rng: &mut dyn RngCore) -> usize {
-    let best = scores.iter().zip(legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
+/// The legal cell with the highest score (under Manhattan cost: starting the best route,
+/// [`route_values`]), ties broken uniformly at random.
+pub(crate) fn best_legal(scores: &[f32], env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
+    let legal = env.legal();
+    let scores = route_values(scores, &legal, &Travel::of(&env.observation()));
+    let best = scores.iter().zip(&legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
     let ties: Vec<usize> = (0..scores.len()).filter(|&c| legal[c] && scores[c] >= best - 1e-6).collect();
     *ties.choose(rng).expect("best_legal needs a legal cell")
 }

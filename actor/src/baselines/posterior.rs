@@ -172,6 +172,6 @@ impl SearchPolicy for PosteriorPolicy {
     }
 
     fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
-        best_legal(&self.expected_hits(env), &env.legal(), rng)
+        best_legal(&self.expected_hits(env), env, rng)
     }
 }

@@ -54,6 +54,6 @@ impl SearchPolicy for PriorPolicy {
                 scores.iter_mut().zip(f).for_each(|(s, v)| *s += v);
             }
         }
-        best_legal(&scores, &env.legal(), rng)
+        best_legal(&scores, env, rng)
     }
 }

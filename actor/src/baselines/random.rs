@@ -15,7 +15,6 @@ impl SearchPolicy for RandomPolicy {
     }
 
     fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
-        let legal = env.legal();
-        best_legal(&vec![0.0; legal.len()], &legal, rng)
+        best_legal(&vec![0.0; env.scene().grid.cells()], env, rng)
     }
 }

@@ -58,8 +58,7 @@ impl SearchPolicy for TerrainPolicy {
     }
 
     fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
-        let legal = env.legal();
-        let mut scores = vec![0.0; legal.len()];
+        let mut scores = vec![0.0; env.scene().grid.cells()];
         if let Some(terrain) = &env.scene().terrain {
             for cat in env.targets() {
                 if let Some(rate) = self.rates.get(cat) {
@@ -69,6 +68,6 @@ impl SearchPolicy for TerrainPolicy {
                 }
             }
         }
-        best_legal(&scores, &legal, rng)
+        best_legal(&scores, env, rng)
     }
 }

@@ -6,10 +6,14 @@
 //! policy's distribution.
 //!
 //! [`Mode::Presence`] ignores the policy: it queries the legal cell the presence head finds most
-//! likely to hold a target (the sum over categories of its probabilities: expected hits). With a
-//! network trained by the presence loss alone that is the ladder's `greedy-cgm` rung.
+//! likely to hold a target (the sum over categories of its probabilities: expected hits; under
+//! Manhattan cost the cell starting the route with the most, [`crate::route`]). With a network
+//! trained by the presence loss alone that is the ladder's `greedy-cgm` rung.
 //! [`decide_adaptive`] does the same with each episode's presence head refitted online
 //! ([`super::adapt`]: test-time adaptation).
+//!
+//! Evaluation ([`Mode::Greedy`]) under Manhattan cost plans routes on the policy's distribution
+//! the same way: a flight through four likely cells beats one to the likeliest.
 
 use burn::{
     prelude::*,
@@ -23,6 +27,7 @@ use diffvas_common::{
 };
 
 use super::adapt::AdaptiveHead;
+use crate::route::{Travel, route_values};
 
 /// One episode's state, as the policy sees it.
 #[derive(Clone, Debug)]
@@ -36,6 +41,8 @@ pub struct PlannerInput {
     /// Possible worlds `rows` describes: 1, or with imagined planning each CGM sample taken as
     /// the true scene; the cells are ranked by the average over worlds.
     pub worlds: usize,
+    /// Where the searcher is and what it may spend: the presence modes plan routes on it.
+    pub travel: Travel,
 }
 
 /// How to pick from the distribution.
@@ -43,7 +50,8 @@ pub struct PlannerInput {
 pub enum Mode {
     /// Draw from it (training rollouts).
     Sample,
-    /// Take its most likely cell (evaluation).
+    /// Take its most likely cell (evaluation); under Manhattan cost the cell starting the route
+    /// with the most probability on it ([`crate::route`]).
     Greedy,
     /// Take the cell most likely to hold a target, by the presence head (`greedy-cgm`).
     Presence,
@@ -92,9 +100,15 @@ pub fn decide(
             let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
             let action = match mode {
-                Mode::Greedy => argmax(&combined),
+                Mode::Greedy => {
+                    let probabilities: Vec<f32> = combined.iter().map(|v| v.exp()).collect();
+                    argmax(&route_values(&probabilities, &input.legal, &input.travel))
+                }
                 Mode::Sample => sample(&combined, rng),
-                Mode::Presence => argmax(&rank(&presence[row * n..(row + k) * n], input, true)),
+                Mode::Presence => {
+                    let hits = rank(&presence[row * n..(row + k) * n], input, true);
+                    argmax(&route_values(&hits, &input.legal, &input.travel))
+                }
                 Mode::Adaptive => unreachable!("refused above"),
             };
             row += k;
@@ -134,7 +148,8 @@ pub fn decide_adaptive(
                 .flat_map(|r| (0..n).map(move |c| (r, c)))
                 .map(|(r, c)| head.probability(embedding(r, c)))
                 .collect();
-            let action = argmax(&expected_hits(&presence, n, &input.legal));
+            let hits = expected_hits(&presence, n, &input.legal);
+            let action = argmax(&route_values(&hits, &input.legal, &input.travel));
             head.chose((0..k).map(|r| embedding(r, action).to_vec()).collect());
             row += k;
             Decision { action, log_prob: 0.0, value: 0.0 }
@@ -292,6 +307,13 @@ mod tests {
             text: vec![Vec::new(); 2],
             legal: vec![true, true, true, false],
             worlds: 2,
+            travel: Travel {
+                grid: diffvas_common::GridSpec::new(2, 2),
+                cost: diffvas_common::env::CostModel::Uniform,
+                last: None,
+                remaining: 1,
+                queried: vec![false; 4],
+            },
         };
         let p: Vec<f32> = rank(&scores, &input, false).iter().map(|v| v.exp()).collect();
         let (w1, w2) = ([0.7, 0.2, 0.05].map(|v| v / 0.95), [0.05, 0.5, 0.4].map(|v| v / 0.95));

@@ -93,6 +93,7 @@ mod tests {
             remaining: 1,
             budget: 4,
             last: Some(0),
+            cost: diffvas_common::env::CostModel::Uniform,
         };
         let f = cell_features(&obs, 0, &[false, true], &recon, View::Cgm);
         assert_eq!(f.len(), 2 * feature_width(2));

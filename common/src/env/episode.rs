@@ -83,6 +83,8 @@ pub struct Observation<'a> {
     pub budget: u32,
     /// Previous query.
     pub last: Option<usize>,
+    /// What a query costs.
+    pub cost: CostModel,
 }
 
 /// A TC-POVAS episode (rules in the module doc of [`crate::env`]).
@@ -155,6 +157,7 @@ impl SearchEnv {
             remaining: self.remaining,
             budget: self.budget,
             last: self.last,
+            cost: self.cost,
         }
     }
 
