@@ -7,13 +7,15 @@
 //! a sequence of queries can collect with the budget left, on the current belief (receding
 //! horizon: the belief is refreshed after every query and the route planned again). Finding it is
 //! an orienteering problem; a branch-and-bound search over routes (bounded by the best scores
-//! the remaining budget could still buy, each query costing at least 1) finds it exactly on these
-//! grids and budgets, and stops at [`NODES_PER_START`] per start cell on larger ones.
+//! the remaining budget could still buy, each query costing at least 1) finds it, up to
+//! [`NODES_PER_DECISION`].
 
 use diffvas_common::{GridSpec, env::CostModel, env::Observation};
 
-/// Search nodes expanded per start cell before the best route found so far stands.
-pub const NODES_PER_START: usize = 2_000;
+/// Search nodes expanded per decision; past it the best routes found so far stand (a start not
+/// searched by then is worth its own score). Far more than small grids need (the tests' 4 × 4
+/// searches match brute force); on 8 × 8 at B = 18 it is what bounds a decision's work.
+pub const NODES_PER_DECISION: usize = 5_000;
 
 /// Route values closer than this are ties.
 const TIE: f32 = 1e-6;
@@ -60,25 +62,27 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
     let mut search =
         Search { scores, grid: travel.grid, by_score, visited: travel.queried.clone(), best: 0.0, nodes: 0 };
     let mut values = vec![f32::NEG_INFINITY; n];
-    let mut best_start = f32::NEG_INFINITY;
+    let mut best = f32::NEG_INFINITY;
+    // Likeliest starts first: their routes set the bar the others must clear.
     let mut starts: Vec<usize> = (0..n).filter(|&c| legal[c]).collect();
     starts.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
     for c in starts {
         let left = travel.remaining.saturating_sub(travel.cost.cost(travel.grid, travel.last, c));
+        // Routes within TIE of the best are still searched: callers break ties at random.
+        let bar = best - TIE;
+        search.best = bar;
         search.visited[c] = true;
-        // Ties are searched too: callers break them at random.
-        if scores[c] + search.bound(left) >= best_start - TIE {
-            (search.best, search.nodes) = (scores[c], 0);
-            search.extend(c, left, scores[c]);
-            values[c] = search.best;
-            best_start = best_start.max(search.best);
-        }
+        search.extend(c, left, scores[c]);
         search.visited[c] = travel.queried[c];
+        if search.best > bar {
+            values[c] = search.best;
+            best = best.max(search.best);
+        }
     }
     values
 }
 
-/// Branch and bound over routes from one start cell.
+/// Branch and bound over routes, one start cell at a time.
 struct Search<'a> {
     scores: &'a [f32],
     grid: GridSpec,
@@ -86,8 +90,9 @@ struct Search<'a> {
     by_score: Vec<usize>,
     /// Queried, or on the route being extended.
     visited: Vec<bool>,
-    /// Best route total found from the current start.
+    /// Best route total found from the current start, or the bar it must clear.
     best: f32,
+    /// Nodes expanded in this decision.
     nodes: usize,
 }
 
@@ -100,7 +105,12 @@ impl Search<'_> {
     /// Extends the route ending at `at` (worth `total`) with `budget` left.
     fn extend(&mut self, at: usize, budget: u32, total: f32) {
         self.best = self.best.max(total);
-        if budget == 0 || self.nodes >= NODES_PER_START || total + self.bound(budget) <= self.best {
+        if budget == 0 || self.nodes >= NODES_PER_DECISION {
+            return;
+        }
+        // Visited cells are restored after each child, so the bound holds for the whole loop.
+        let bound = self.bound(budget);
+        if total + bound <= self.best {
             return;
         }
         self.nodes += 1;
@@ -113,7 +123,7 @@ impl Search<'_> {
             self.visited[next] = true;
             self.extend(next, budget - cost, total + self.scores[next]);
             self.visited[next] = false;
-            if total + self.bound(budget) <= self.best {
+            if total + bound <= self.best {
                 break;
             }
         }
