@@ -1,4 +1,5 @@
-//! Choosing a query by the route it starts, for searchers that rank cells by expected hits.
+//! Choosing a query by the route it starts, for searchers that rank cells by a score: expected
+//! hits, or for the PPO planners in evaluation the policy's probabilities.
 //!
 //! Under uniform cost the greedy rule (query the likeliest legal cell) is what a belief-driven
 //! searcher should do: every query costs the same, and the likeliest cell teaches the most. Under
@@ -48,7 +49,7 @@ impl Travel {
     }
 }
 
-/// What to rank the legal cells by, given per-cell `scores` (expected hits, ≥ 0): under uniform
+/// What to rank the legal cells by, given per-cell `scores` (≥ 0): under uniform
 /// cost the scores themselves; under Manhattan cost each legal cell's score plus the most the
 /// rest of a route from it can add. Start cells shown unable to reach the best get −∞ (only the
 /// best matters); so do illegal ones.
