@@ -60,10 +60,9 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
     let n = scores.len();
     let mut by_score: Vec<usize> = (0..n).filter(|&c| !travel.queried[c] && scores[c] > 0.0).collect();
     by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-    let mut search =
-        Search { scores, grid: travel.grid, by_score, visited: travel.queried.clone(), best: 0.0, nodes: 0 };
-    let mut values = vec![f32::NEG_INFINITY; n];
     let mut best = f32::NEG_INFINITY;
+    let mut search = Search { scores, grid: travel.grid, by_score, visited: travel.queried.clone(), best, nodes: 0 };
+    let mut values = vec![f32::NEG_INFINITY; n];
     // Likeliest starts first: their routes set the bar the others must clear.
     let mut starts: Vec<usize> = (0..n).filter(|&c| legal[c]).collect();
     starts.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));

@@ -118,15 +118,17 @@ impl PosteriorPolicy {
             Some(terrain) => (0..n).filter(|&c| obs.revealed[c]).map(|c| (c, land_uses(&terrain[c]))).collect(),
             None => Vec::new(),
         };
-        // The categories searched that the bank holds, and their outcomes so far.
-        let categories: Vec<&[bool]> =
-            env.targets().iter().filter_map(|cat| self.targets.get(cat).map(Vec::as_slice)).collect();
-        let outcomes: Vec<(&[bool], usize, bool)> = env
+        // The categories searched that the bank holds (with their index in the episode), and
+        // their outcomes so far.
+        let searched: Vec<(usize, &[bool])> = env
             .targets()
             .iter()
             .enumerate()
             .filter_map(|(k, cat)| Some((k, self.targets.get(cat)?.as_slice())))
-            .flat_map(|(k, targets)| {
+            .collect();
+        let outcomes: Vec<(&[bool], usize, bool)> = searched
+            .iter()
+            .flat_map(|&(k, targets)| {
                 (0..n).filter_map(move |c| match obs.outcomes[k * n + c] {
                     0 => None,
                     o => Some((targets, c, o > 0)),
@@ -146,7 +148,7 @@ impl PosteriorPolicy {
         let weights: Vec<f32> = disagreements.iter().map(|&d| MISMATCH.powi((d - closest) as i32)).collect();
         let total: f32 = weights.iter().sum();
         let mut hits = vec![0f32; n];
-        for targets in &categories {
+        for &(_, targets) in &searched {
             // Most scenes contradict an outcome once a few queries are made: their weight is 0.
             for (m, &w) in weights.iter().enumerate().filter(|(_, w)| **w > 0.0) {
                 for (h, &t) in hits.iter_mut().zip(&targets[m * n..(m + 1) * n]) {
