@@ -429,7 +429,7 @@ mod rounds {
         if let Some(names) = names {
             lock = lock.with_synonyms(names);
         }
-        let mut specs = budgets.to_vec().into_iter().enumerate().map(|(i, budget)| EpisodeSpec {
+        let mut specs = budgets.iter().copied().enumerate().map(|(i, budget)| EpisodeSpec {
             id: i,
             scene: scenes[i].clone(),
             targets: vec![cat.clone()],

@@ -3,6 +3,7 @@
 //! | rung | what it is | reads |
 //! |---|---|---|
 //! | `random`, `prior`, `terrain`, `oracle` | baselines (`diffvas_actor::baselines`) | — |
+//! | `posterior`, `lookahead` (by name only) | the exact belief under the world's generator, searched greedily and one query ahead | — |
 //! | `no-cgm` | PPO planner, reconstruction features zeroed | `models/planner/no-cgm` |
 //! | `diffvas` | PPO planner on the CGM's reconstruction | `models/planner/diffvas` |
 //! | `greedy-cgm` | no RL: the presence head of a network trained by supervision alone, greedy | `models/planner/greedy-cgm` |
@@ -46,8 +47,8 @@ use crate::{cgm::SamplerArgs, source::SourceArgs};
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Rungs to evaluate, comma-separated: random, prior, terrain, oracle, no-cgm, diffvas,
-    /// greedy-cgm, fullview, imagined; `all` (the learned ones whose model is in --models) or
-    /// `none`.
+    /// greedy-cgm, fullview, imagined, and by name only the exact-belief references posterior
+    /// and lookahead; `all` (the learned ones whose model is in --models) or `none`.
     #[arg(long, default_value = "all")]
     policy: String,
     /// Where the shipped planners are: <models>/<rung>/ for each learned rung.

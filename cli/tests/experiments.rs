@@ -126,12 +126,13 @@ fn zero_shot_and_ablation_train_their_variants_at_one_budget() {
     let ship = &sections(&zero)[0];
     assert!(ship["title"].as_str().unwrap().starts_with("ship (never trained on"), "{ship}");
     let labels: Vec<&str> = ship["rows"].as_array().unwrap().iter().map(|r| r["label"].as_str().unwrap()).collect();
-    // "a large cargo ship" is in no table: it needs a MiniLM model, else it is named as skipped.
+    // The paraphrase and the description are in no table: they need a MiniLM model, else they
+    // are named as skipped.
     let minilm = std::env::var_os("DIFFVAS_MINILM_DIR").is_some();
     assert_eq!(labels[..2], ["\"ship\"", "\"boat\""]);
-    assert_eq!(labels.len(), if minilm { 3 } else { 2 });
+    assert_eq!(labels.len(), if minilm { 4 } else { 2 });
     let notes = zero["notes"].to_string();
-    assert!(minilm || notes.contains("a large cargo ship"), "{notes}");
+    assert!(minilm || (notes.contains("a large cargo ship") && notes.contains("a boat on open water")), "{notes}");
     assert!(ship["rows"][0]["x"].is_null(), "names are not a quantity: the chart draws them as bar groups");
     // --replot redraws the same table and a figure from the JSON alone.
     let md = dir.path().join("zero-shot-quick.md");

@@ -130,7 +130,7 @@ fn hostile_request(i: usize, rng: &mut ChaCha8Rng) -> Vec<u8> {
         latent_dim: 3,
         seed: i as u64,
     };
-    if i % 2 == 0 { encode(&base) } else { mangle(&encode(&base), rng) }
+    if i.is_multiple_of(2) { encode(&base) } else { mangle(&encode(&base), rng) }
 }
 
 fn oversized(m: usize) -> Vec<u8> {

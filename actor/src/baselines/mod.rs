@@ -7,11 +7,13 @@
 //! | `terrain` | the scene's terrain map (not its objects) + train-split terrain rates | shows the world has searchable structure |
 //! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
 //! | `posterior` | the land uses of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
+//! | `lookahead` | the same belief | searched one query ahead: what valuing a reply's information adds to it |
 //!
 //! Score-based baselines query the legal cell with the highest score (ties broken at random;
 //! under Manhattan cost the cell starting the best route on the scores, [`crate::route`]); with
 //! several targets, a cell's score is the sum over categories (expected hits).
 
+mod lookahead;
 mod oracle;
 mod posterior;
 mod prior;
@@ -22,6 +24,7 @@ use std::{fmt, str::FromStr};
 
 use rand::{RngCore, seq::IndexedRandom};
 
+pub use lookahead::LookaheadPolicy;
 pub use oracle::OraclePolicy;
 pub use posterior::PosteriorPolicy;
 pub use prior::PriorPolicy;
@@ -53,6 +56,8 @@ pub enum Baseline {
     Oracle,
     /// [`PosteriorPolicy`]: asked for by name only (it generates its bank first).
     Posterior,
+    /// [`LookaheadPolicy`]: asked for by name only, like `posterior`.
+    Lookahead,
 }
 
 /// Scenes holding the target that the `posterior` baseline banks.
@@ -63,8 +68,14 @@ impl Baseline {
     pub const ALL: [Baseline; 4] = [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle];
 
     /// Every baseline, by name.
-    const NAMED: [Baseline; 5] =
-        [Baseline::Random, Baseline::Prior, Baseline::Terrain, Baseline::Oracle, Baseline::Posterior];
+    const NAMED: [Baseline; 6] = [
+        Baseline::Random,
+        Baseline::Prior,
+        Baseline::Terrain,
+        Baseline::Oracle,
+        Baseline::Posterior,
+        Baseline::Lookahead,
+    ];
 
     /// Whether the baseline is fitted on the train split.
     pub fn needs_fit(self) -> bool {
@@ -72,7 +83,8 @@ impl Baseline {
     }
 
     /// The policy for `targets`: `prior` and `terrain` fitted on `fit` (the train split),
-    /// `posterior` on [`POSTERIOR_BANK`] scenes of `world`'s train stream (world scenes only).
+    /// `posterior` and `lookahead` on [`POSTERIOR_BANK`] scenes of `world`'s train stream (world
+    /// scenes only).
     pub fn policy(
         self,
         fit: &[GriddedScene],
@@ -84,10 +96,14 @@ impl Baseline {
             Baseline::Prior => Box::new(PriorPolicy::fit(fit, targets)),
             Baseline::Terrain => Box::new(TerrainPolicy::fit(fit, targets)),
             Baseline::Oracle => Box::new(OraclePolicy),
-            Baseline::Posterior => {
-                let world =
-                    world.ok_or("the posterior baseline draws scenes from the embedded world; not with real data")?;
-                Box::new(PosteriorPolicy::from_world(world, POSTERIOR_BANK, targets))
+            Baseline::Posterior | Baseline::Lookahead => {
+                let world = world
+                    .ok_or(format!("the {self} baseline draws scenes from the embedded world; not with real data"))?;
+                let bank = PosteriorPolicy::from_world(world, POSTERIOR_BANK, targets);
+                match self {
+                    Baseline::Lookahead => Box::new(LookaheadPolicy::new(bank)),
+                    _ => Box::new(bank),
+                }
             }
         })
     }
@@ -101,6 +117,7 @@ impl fmt::Display for Baseline {
             Baseline::Terrain => "terrain",
             Baseline::Oracle => "oracle",
             Baseline::Posterior => "posterior",
+            Baseline::Lookahead => "lookahead",
         })
     }
 }
@@ -112,7 +129,7 @@ impl FromStr for Baseline {
         Baseline::NAMED
             .into_iter()
             .find(|b| b.to_string() == s)
-            .ok_or_else(|| format!("policy {s:?} is not one of random, prior, terrain, oracle, posterior"))
+            .ok_or_else(|| format!("policy {s:?} is not one of random, prior, terrain, oracle, posterior, lookahead"))
     }
 }
 

@@ -65,7 +65,7 @@ impl PosteriorPolicy {
             assert!(bank.cells == 0 || bank.cells == n, "one grid for the whole bank");
             bank.cells = n;
             let terrain = scene.terrain.as_ref().expect("banked scenes carry terrain maps");
-            bank.classes.extend(terrain.iter().map(|f| land_uses(f)));
+            bank.classes.extend(terrain.iter().map(land_uses));
             for cat in categories {
                 bank.targets.entry(cat.clone()).or_default().extend(scene.targets(cat));
             }
@@ -112,6 +112,11 @@ impl PosteriorPolicy {
 
     /// Per cell, the expected hits over the categories of `env` under the bank's posterior.
     pub fn expected_hits(&self, env: &SearchEnv) -> Vec<f32> {
+        self.belief(env).expected_hits()
+    }
+
+    /// The bank weighed against what `env` has seen so far.
+    pub(super) fn belief(&self, env: &SearchEnv) -> Belief<'_> {
         let n = self.cells;
         let obs = env.observation();
         let seen: Vec<(usize, u16)> = match &env.scene().terrain {
@@ -145,12 +150,32 @@ impl PosteriorPolicy {
             .collect();
         // Relative to the closest banked scene, so that long episodes do not underflow.
         let closest = disagreements.iter().copied().min().unwrap_or(0);
-        let weights: Vec<f32> = disagreements.iter().map(|&d| MISMATCH.powi((d - closest) as i32)).collect();
+        let mut weights: Vec<f32> = disagreements.iter().map(|&d| MISMATCH.powi((d - closest) as i32)).collect();
         let total: f32 = weights.iter().sum();
+        weights.iter_mut().for_each(|w| *w /= total.max(f32::MIN_POSITIVE));
+        Belief { cells: n, classes: &self.classes, weights, searched: searched.into_iter().map(|(_, t)| t).collect() }
+    }
+}
+
+/// The posterior over the banked scenes given one episode's observations.
+pub(super) struct Belief<'b> {
+    pub(super) cells: usize,
+    /// Land uses per banked scene and cell, `[scene][cell]`.
+    pub(super) classes: &'b [u16],
+    /// Per banked scene, its posterior probability (they sum to 1).
+    pub(super) weights: Vec<f32>,
+    /// Per searched category the bank holds, its target cells `[scene][cell]`.
+    pub(super) searched: Vec<&'b [bool]>,
+}
+
+impl Belief<'_> {
+    /// Per cell, the expected hits over the searched categories.
+    pub(super) fn expected_hits(&self) -> Vec<f32> {
+        let n = self.cells;
         let mut hits = vec![0f32; n];
-        for &(_, targets) in &searched {
+        for targets in &self.searched {
             // Most scenes contradict an outcome once a few queries are made: their weight is 0.
-            for (m, &w) in weights.iter().enumerate().filter(|(_, w)| **w > 0.0) {
+            for (m, &w) in self.weights.iter().enumerate().filter(|(_, w)| **w > 0.0) {
                 for (h, &t) in hits.iter_mut().zip(&targets[m * n..(m + 1) * n]) {
                     if t {
                         *h += w;
@@ -158,7 +183,6 @@ impl PosteriorPolicy {
                 }
             }
         }
-        hits.iter_mut().for_each(|h| *h /= total.max(f32::MIN_POSITIVE));
         hits
     }
 }

@@ -93,6 +93,7 @@ fn baseline_names_parse() {
         assert_eq!(b.to_string().parse::<Baseline>(), Ok(b));
     }
     assert_eq!("posterior".parse::<Baseline>(), Ok(Baseline::Posterior));
+    assert_eq!("lookahead".parse::<Baseline>(), Ok(Baseline::Lookahead));
     assert!("greedy".parse::<Baseline>().is_err());
 }
 
@@ -129,4 +130,57 @@ fn the_posterior_believes_what_it_saw_and_searches_better_than_the_prior() {
     assert!(!on_hits.is_empty() && mean(&on_hits) > 0.95, "belief in cells that hit: {on_hits:?}");
     assert!(mean(&on_misses) < 0.05, "belief in cells that missed: {on_misses:?}");
     assert!(by_posterior as f64 > 1.3 * by_prior as f64, "posterior {by_posterior} vs prior {by_prior} hits");
+}
+
+/// A 1 × 6 bank where cell 0 never holds the target but its patch tells which of cells 1–3
+/// does (one of three land uses), and cell 4 holds it in 40% of scenes whatever cell 0 shows.
+fn telling_bank() -> Vec<GriddedScene> {
+    let grid = diffvas_common::grid::GridSpec { rows: 1, cols: 6 };
+    (0..15)
+        .map(|i| {
+            let kind = i % 3;
+            let mut terrain = vec![[0f32; diffvas_common::world::terrain::TERRAIN_CLASSES]; 6];
+            terrain.iter_mut().for_each(|f| f[0] = 1.0);
+            terrain[0] = [0.0; diffvas_common::world::terrain::TERRAIN_CLASSES];
+            terrain[0][1 + kind] = 1.0;
+            let mut ships = vec![false; 6];
+            ships[1 + kind] = true;
+            ships[4] = i / 3 < 2;
+            GriddedScene {
+                name: format!("telling-{i}"),
+                grid,
+                cell_px: 1,
+                image: image::RgbImage::new(6, 1),
+                labels: [(Category::new("ship"), ships)].into(),
+                terrain: Some(terrain),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn looking_ahead_queries_the_cell_whose_reply_tells_where_the_targets_are() {
+    let ship = vec![Category::new("ship")];
+    let bank = telling_bank();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut by_lookahead, mut by_posterior) = (0, 0);
+    for (i, scene) in bank.iter().enumerate() {
+        let scene = Arc::new(scene.clone());
+        let new_env = || SearchEnv::new(scene.clone(), &ship, 2, CostModel::Uniform, EnvOptions::default(), i as u64);
+        let mut lookahead = LookaheadPolicy::new(PosteriorPolicy::fit(&bank, &ship));
+        let (env, mut ahead) = (new_env(), new_env());
+        // Cell 0: worth 0 + 1 (the next query hits for sure, in either half of the bank); cell 4
+        // at most 0.4 + 1/3, cell 1 at most 0.8.
+        let values = lookahead.values(&env);
+        assert!((values[0] - 1.0).abs() < 1e-3 && values[1] < 0.81 && values[4] < 0.74, "{values:?}");
+        assert_eq!(lookahead.choose(&env, &mut rng), 0);
+        run(&mut lookahead, &mut ahead, &mut rng);
+        by_lookahead += ahead.found();
+        let mut greedy = new_env();
+        run(&mut PosteriorPolicy::fit(&bank, &ship), &mut greedy, &mut rng);
+        by_posterior += greedy.found();
+    }
+    // Looking ahead finds one target in every scene; the greedy belief takes cell 4 first.
+    assert_eq!(by_lookahead, 15);
+    assert!(by_posterior < 15, "greedy posterior found {by_posterior}");
 }

@@ -12,7 +12,10 @@ use diffvas_common::{Category, scene::GriddedScene};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{Context, Findings, Section};
-use crate::eval::LearnedPolicies;
+use crate::{
+    eval::{LearnedPolicies, Rung},
+    source::SourceArgs,
+};
 
 /// A learned planner in a lineup.
 #[derive(Clone, Debug)]
@@ -21,25 +24,41 @@ pub struct Planner {
     pub dir: PathBuf,
     /// The name its column shows.
     pub name: String,
-    /// Searches by its presence head refitted to each episode's outcomes (`tta`).
-    pub adaptive: bool,
+    /// How its network searches.
+    pub search: Search,
+}
+
+/// How a planner's network searches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Search {
+    /// As it was trained.
+    AsTrained,
+    /// By its presence head refitted to each episode's outcomes (`tta`).
+    Adapted,
+    /// A full-view network on each CGM sample as if it were the scene (`imagined`).
+    Imagined,
 }
 
 impl Planner {
     /// The shipped planner of `rung` (`<models>/<rung>`), when there is one.
     pub fn shipped(ctx: &Context, rung: &str) -> Option<Planner> {
         let dir = ctx.models.join(rung);
-        dir.join("learner.json").exists().then(|| Planner { dir, name: rung.to_string(), adaptive: false })
+        dir.join("learner.json").exists().then(|| Planner::at(dir, rung))
     }
 
     /// The planner in `dir`, shown as `name`.
     pub fn at(dir: PathBuf, name: impl Into<String>) -> Planner {
-        Planner { dir, name: name.into(), adaptive: false }
+        Planner { dir, name: name.into(), search: Search::AsTrained }
     }
 
     /// The same network searching with test-time adaptation, shown as `tta-<name>`.
     pub fn adapted(&self) -> Planner {
-        Planner { name: format!("tta-{}", self.name), adaptive: true, ..self.clone() }
+        Planner { name: format!("tta-{}", self.name), search: Search::Adapted, ..self.clone() }
+    }
+
+    /// The shipped full-view network on each CGM sample, shown as `imagined`.
+    pub fn imagined(ctx: &Context) -> Option<Planner> {
+        Planner::shipped(ctx, "fullview").map(|p| Planner { name: "imagined".into(), search: Search::Imagined, ..p })
     }
 }
 
@@ -128,17 +147,25 @@ impl Lineup {
         bar.set_style(
             ProgressStyle::with_template("{msg:>14} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
         );
+        // The posterior banks scenes of the world the episodes come from, on their grid.
+        let world = match (ctx.source.real.data(), scenes.first()) {
+            (None, Some(scene)) => Some(SourceArgs { grid: scene.grid, ..ctx.source.clone() }.world()),
+            _ => None,
+        };
         let mut reports = Vec::new();
         for b in baselines {
-            let mut policy = b.policy(fit, None, &cfg.targets).map_err(anyhow::Error::msg)?;
+            let mut policy = b.policy(fit, world.as_ref(), &cfg.targets).map_err(anyhow::Error::msg)?;
             bar.set_message(b.to_string());
             reports.push(evaluate(policy.as_mut(), scenes, cfg, &bar)?);
         }
         for p in &self.planners {
             let cgm = ctx.sampler.load(&ctx.cgm)?.0;
             let dirs = std::slice::from_ref(&p.dir);
-            let learned =
-                if p.adaptive { LearnedPolicies::load_adaptive(dirs, cgm)? } else { LearnedPolicies::load(dirs, cgm)? };
+            let learned = match p.search {
+                Search::AsTrained => LearnedPolicies::load(dirs, cgm)?,
+                Search::Adapted => LearnedPolicies::load_adaptive(dirs, cgm)?,
+                Search::Imagined => LearnedPolicies::load_rungs(&[Rung { dir: p.dir.clone(), imagine: true }], cgm)?,
+            };
             let own;
             let text = match text {
                 Some(t) => t,

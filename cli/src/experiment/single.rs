@@ -2,13 +2,13 @@
 //! table — with the path each policy flies (a reviewer's efficiency question).
 
 use anyhow::Result;
-use diffvas_actor::eval::EvalConfig;
+use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
 use diffvas_common::{GridSpec, env::CostModel};
 use diffvas_learner::checkpoint::read_meta;
 
 use super::{
     Context, Findings, Section,
-    lineup::{Lineup, skip_absent},
+    lineup::{Lineup, Planner, skip_absent},
 };
 
 /// The categories of the paper's single-target table.
@@ -32,6 +32,12 @@ pub fn run(ctx: &Context) -> Result<Findings> {
                 cells.unwrap_or_default()
             ));
             lineup = lineup.baselines_only();
+        } else if !ctx.quick && source.real.data().is_none() {
+            // The exact belief and the planner on imagined scenes, where there are planners to
+            // hold them against (on 8 × 8 the bank would triple the experiment's time; with
+            // --quick, its minutes).
+            lineup.baselines.push(Baseline::Posterior);
+            lineup.planners.extend(Planner::imagined(ctx));
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
             for &name in categories {
@@ -45,6 +51,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
                         ("diffvas", "no-cgm"),
                         ("diffvas", "greedy-cgm"),
                         ("diffvas", "fullview"),
+                        ("diffvas", "posterior"),
                     ];
                     findings.sections.push(Section::by_budget(title, &reports).with_ratios(&ratios).with_path());
                 }

@@ -1,7 +1,7 @@
 //! `zero-shot`: categories left out of training, searched for through their text embedding
 //! alone, and every category searched for by names never trained on — synonyms and
-//! paraphrases ("boat", "a large cargo ship"). The same training with every category is the
-//! reference.
+//! paraphrases ("boat", "a large cargo ship"), and by a description ("a boat on open water").
+//! The same training with every category is the reference.
 
 use std::collections::HashMap;
 
@@ -24,12 +24,14 @@ const HELD_OUT_RUN: &str = "ship, plane held out";
 const AUGMENTED_RUN: &str = "held out, trained with synonyms";
 
 /// Per evaluated category, the names it is searched for by: its own, then names no training
-/// used (the last needs a MiniLM model: it is in no table).
+/// used, then a description of the object and where it is found — the category embedded from
+/// what it is rather than what it is called (the phrases need a MiniLM model: they are in no
+/// table).
 pub const NAMES: [(&str, &[&str]); 4] = [
-    ("ship", &["ship", "boat", "a large cargo ship"]),
-    ("plane", &["plane", "airplane"]),
-    ("large-vehicle", &["large vehicle", "truck"]),
-    ("storage-tank", &["storage tank", "oil tank"]),
+    ("ship", &["ship", "boat", "a large cargo ship", "a boat on open water"]),
+    ("plane", &["plane", "airplane", "an airplane parked at an airport"]),
+    ("large-vehicle", &["large vehicle", "truck", "a truck on a highway"]),
+    ("storage-tank", &["storage tank", "oil tank", "a round oil tank at a refinery"]),
 ];
 
 pub fn run(ctx: &Context) -> Result<Findings> {

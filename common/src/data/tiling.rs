@@ -51,7 +51,7 @@ fn window_starts(len: u32, size: u32) -> Vec<u32> {
         return vec![0];
     }
     let mut starts: Vec<u32> = (0..=len - size).step_by(size as usize).collect();
-    if len % size != 0 {
+    if !len.is_multiple_of(size) {
         starts.push(len - size);
     }
     starts

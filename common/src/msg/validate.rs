@@ -195,7 +195,7 @@ pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclu
         if !(s.log_prob.is_finite() && s.log_prob <= 1e-4) {
             return Err(at(format!("log-probability {} is not one of a probability", s.log_prob)));
         }
-        if !(plausible(&[s.value]) && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD) || !plausible(&s.inputs) {
+        if !(plausible(&[s.value]) && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD && plausible(&s.inputs)) {
             return Err(at(format!("non-finite or absurd numbers (reward {}, value {})", s.reward, s.value)));
         }
         if s.done != (i == last) {

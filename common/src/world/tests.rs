@@ -116,7 +116,7 @@ fn no_cell_is_where_targets_usually_are() {
     let test: Vec<_> = world.gridded_split(Split::Test);
     for name in ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"] {
         let cat = Category::new(name);
-        let mut freq = vec![0.0f64; 25];
+        let mut freq = [0.0f64; 25];
         for s in &train {
             s.targets(&cat).iter().enumerate().filter(|(_, t)| **t).for_each(|(c, _)| freq[c] += 1.0);
         }

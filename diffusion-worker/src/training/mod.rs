@@ -362,7 +362,7 @@ impl LossLog {
         self.losses.push(value);
         self.bar.set_prefix(format!("{value:.4}"));
         self.bar.inc(1);
-        if self.log_lines && self.losses.len() % LOG_EVERY == 0 {
+        if self.log_lines && self.losses.len().is_multiple_of(LOG_EVERY) {
             let recent = &self.losses[self.losses.len() - LOG_EVERY..];
             let mean = recent.iter().sum::<f32>() / LOG_EVERY as f32;
             let (step, of) = (self.bar.position(), self.bar.length().unwrap_or(0));
