@@ -273,17 +273,25 @@ async fn ten_thousand_hostile_messages_are_refused_and_counted_while_training_go
 
     // Every rogue trajectory is accounted for, and training goes on past it.
     let after = learner_version(&rogue).await;
+    let mut last = None;
     let learner_stats = timeout(T, async {
         loop {
             let s = stats_of(&rogue, &keys, Role::Learner, "learner-0").await;
             if counted_against_rogues(&s) >= TRAJECTORIES as f64 && s.version >= after + 2 {
                 return s;
             }
+            last = Some(s);
             sleep(Duration::from_millis(100)).await;
         }
     })
     .await
-    .expect("the learner accounts for every rogue trajectory and trains on");
+    .unwrap_or_else(|_| {
+        let counted = last.as_ref().map(counted_against_rogues);
+        panic!(
+            "the learner accounts for every rogue trajectory ({counted:?} of {TRAJECTORIES}) and trains on past \
+             version {after}: {last:?}"
+        )
+    });
     assert_eq!(counted_against_rogues(&learner_stats), TRAJECTORIES as f64, "{learner_stats:?}");
     assert_eq!(learner_stats.get("intake/dropped_full/actor-0"), 0.0, "the flood cannot starve the actor");
     assert!(learner_stats.get("intake/refused/rogue-eval") > 0.0, "{learner_stats:?}");

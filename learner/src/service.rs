@@ -126,6 +126,7 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
         .metric("learner/finished", f64::from(u8::from(st.finished)))
         .metric("learner/undone_updates", st.undone_updates as f64)
         .metric("intake/dropped_stale", st.dropped_stale as f64)
+        .metric("weights/republished", st.republished as f64)
         .metric("intake/dropped_full", st.dropped_full.values().sum::<u64>() as f64)
         .metric("intake/refused", shared.refusals.total() as f64)
         .metric("intake/gaps", shared.sequences.gaps() as f64)

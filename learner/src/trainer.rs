@@ -27,6 +27,10 @@ use crate::{
     ppo::{Batch, Ppo, UpdateStats},
 };
 
+/// Least time between two publications of the same weights for actors that send stale
+/// trajectories (one publication answers every such actor; one a second costs little).
+const REPUBLISH_EVERY: Duration = Duration::from_secs(1);
+
 /// What the learner reports (as `RoleStats` metrics) and keeps in its checkpoint.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LearnerStatus {
@@ -40,6 +44,8 @@ pub struct LearnerStatus {
     pub total_episodes: u64,
     /// Trajectories dropped: older than `max_policy_lag` versions.
     pub dropped_stale: u64,
+    /// Times the current weights were published again for actors sending stale trajectories.
+    pub republished: u64,
     /// Trajectories dropped because the intake queue was full, per sender.
     pub dropped_full: BTreeMap<String, u64>,
     /// PPO updates undone because they went non-finite.
@@ -133,6 +139,7 @@ impl Trainer {
         let mut batch_episodes = 0u64;
         let mut recent: VecDeque<f64> = VecDeque::new();
         let mut started = Instant::now();
+        let mut republished = None;
         while self.meta.episodes < s.total_episodes && !shared.stop.load(Ordering::Relaxed) {
             let arrival = match queue.recv_timeout(Duration::from_millis(100)) {
                 Ok(a) => a,
@@ -142,7 +149,16 @@ impl Trainer {
             let Some(t) = self.accept(&arrival, &shared) else { continue };
             if self.meta.version.saturating_sub(t.policy_version) > p.max_policy_lag {
                 self.meta.dropped_stale += 1;
-                shared.status.lock().expect("status lock").dropped_stale += 1;
+                let mut st = shared.status.lock().expect("status lock");
+                st.dropped_stale += 1;
+                // Its actor missed the newer weights (a flood pushed them out of its ring, or
+                // Zenoh lost them): no new version, and so no publication, comes without fresh
+                // episodes, so a lone actor would stay stale for good. Publish them again.
+                if republished.is_none_or(|at: Instant| at.elapsed() >= REPUBLISH_EVERY) {
+                    weights.send_modify(|_| {});
+                    republished = Some(Instant::now());
+                    st.republished += 1;
+                }
                 continue;
             }
             batch.push(&t, p.gamma, p.gae_lambda);
@@ -306,6 +322,7 @@ mod tests {
         assert_eq!(log.lines().count(), 4, "one metrics line per update");
         let st = shared.status.lock().unwrap();
         assert_eq!(st.dropped_stale, 1);
+        assert_eq!(st.republished, 1, "the stale episode's actor is sent the current weights again");
         assert_eq!(shared.refusals.total(), 4, "{:?}", shared.refusals.per_peer());
         assert_eq!(st.per_actor["actor-0"] + st.per_actor["actor-1"], 8);
         // The newest weights are the last version, flagged as such, and load where an actor of
