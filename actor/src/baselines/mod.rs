@@ -91,20 +91,18 @@ impl Baseline {
         world: Option<&World>,
         targets: &[Category],
     ) -> Result<Box<dyn SearchPolicy>, String> {
+        let bank = || {
+            let world =
+                world.ok_or(format!("the {self} baseline draws scenes from the embedded world; not with real data"))?;
+            Ok::<_, String>(PosteriorPolicy::from_world(world, POSTERIOR_BANK, targets))
+        };
         Ok(match self {
             Baseline::Random => Box::new(RandomPolicy),
             Baseline::Prior => Box::new(PriorPolicy::fit(fit, targets)),
             Baseline::Terrain => Box::new(TerrainPolicy::fit(fit, targets)),
             Baseline::Oracle => Box::new(OraclePolicy),
-            Baseline::Posterior | Baseline::Lookahead => {
-                let world = world
-                    .ok_or(format!("the {self} baseline draws scenes from the embedded world; not with real data"))?;
-                let bank = PosteriorPolicy::from_world(world, POSTERIOR_BANK, targets);
-                match self {
-                    Baseline::Lookahead => Box::new(LookaheadPolicy::new(bank)),
-                    _ => Box::new(bank),
-                }
-            }
+            Baseline::Posterior => Box::new(bank()?),
+            Baseline::Lookahead => Box::new(LookaheadPolicy::new(bank()?)),
         })
     }
 }
