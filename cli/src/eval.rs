@@ -41,7 +41,7 @@ use diffvas_diffusion_worker::{cgm::Cgm, local::LocalCgm};
 use diffvas_learner::checkpoint::{load_policy, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::{cgm::SamplerArgs, source::SourceArgs};
+use crate::{cgm::SamplerArgs, models::ModelSet, source::SourceArgs};
 
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
@@ -51,9 +51,10 @@ pub struct EvalArgs {
     /// and lookahead; `all` (the learned ones whose model is in --models) or `none`.
     #[arg(long, default_value = "all")]
     policy: String,
-    /// Where the shipped planners are: <models>/<rung>/ for each learned rung.
-    #[arg(long, default_value = "models/planner")]
-    models: PathBuf,
+    /// Where the shipped planners are: <models>/<rung>/ for each learned rung (default:
+    /// models/planner, on an 8x8 --grid models/8x8/planner).
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// Target category (repeat for multi-target search).
     #[arg(long = "target", required = true)]
     targets: Vec<String>,
@@ -85,9 +86,10 @@ pub struct EvalArgs {
     /// shipped model of that rung.
     #[arg(long = "checkpoint")]
     checkpoints: Vec<PathBuf>,
-    /// CGM checkpoint whose reconstructions the learned policies use (run in this process).
-    #[arg(long, default_value = "models/cgm")]
-    cgm: PathBuf,
+    /// CGM checkpoint whose reconstructions the learned policies use, run in this process
+    /// (default: models/cgm, on an 8x8 --grid models/8x8/cgm).
+    #[arg(long)]
+    cgm: Option<PathBuf>,
     #[command(flatten)]
     sampler: SamplerArgs,
     /// Episodes a learned policy runs at once (one reconstruction batch).
@@ -105,7 +107,10 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
-    let (mut baselines, checkpoints) = rungs(&args.policy, &args.models, &args.checkpoints)?;
+    let shipped = ModelSet::shipped(args.source.grid);
+    let models = args.models.clone().unwrap_or(shipped.planners);
+    let cgm = args.cgm.clone().unwrap_or(shipped.cgm);
+    let (mut baselines, checkpoints) = rungs(&args.policy, &models, &args.checkpoints)?;
     if args.source.real.data().is_some() && baselines.contains(&Baseline::Terrain) {
         // Real labels carry no terrain map: the terrain baseline exists only in the world.
         anyhow::ensure!(
@@ -147,7 +152,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
     if !checkpoints.is_empty() {
-        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.sampler.load(&args.cgm)?.0)?;
+        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.sampler.load(&cgm)?.0)?;
         if let Some(n) = args.samples {
             learned.set_samples(n);
         }

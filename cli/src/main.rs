@@ -33,6 +33,7 @@ mod experiment;
 mod fleet;
 mod glyphs;
 mod lettering;
+mod models;
 mod monitor;
 mod plot;
 mod render;

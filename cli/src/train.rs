@@ -17,7 +17,7 @@ use diffvas_actor::{
     eval::{EvalConfig, evaluate, format_table},
 };
 use diffvas_common::{
-    Category,
+    Category, GridSpec,
     config::TrainConfig,
     data::RealData,
     env::EnvOptions,
@@ -33,6 +33,7 @@ use crate::{
     cgm::SamplerArgs,
     eval::{LearnedPolicies, write_json},
     fleet::{Fleet, FleetSpec, System, start},
+    models::ModelSet,
     plot::plot_history,
     source::RealDataArgs,
 };
@@ -69,6 +70,10 @@ pub struct TrainArgs {
     /// the same data (`diffvas train-cgm --dota DIR`, then --cgm).
     #[command(flatten)]
     real: RealDataArgs,
+    /// Search grid ROWSxCOLS (`[episodes] grid`; default 5x5): the CGM (--cgm) must model the
+    /// same grid, and budgets (`budget_max`, --budgets) fit within its cells.
+    #[arg(long)]
+    grid: Option<GridSpec>,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
@@ -79,9 +84,10 @@ pub struct TrainArgs {
     /// from the supervised `models/planner/greedy-cgm`.
     #[arg(long)]
     init_from: Option<PathBuf>,
-    /// CGM checkpoint the workers serve.
-    #[arg(long, default_value = "models/cgm")]
-    cgm: PathBuf,
+    /// CGM checkpoint the workers serve (default: the shipped one of the run's grid,
+    /// models/cgm or models/8x8/cgm).
+    #[arg(long)]
+    cgm: Option<PathBuf>,
     #[command(flatten)]
     sampler: SamplerArgs,
     /// Test episodes per category and budget of the final evaluation (0: skip it).
@@ -105,6 +111,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
             cfg.model.view = View::Revealed;
         }
         cfg.episodes.synonyms |= args.synonyms;
+        if let Some(grid) = args.grid {
+            cfg.episodes.grid = grid;
+        }
         if let Some(dir) = &args.init_from {
             cfg.model.init_from = Some(dir.clone());
         }
@@ -139,7 +148,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         print!("{}", cfg.to_toml());
         return Ok(());
     }
-    let system = TrainSystem { actors: args.actors, workers: args.workers, cgm: &args.cgm, sampler: &args.sampler };
+    let cgm = args.cgm.clone().unwrap_or_else(|| ModelSet::shipped(cfg.episodes.grid).cgm);
+    let system = TrainSystem { actors: args.actors, workers: args.workers, cgm: &cgm, sampler: &args.sampler };
     train_policy(&cfg, &args.out, &system, args.resume)?;
     let policy_dir = args.out.join("policy");
     let meta = read_meta(&policy_dir)?;
@@ -152,7 +162,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let episodes = args.eval_episodes.unwrap_or(if args.full { 500 } else { 100 });
     if episodes > 0 {
-        final_eval(&args, &cfg, &final_categories, &policy_dir, episodes)?;
+        final_eval(&args, &cfg, &cgm, &final_categories, &policy_dir, episodes)?;
     }
     Ok(())
 }
@@ -177,6 +187,14 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
     let cgm = diffvas_diffusion_worker::cgm::read_meta(system.cgm).with_context(|| {
         format!("no CGM at {} (train one with `diffvas train-cgm --out {0}`)", system.cgm.display())
     })?;
+    anyhow::ensure!(
+        cgm.grid == cfg.episodes.grid,
+        "the CGM at {} models a {} grid but the planner trains on {} (train a CGM on this grid: \
+         `diffvas train-cgm --config` with rows and cols set)",
+        system.cgm.display(),
+        cgm.grid,
+        cfg.episodes.grid
+    );
     let cgm_on_real = ["dota", "xview"].iter().any(|k| cgm.training.get(k).is_some_and(|d| !d.is_null()));
     let real = cfg.episodes.real_data().is_some();
     if real != cgm_on_real {
@@ -338,13 +356,14 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
 fn final_eval(
     args: &TrainArgs,
     cfg: &TrainConfig,
+    cgm: &Path,
     categories: &[String],
     policy_dir: &Path,
     episodes: usize,
 ) -> Result<()> {
     let scenes = cfg.scenes(Split::Test)?;
     let fit = cfg.scenes(Split::Train)?;
-    let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], args.sampler.load(&args.cgm)?.0)?;
+    let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], args.sampler.load(cgm)?.0)?;
     let mut all = Vec::new();
     for cat in categories {
         let targets = vec![Category::new(cat)];

@@ -175,7 +175,7 @@ async fn ten_thousand_hostile_messages_are_refused_and_counted_while_training_go
     let keys = Keys::new("fuzz").unwrap();
     let train = tiny_train(1_000_000);
     let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
-    let worker = start_worker(&keys, &hub, 8).await;
+    let worker = start_worker(&keys, &hub, GridSpec::new(5, 5), 8).await;
     let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
     let rogue = peer(&hub).await;
     let mut rng = ChaCha8Rng::seed_from_u64(0xF022);

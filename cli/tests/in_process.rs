@@ -5,6 +5,7 @@
 //! - a run trains: the version rises, every actor contributes and adopts trained weights,
 //!   evaluations reach the checkpoint; hostile trajectories published into the run are refused
 //!   and counted, and the checkpoint stays finite;
+//! - a run on another grid than 5 × 5 (`[episodes] grid`) trains a network for its cells;
 //! - an actor served by a worker whose CGM has another latent width, and offered weights of
 //!   another network or with NaNs, keeps running on what it has and reports the refusals.
 
@@ -14,6 +15,7 @@ use std::time::Duration;
 
 use diffvas_actor::evaluator;
 use diffvas_common::{
+    GridSpec,
     config::TrainConfig,
     keys::{Keys, Role},
     msg::{PolicyWeights, Trajectory, TrajectoryStep, encode},
@@ -85,7 +87,7 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     stamped.push((stamped[0].0.clone(), None));
     publish_when_matched(&rogue, keys.trajectories("rogue").unwrap(), stamped).await;
 
-    let worker = start_worker(&keys, &hub, 8).await;
+    let worker = start_worker(&keys, &hub, GridSpec::new(5, 5), 8).await;
     // The evaluator first: the learner waits for its verdict on the last version only when
     // one is there, and tiny runs finish in a second.
     let ecfg = actor_config(&keys, &train, "evaluator-0", 9);
@@ -133,6 +135,31 @@ async fn a_run_trains_in_process_and_refuses_hostile_trajectories() {
     rogue.close().await.unwrap();
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_run_on_a_six_by_four_grid_trains_a_network_for_its_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = Keys::new("grid-6x4").unwrap();
+    let grid = GridSpec::new(6, 4);
+    let mut train = tiny_train(40);
+    train.episodes.grid = grid;
+    train.episodes.budget_max = 8;
+    train.schedule.eval_every = 0;
+    train.validate().unwrap();
+    let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
+    let worker = start_worker(&keys, &hub, grid, 8).await;
+    let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
+
+    let stats = timeout(T, learner.done).await.expect("training finishes").unwrap();
+    assert_eq!(stats.get("intake/refused"), 0.0, "every 6 × 4 trajectory fits the learner: {stats:?}");
+    let meta = diffvas_learner::checkpoint::read_meta(dir.path()).unwrap();
+    assert!(meta.episodes >= 40 && meta.version >= 1, "{} episodes, version {}", meta.episodes, meta.version);
+    assert_eq!(meta.model.cells, 24);
+    assert_eq!(meta.train.episodes.grid, grid, "the checkpoint says which grid it plans on");
+    let a = actor.stop().await;
+    assert_eq!(a.get("recon/refused"), 0.0, "the worker's 6 × 4 reconstructions fit the actor: {a:?}");
+    assert!(worker.stop().await.get("recon/served") > 0.0);
+}
+
 /// Weights a rogue publishes: a network for another grid, and the right network with NaNs.
 fn hostile_weights(train: &TrainConfig) -> Vec<Vec<u8>> {
     use burn::module::{Module, ModuleMapper, Param};
@@ -159,7 +186,7 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     let train = tiny_train(1_000_000);
     let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
     // This worker's CGM has latents of width 4; the policy reads width 8.
-    let worker = start_worker(&keys, &hub, 4).await;
+    let worker = start_worker(&keys, &hub, GridSpec::new(5, 5), 4).await;
     let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
     let watcher = peer(&hub).await;
     let key = keys.stats(Role::Actor, "actor-0").unwrap();

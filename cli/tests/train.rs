@@ -124,6 +124,24 @@ fn a_fresh_run_refuses_to_overwrite_a_checkpoint() {
     assert_eq!(std::fs::read_to_string(out.join("policy/learner.json")).unwrap(), "{}", "nothing overwritten");
 }
 
+#[test]
+fn a_grid_the_cgm_does_not_model_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let result = output_within_deadline(
+        Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .args(["train", "--grid", "8x8", "--eval-episodes", "0", "--cgm", &cgm()])
+            .arg("--config")
+            .arg(tiny_config(dir.path(), 8))
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(!result.status.success());
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(stderr.contains("models a 5x5 grid but the planner trains on 8x8"), "{stderr}");
+    assert!(!out.exists(), "nothing written for a run that cannot start");
+}
+
 /// `diffvas monitor --once --json` against the run `line` (train's "watch it" log line) names.
 fn monitor(line: &str) -> Vec<serde_json::Value> {
     let after = |flag: &str| line.split(flag).nth(1).and_then(|r| r.split_whitespace().next()).unwrap().to_string();

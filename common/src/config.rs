@@ -10,6 +10,7 @@ use crate::{
     category::{Category, DOTA_CATEGORIES, WORLD_CATEGORIES, XVIEW_CLASSES},
     data::{DataError, Gridding, RealData, decode, log_progress},
     env::{CostModel, DetectorNoise, EnvOptions},
+    grid::GridSpec,
     nn::tcpm::{TcpmConfig, View, feature_width},
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
@@ -39,6 +40,11 @@ pub struct EpisodeConfig {
     pub world_seed: u64,
     /// Scenes in the world (the train split is half).
     pub world_scenes: usize,
+    /// The search grid (`grid = { rows = 8, cols = 8 }`); the CGM the workers serve must model
+    /// the same one. Left out of the TOML at the default 5 × 5, so that configurations written
+    /// before it existed keep their text (and the experiment cache its hashes).
+    #[serde(skip_serializing_if = "is_default_grid")]
+    pub grid: GridSpec,
     /// Categories trained on; leave some out to test zero-shot search on them.
     pub categories: Vec<String>,
     /// Smallest budget drawn.
@@ -79,6 +85,7 @@ impl Default for EpisodeConfig {
         EpisodeConfig {
             world_seed: world.seed,
             world_scenes: world.scenes,
+            grid: world.grid,
             categories: WORLD_CATEGORIES.iter().map(|c| c.to_string()).collect(),
             budget_min: 3,
             budget_max: 10,
@@ -94,6 +101,10 @@ impl Default for EpisodeConfig {
             synonyms: false,
         }
     }
+}
+
+fn is_default_grid(grid: &GridSpec) -> bool {
+    *grid == WorldConfig::default().grid
 }
 
 /// Most episodes one actor may keep in flight: a worker queues at most 1024 requests.
@@ -401,6 +412,16 @@ impl TrainConfig {
         if !(p.max_grad_norm.is_finite() && p.max_grad_norm > 0.0) {
             return bad(format!("ppo.max_grad_norm = {} must be finite and > 0", p.max_grad_norm));
         }
+        if let Err(why) = e.grid.check() {
+            return bad(format!("episodes.grid: {why}"));
+        }
+        let cells = e.grid.cells();
+        if e.budget_max as usize > cells || self.schedule.eval_budget as usize > cells {
+            return bad(format!(
+                "episodes.budget_max = {} and schedule.eval_budget = {} may not exceed the {} cells of the {} grid",
+                e.budget_max, self.schedule.eval_budget, cells, e.grid
+            ));
+        }
         if e.world_scenes < 3 {
             return bad(format!(
                 "episodes.world_scenes = {} must be >= 3 (train, val and test splits)",
@@ -447,7 +468,8 @@ impl TrainConfig {
 
     /// The world the episodes come from.
     pub fn world(&self) -> WorldConfig {
-        WorldConfig { seed: self.episodes.world_seed, scenes: self.episodes.world_scenes, ..WorldConfig::default() }
+        let e = &self.episodes;
+        WorldConfig { seed: e.world_seed, scenes: e.world_scenes, grid: e.grid, ..WorldConfig::default() }
     }
 
     /// The policy network for `cells` cells with latents of width `latent_dim`.
@@ -532,6 +554,8 @@ mod tests {
             ("[episodes]\nconcurrent_max = 5000\n", "concurrent_max <= 1024"),
             ("[schedule]\neval_budget = 0\n", "eval_budget >= 1 (is 0)"),
             ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
+            ("[episodes]\ngrid = { rows = 0, cols = 8 }\n", "episodes.grid: a 0x8 grid"),
+            ("[episodes]\nbudget_max = 30\n", "may not exceed the 25 cells of the 5x5 grid"),
         ] {
             std::fs::write(&path, text).unwrap();
             let msg = TrainConfig::load(&path).unwrap_err().to_string();
@@ -551,5 +575,18 @@ mod tests {
         assert_eq!(cfg.recon_samples(), 1, "no CGM, one sample");
         std::fs::write(&path, cfg.to_toml()).unwrap();
         assert_eq!(TrainConfig::load(&path).unwrap(), cfg);
+    }
+
+    #[test]
+    fn the_grid_reaches_the_world_and_stays_out_of_the_default_text() {
+        assert!(!TrainConfig::default().to_toml().contains("grid"), "5 × 5 configurations keep their old text");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.toml");
+        std::fs::write(&path, "[episodes]\ngrid = { rows = 8, cols = 6 }\nbudget_max = 18\n").unwrap();
+        let cfg = TrainConfig::load(&path).unwrap();
+        assert_eq!(cfg.world().grid, GridSpec::new(8, 6));
+        assert_eq!(cfg.world().scenes, cfg.episodes.world_scenes);
+        std::fs::write(&path, cfg.to_toml()).unwrap();
+        assert_eq!(TrainConfig::load(&path).unwrap(), cfg, "an 8 × 6 grid round-trips");
     }
 }

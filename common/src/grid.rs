@@ -15,6 +15,9 @@ use crate::geometry::{Point, Rect, centroid, clipped_area, polygon_area};
 /// Fraction of an object's area a cell must hold to count as a target cell without the centre.
 pub const MIN_OVERLAP: f32 = 0.25;
 
+/// The most rows (and columns) a grid may have.
+pub const MAX_SIDE: usize = 64;
+
 /// A `rows × cols` grid of search cells, numbered row-major from the top left.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct GridSpec {
@@ -28,6 +31,16 @@ impl GridSpec {
     /// A grid of `rows × cols` cells.
     pub const fn new(rows: usize, cols: usize) -> Self {
         GridSpec { rows, cols }
+    }
+
+    /// Whether rows and columns lie in `1..=`[`MAX_SIDE`].
+    pub fn check(&self) -> Result<(), String> {
+        let ok = |n: usize| (1..=MAX_SIDE).contains(&n);
+        if ok(self.rows) && ok(self.cols) {
+            Ok(())
+        } else {
+            Err(format!("a {self} grid: rows and columns must lie in 1..={MAX_SIDE}"))
+        }
     }
 
     /// Number of cells N.
@@ -106,13 +119,12 @@ impl FromStr for GridSpec {
 
     /// Parses `ROWSxCOLS`, e.g. `5x5` or `6x8`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let bad = || format!("grid {s:?} is not ROWSxCOLS (e.g. 5x5) with 1..=64 rows and columns");
+        let bad = || format!("grid {s:?} is not ROWSxCOLS (e.g. 5x5) with 1..={MAX_SIDE} rows and columns");
         let (r, c) = s.split_once(['x', 'X']).ok_or_else(bad)?;
         let (rows, cols): (usize, usize) = (r.trim().parse().map_err(|_| bad())?, c.trim().parse().map_err(|_| bad())?);
-        if !(1..=64).contains(&rows) || !(1..=64).contains(&cols) {
-            return Err(bad());
-        }
-        Ok(GridSpec::new(rows, cols))
+        let grid = GridSpec::new(rows, cols);
+        grid.check().map_err(|_| bad())?;
+        Ok(grid)
     }
 }
 

@@ -39,7 +39,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         let mut cfg = TrainConfig { reward, ..preset.clone() };
         cfg.model.view = view;
         let label = name.to_lowercase().replace([' ', ',', '+'], "-");
-        lineup.planners.push(Planner::at(trained(ctx, &format!("ablation-{label}"), &cfg)?, name));
+        lineup.planners.push(Planner::at(trained(ctx, &format!("ablation-{label}"), &cfg)?, name, &ctx.models.cgm));
     }
     let (scenes, fit) = ctx.source.scenes_and_fit(false)?;
     let ratios = [("AS+GR", "AS"), ("AS+LU", "AS"), ("AS+GR+LU", "AS"), ("AS", "AS, no CGM inputs")];

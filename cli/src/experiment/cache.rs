@@ -16,8 +16,8 @@ use crate::train::{TrainSystem, train_policy};
 /// experiment's every-category run. `label` names it in the log.
 pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf> {
     cfg.validate()?;
-    let cgm_meta = std::fs::read(ctx.cgm.join("cgm.json"))
-        .with_context(|| format!("reading {}", ctx.cgm.join("cgm.json").display()))?;
+    let cgm_meta = std::fs::read(ctx.models.cgm.join("cgm.json"))
+        .with_context(|| format!("reading {}", ctx.models.cgm.join("cgm.json").display()))?;
     // The actors' count sets their seeds; the version stands for the training code.
     let system = format!("{:?}|actors {}|{}", ctx.sampler, ctx.actors, env!("CARGO_PKG_VERSION"));
     let key = [cfg.to_toml().as_bytes(), &cgm_meta, system.as_bytes()].concat();
@@ -28,7 +28,7 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf>
         return Ok(policy);
     }
     tracing::info!(%label, dir = %dir.display(), episodes = cfg.schedule.total_episodes, "training a planner");
-    let system = TrainSystem { actors: ctx.actors, workers: 1, cgm: &ctx.cgm, sampler: &ctx.sampler };
+    let system = TrainSystem { actors: ctx.actors, workers: 1, cgm: &ctx.models.cgm, sampler: &ctx.sampler };
     let resume = meta_path(&policy).exists();
     train_policy(cfg, &dir, &system, resume).with_context(|| format!("training {label} in {}", dir.display()))?;
     Ok(policy)

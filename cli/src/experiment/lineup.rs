@@ -1,7 +1,10 @@
 //! The policies one comparison runs, on the same episodes: baselines and learned planners
 //! (shipped, or trained for the experiment), each under the name its table shows.
 
-use std::{collections::HashMap, path::PathBuf};
+use std::{
+    collections::HashMap,
+    path::{Path, PathBuf},
+};
 
 use anyhow::Result;
 use diffvas_actor::{
@@ -11,7 +14,7 @@ use diffvas_actor::{
 use diffvas_common::{Category, scene::GriddedScene};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{Context, Findings, Section};
+use super::{Context, Findings, ModelSet, Section};
 use crate::{
     eval::{LearnedPolicies, Rung},
     source::SourceArgs,
@@ -26,6 +29,8 @@ pub struct Planner {
     pub name: String,
     /// How its network searches.
     pub search: Search,
+    /// The CGM it plans with (one of its grid).
+    pub cgm: PathBuf,
 }
 
 /// How a planner's network searches.
@@ -40,15 +45,15 @@ pub enum Search {
 }
 
 impl Planner {
-    /// The shipped planner of `rung` (`<models>/<rung>`), when there is one.
-    pub fn shipped(ctx: &Context, rung: &str) -> Option<Planner> {
-        let dir = ctx.models.join(rung);
-        dir.join("learner.json").exists().then(|| Planner::at(dir, rung))
+    /// The shipped planner of `rung` in `models` (`<planners>/<rung>`), when there is one.
+    pub fn shipped(models: &ModelSet, rung: &str) -> Option<Planner> {
+        let dir = models.planners.join(rung);
+        dir.join("learner.json").exists().then(|| Planner::at(dir, rung, &models.cgm))
     }
 
-    /// The planner in `dir`, shown as `name`.
-    pub fn at(dir: PathBuf, name: impl Into<String>) -> Planner {
-        Planner { dir, name: name.into(), search: Search::AsTrained }
+    /// The planner in `dir`, shown as `name`, planning with the CGM in `cgm`.
+    pub fn at(dir: PathBuf, name: impl Into<String>, cgm: &Path) -> Planner {
+        Planner { dir, name: name.into(), search: Search::AsTrained, cgm: cgm.to_path_buf() }
     }
 
     /// The same network searching with test-time adaptation, shown as `tta-<name>`.
@@ -57,8 +62,8 @@ impl Planner {
     }
 
     /// The shipped full-view network on each CGM sample, shown as `imagined`.
-    pub fn imagined(ctx: &Context) -> Option<Planner> {
-        Planner::shipped(ctx, "fullview").map(|p| Planner { name: "imagined".into(), search: Search::Imagined, ..p })
+    pub fn imagined(models: &ModelSet) -> Option<Planner> {
+        Planner::shipped(models, "fullview").map(|p| Planner { name: "imagined".into(), search: Search::Imagined, ..p })
     }
 }
 
@@ -92,11 +97,11 @@ pub fn skip_absent(
 pub const RUNGS: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
 
 impl Lineup {
-    /// Every baseline and every shipped rung of the ladder.
-    pub fn ladder(ctx: &Context) -> Lineup {
+    /// Every baseline and every rung of the ladder shipped in `models`.
+    pub fn ladder(models: &ModelSet) -> Lineup {
         Lineup {
             baselines: Baseline::ALL.to_vec(),
-            planners: RUNGS.iter().filter_map(|r| Planner::shipped(ctx, r)).collect(),
+            planners: RUNGS.iter().filter_map(|r| Planner::shipped(models, r)).collect(),
         }
     }
 
@@ -159,7 +164,7 @@ impl Lineup {
             reports.push(evaluate(policy.as_mut(), scenes, cfg, &bar)?);
         }
         for p in &self.planners {
-            let cgm = ctx.sampler.load(&ctx.cgm)?.0;
+            let cgm = ctx.sampler.load(&p.cgm)?.0;
             let dirs = std::slice::from_ref(&p.dir);
             let learned = match p.search {
                 Search::AsTrained => LearnedPolicies::load(dirs, cgm)?,

@@ -36,12 +36,13 @@ use anyhow::{Context as _, Result};
 use clap::{Args, ValueEnum};
 use diffvas_actor::eval::EvalConfig;
 use diffvas_common::{
-    Category,
+    Category, GridSpec,
     config::TrainConfig,
     env::{CostModel, EnvOptions},
 };
 use serde::{Deserialize, Serialize};
 
+pub use crate::models::ModelSet;
 use crate::{
     cgm::SamplerArgs,
     source::{RealDataArgs, SourceArgs},
@@ -73,6 +74,10 @@ pub struct ExperimentArgs {
     /// The CGM every learned policy plans with and training workers serve.
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
+    /// The 8 × 8 grid's CGM and planners (`<dir>/cgm`, `<dir>/planner/<rung>`), for `single`'s
+    /// 8 × 8 section; without them it runs the baselines only there.
+    #[arg(long, default_value = "models/8x8")]
+    models_8x8: PathBuf,
     #[command(flatten)]
     sampler: SamplerArgs,
     /// Test episodes per budget and row (default: 40 with --quick, else 500).
@@ -104,10 +109,10 @@ pub struct Context {
     pub quick: bool,
     /// Test episodes per budget and row.
     pub episodes: usize,
-    /// Shipped planners.
-    pub models: PathBuf,
-    /// The CGM.
-    pub cgm: PathBuf,
+    /// The shipped models of the 5 × 5 grid; the CGM is also the one trainings' workers serve.
+    pub models: ModelSet,
+    /// The shipped models of the 8 × 8 grid.
+    pub models_8x8: ModelSet,
     /// Its sampler.
     pub sampler: SamplerArgs,
     /// Training cache.
@@ -119,6 +124,15 @@ pub struct Context {
 }
 
 impl Context {
+    /// The shipped models of `grid`, if any grid but 5 × 5 and 8 × 8 has none.
+    pub fn models_for(&self, grid: GridSpec) -> Option<&ModelSet> {
+        match (grid.rows, grid.cols) {
+            (5, 5) => Some(&self.models),
+            (8, 8) => Some(&self.models_8x8),
+            _ => None,
+        }
+    }
+
     /// The training preset experiments derive their variants from: the default preset, or a
     /// tiny one with `--quick` (a few hundred episodes: it shows the machinery, not a result).
     pub fn preset(&self) -> TrainConfig {
@@ -194,8 +208,8 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     let ctx = Context {
         quick: args.quick,
         episodes,
-        models: args.models.clone(),
-        cgm: args.cgm.clone(),
+        models: ModelSet { planners: args.models.clone(), cgm: args.cgm.clone() },
+        models_8x8: ModelSet::under(&args.models_8x8),
         sampler: args.sampler.clone(),
         cache: args.cache.clone(),
         actors: args.actors,

@@ -15,7 +15,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let (pairs, budgets): (&[[&str; 2]], Vec<u32>) =
         if ctx.quick { (&PAIRS[..2], vec![5]) } else { (&PAIRS, vec![5, 7, 10]) };
     let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
-    let lineup = Lineup::ladder(ctx);
+    let lineup = Lineup::ladder(&ctx.models);
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for pair in pairs {
         let cfg = ctx.eval_config(pair, &budgets);

@@ -24,20 +24,21 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     for (grid, budgets) in grids {
         let source = super::SourceArgs { grid, ..ctx.source.clone() };
         let (scenes, fit) = source.scenes_and_fit(true)?;
-        let mut lineup = Lineup::ladder(ctx);
+        let models = ctx.models_for(grid);
+        let mut lineup = models.map(Lineup::ladder).unwrap_or_else(|| Lineup::ladder(&ctx.models).baselines_only());
         let cells = lineup.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
-        if cells.is_some_and(|n| n != grid.cells()) {
+        if cells.is_some_and(|n| n != grid.cells()) || lineup.planners.is_empty() {
             findings.notes.push(format!(
-                "{grid}: baselines only — the shipped planners and CGM are for {} cells (train an {grid} CGM and planners to add them)",
-                cells.unwrap_or_default()
+                "{grid}: baselines only — no planners for {} cells in {} (train a {grid} CGM and planners to add them)",
+                grid.cells(),
+                models.map_or("models/".into(), |m| m.planners.display().to_string()),
             ));
             lineup = lineup.baselines_only();
-        } else if !ctx.quick && source.real.data().is_none() {
-            // The exact belief and the planner on imagined scenes, where there are planners to
-            // hold them against (on 8 × 8 the bank would triple the experiment's time; with
-            // --quick, its minutes).
+        } else if !ctx.quick && source.real.data().is_none() && grid == GridSpec::new(5, 5) {
+            // The exact belief and the planner on imagined scenes at 5 × 5 (on 8 × 8 the bank
+            // would triple the experiment's time; with --quick, its minutes).
             lineup.baselines.push(Baseline::Posterior);
-            lineup.planners.extend(Planner::imagined(ctx));
+            lineup.planners.extend(models.and_then(Planner::imagined));
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
             for &name in categories {

@@ -46,9 +46,9 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let planners = Lineup {
         baselines: Vec::new(),
         planners: vec![
-            Planner::at(trained(ctx, "zero-shot-every", &every)?, "trained on every category"),
-            Planner::at(trained(ctx, "zero-shot-held-out", &held_out)?, HELD_OUT_RUN),
-            Planner::at(trained(ctx, "zero-shot-held-out-synonyms", &augmented)?, AUGMENTED_RUN),
+            Planner::at(trained(ctx, "zero-shot-every", &every)?, "trained on every category", &ctx.models.cgm),
+            Planner::at(trained(ctx, "zero-shot-held-out", &held_out)?, HELD_OUT_RUN, &ctx.models.cgm),
+            Planner::at(trained(ctx, "zero-shot-held-out-synonyms", &augmented)?, AUGMENTED_RUN, &ctx.models.cgm),
         ],
     };
     let references = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };

@@ -44,10 +44,9 @@ pub fn tiny_train(total: u64) -> TrainConfig {
     c
 }
 
-pub fn tiny_cgm(latent_dim: usize) -> Cgm {
+pub fn tiny_cgm(grid: GridSpec, latent_dim: usize) -> Cgm {
     let dev = device::cpu();
     dev.seed(3);
-    let grid = GridSpec::new(5, 5);
     let ae = PatchAutoencoderConfig::new().with_latent_dim(latent_dim).with_channels(8);
     let dn = DenoiserConfig::new(grid.cells(), latent_dim).with_d_model(16).with_layers(1).with_heads(2);
     // The untrained CGM has a student: one network evaluation per sample keeps the test quick.
@@ -109,9 +108,9 @@ pub async fn start_learner(keys: &Keys, train: &TrainConfig, dir: &Path) -> (Run
 }
 
 /// A diffusion worker serving a tiny CGM of `latent_dim`, joined to `hub`.
-pub async fn start_worker(keys: &Keys, hub: &[String], latent_dim: usize) -> Running {
+pub async fn start_worker(keys: &Keys, hub: &[String], grid: GridSpec, latent_dim: usize) -> Running {
     let cfg = worker_config(keys, "diffusion-worker-0");
-    spawn(peer(hub).await, |s, stop| worker::run(s, cfg, tiny_cgm(latent_dim), async move { drop(stop.await) }))
+    spawn(peer(hub).await, |s, stop| worker::run(s, cfg, tiny_cgm(grid, latent_dim), async move { drop(stop.await) }))
 }
 
 /// Actor `id` of the run, joined to `hub`.
