@@ -74,6 +74,9 @@ pub struct TrainArgs {
     /// same grid, and budgets (`budget_max`, --budgets) fit within its cells.
     #[arg(long)]
     grid: Option<GridSpec>,
+    /// Training episodes (`[schedule] total_episodes`; default 20,000, 60,000 with --full).
+    #[arg(long)]
+    total_episodes: Option<u64>,
     /// Run directory: train.toml, logs/, policy/, results.json, ant-vs-episodes.png.
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
@@ -113,6 +116,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         cfg.episodes.synonyms |= args.synonyms;
         if let Some(grid) = args.grid {
             cfg.episodes.grid = grid;
+        }
+        if let Some(n) = args.total_episodes {
+            cfg.schedule.total_episodes = n;
         }
         if let Some(dir) = &args.init_from {
             cfg.model.init_from = Some(dir.clone());

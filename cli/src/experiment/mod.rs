@@ -83,6 +83,10 @@ pub struct ExperimentArgs {
     /// Test episodes per budget and row (default: 40 with --quick, else 500).
     #[arg(long)]
     episodes: Option<usize>,
+    /// `single` only: run this grid's sections alone (5x5 or 8x8); results go to
+    /// <out>/single-<grid>.{json,png,md}.
+    #[arg(long)]
+    grid: Option<GridSpec>,
     /// Actor processes of a training.
     #[arg(long, default_value_t = 2)]
     actors: usize,
@@ -121,16 +125,15 @@ pub struct Context {
     pub actors: usize,
     /// Evaluation scenes (the world's test split, or a real dataset's).
     pub source: SourceArgs,
+    /// The one grid `single` runs, if not all of its grids.
+    pub grid: Option<GridSpec>,
 }
 
 impl Context {
-    /// The shipped models of `grid`, if any grid but 5 × 5 and 8 × 8 has none.
-    pub fn models_for(&self, grid: GridSpec) -> Option<&ModelSet> {
-        match (grid.rows, grid.cols) {
-            (5, 5) => Some(&self.models),
-            (8, 8) => Some(&self.models_8x8),
-            _ => None,
-        }
+    /// The shipped models of `grid`: the 8 × 8 set for 8 × 8, the 5 × 5 one for any other
+    /// (whose planners then do not fit the grid's cells).
+    pub fn models_for(&self, grid: GridSpec) -> &ModelSet {
+        if grid == GridSpec::new(8, 8) { &self.models_8x8 } else { &self.models }
     }
 
     /// The training preset experiments derive their variants from: the default preset, or a
@@ -190,10 +193,12 @@ struct Record<'a> {
 pub fn run(args: ExperimentArgs) -> Result<()> {
     let started = Instant::now();
     let stem = format!(
-        "{}{}",
+        "{}{}{}",
         args.name.to_possible_value().expect("every name has a value").get_name(),
+        args.grid.map(|g| format!("-{g}")).unwrap_or_default(),
         if args.quick { "-quick" } else { "" }
     );
+    anyhow::ensure!(args.grid.is_none() || args.name == Name::Single, "--grid picks one of single's grids");
     if args.replot {
         let json = args.out.join(format!("{stem}.json"));
         let text = std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
@@ -214,6 +219,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         cache: args.cache.clone(),
         actors: args.actors,
         source,
+        grid: args.grid,
     };
     if ctx.source.real.data().is_some() {
         anyhow::ensure!(

@@ -14,31 +14,42 @@ use super::{
 /// The categories of the paper's single-target table.
 pub const CATEGORIES: [&str; 5] = ["ship", "plane", "large-vehicle", "small-vehicle", "storage-tank"];
 
+/// The paper's grids, each with its budgets.
+const GRIDS: [(GridSpec, [u32; 3]); 2] = [(GridSpec::new(5, 5), [5, 7, 10]), (GridSpec::new(8, 8), [12, 15, 18])];
+
 pub fn run(ctx: &Context) -> Result<Findings> {
-    let (categories, grids): (&[&str], Vec<(GridSpec, Vec<u32>)>) = if ctx.quick {
-        (&CATEGORIES[..2], vec![(GridSpec::new(5, 5), vec![5, 7])])
-    } else {
-        (&CATEGORIES, vec![(GridSpec::new(5, 5), vec![5, 7, 10]), (GridSpec::new(8, 8), vec![12, 15, 18])])
-    };
+    let categories = if ctx.quick { &CATEGORIES[..2] } else { &CATEGORIES[..] };
+    // --quick runs the first grid (or the one --grid names) at its first two budgets.
+    let grids: Vec<(GridSpec, Vec<u32>)> = GRIDS
+        .iter()
+        .filter(|(g, _)| ctx.grid.map_or(!ctx.quick || *g == GRIDS[0].0, |only| only == *g))
+        .map(|(g, b)| (*g, if ctx.quick { b[..2].to_vec() } else { b.to_vec() }))
+        .collect();
+    anyhow::ensure!(
+        !grids.is_empty(),
+        "single runs {}; --grid {} is neither",
+        GRIDS.map(|(g, _)| g.to_string()).join(" and "),
+        ctx.grid.map(|g| g.to_string()).unwrap_or_default()
+    );
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for (grid, budgets) in grids {
         let source = super::SourceArgs { grid, ..ctx.source.clone() };
         let (scenes, fit) = source.scenes_and_fit(true)?;
         let models = ctx.models_for(grid);
-        let mut lineup = models.map(Lineup::ladder).unwrap_or_else(|| Lineup::ladder(&ctx.models).baselines_only());
+        let mut lineup = Lineup::ladder(models);
         let cells = lineup.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
         if cells.is_some_and(|n| n != grid.cells()) || lineup.planners.is_empty() {
             findings.notes.push(format!(
                 "{grid}: baselines only — no planners for {} cells in {} (train a {grid} CGM and planners to add them)",
                 grid.cells(),
-                models.map_or("models/".into(), |m| m.planners.display().to_string()),
+                models.planners.display(),
             ));
             lineup = lineup.baselines_only();
         } else if !ctx.quick && source.real.data().is_none() && grid == GridSpec::new(5, 5) {
             // The exact belief and the planner on imagined scenes at 5 × 5 (on 8 × 8 the bank
             // would triple the experiment's time; with --quick, its minutes).
             lineup.baselines.push(Baseline::Posterior);
-            lineup.planners.extend(models.and_then(Planner::imagined));
+            lineup.planners.extend(Planner::imagined(models));
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
             for &name in categories {
