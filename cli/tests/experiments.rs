@@ -20,7 +20,8 @@ fn experiment(dir: &Path, args: &[&str]) -> (Output, Value) {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "experiment {args:?} failed:\n{stderr}");
-    let stem = format!("{}-quick", args[0]);
+    let grid = args.iter().position(|a| *a == "--grid").map(|i| format!("-{}", args[i + 1])).unwrap_or_default();
+    let stem = format!("{}{grid}-quick", args[0]);
     for ext in ["md", "png"] {
         assert!(dir.join(format!("{stem}.{ext}")).exists(), "{stem}.{ext} written");
     }
@@ -79,6 +80,25 @@ fn single_runs_the_whole_ladder_and_the_oracle_bounds_it() {
     let ship = &sections(&json)[0]["rows"][0];
     assert!(ant(ship, "fullview") > ant(ship, "random") + 0.5, "fullview finds ships: {ship}");
 }
+
+#[test]
+fn single_on_8x8_searches_with_the_8x8_planners_and_their_cgm() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, json) = experiment(dir.path(), &["single", "--grid", "8x8", "--episodes", "12"]);
+    assert_eq!(sections(&json).len(), 4, "ship and plane, uniform and manhattan");
+    for s in sections(&json) {
+        assert!(s["title"].as_str().unwrap().contains("8x8"), "{}", s["title"]);
+        let budgets: Vec<f64> = s["rows"].as_array().unwrap().iter().map(|r| r["x"].as_f64().unwrap()).collect();
+        assert_eq!(budgets, [12.0, 15.0], "the 8 × 8 budgets");
+        for row in s["rows"].as_array().unwrap() {
+            let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
+            assert_eq!(names, EIGHT_BY_EIGHT_LADDER, "the baselines and every shipped 8 × 8 rung");
+        }
+    }
+}
+
+/// The policies of `single`'s 8 × 8 rows: the baselines, then the rungs `models/8x8/planner` ships.
+const EIGHT_BY_EIGHT_LADDER: [&str; 7] = ["random", "prior", "terrain", "oracle", "no-cgm", "diffvas", "greedy-cgm"];
 
 #[test]
 fn noise_leaves_an_outcome_blind_policy_unchanged_and_caches_its_planners() {
