@@ -9,11 +9,7 @@ use diffvas_common::{
     nn::tcpm::View,
 };
 
-use super::{
-    Context, Findings,
-    cache::trained,
-    lineup::{Lineup, Planner},
-};
+use super::{Context, Findings, cache::trained, lineup::Lineup};
 
 /// Weight of R^GR and R^LU where a variant has them (R^AS has 1).
 pub const AUX_WEIGHT: f32 = 0.1;
@@ -39,7 +35,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         let mut cfg = TrainConfig { reward, ..preset.clone() };
         cfg.model.view = view;
         let label = name.to_lowercase().replace([' ', ',', '+'], "-");
-        lineup.planners.push(Planner::at(trained(ctx, &format!("ablation-{label}"), &cfg)?, name, &ctx.models.cgm));
+        lineup.planners.push(trained(ctx, &format!("ablation-{label}"), &cfg, name)?);
     }
     let (scenes, fit) = ctx.source.scenes_and_fit(false)?;
     let ratios = [("AS+GR", "AS"), ("AS+LU", "AS"), ("AS+GR+LU", "AS"), ("AS", "AS, no CGM inputs")];

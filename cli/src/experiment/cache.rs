@@ -2,19 +2,18 @@
 //! configuration, the CGM its workers serve and their sampler — so a rerun only evaluates and
 //! an interrupted training resumes.
 
-use std::path::PathBuf;
-
 use anyhow::{Context as _, Result};
 use diffvas_common::config::TrainConfig;
 use diffvas_learner::checkpoint::{meta_path, read_meta};
 
-use super::Context;
+use super::{Context, lineup::Planner};
 use crate::train::{TrainSystem, train_policy};
 
-/// The trained policy of `cfg` (`<cache>/<hash>/policy`), trained first unless the cache holds
-/// it with all its episodes. Experiments share entries: the ablation's AS run is the zero-shot
-/// experiment's every-category run. `label` names it in the log.
-pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf> {
+/// The trained planner of `cfg` (`<cache>/<hash>/policy`), trained first unless the cache holds
+/// it with all its episodes, shown as `name` and planning with the CGM its workers served.
+/// Experiments share entries: the ablation's AS run is the zero-shot experiment's every-category
+/// run. `label` names it in the log.
+pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig, name: &str) -> Result<Planner> {
     cfg.validate()?;
     let cgm_meta = std::fs::read(ctx.models.cgm.join("cgm.json"))
         .with_context(|| format!("reading {}", ctx.models.cgm.join("cgm.json").display()))?;
@@ -25,13 +24,13 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig) -> Result<PathBuf>
     let policy = dir.join("policy");
     if read_meta(&policy).is_ok_and(|m| m.episodes >= cfg.schedule.total_episodes) {
         tracing::info!(%label, dir = %dir.display(), "trained planner found in the cache");
-        return Ok(policy);
+        return Ok(Planner::at(policy, name, &ctx.models.cgm));
     }
     tracing::info!(%label, dir = %dir.display(), episodes = cfg.schedule.total_episodes, "training a planner");
     let system = TrainSystem { actors: ctx.actors, workers: 1, cgm: &ctx.models.cgm, sampler: &ctx.sampler };
     let resume = meta_path(&policy).exists();
     train_policy(cfg, &dir, &system, resume).with_context(|| format!("training {label} in {}", dir.display()))?;
-    Ok(policy)
+    Ok(Planner::at(policy, name, &ctx.models.cgm))
 }
 
 /// 64-bit FNV-1a: stable across builds and platforms, which `std`'s hasher is not promised to be.

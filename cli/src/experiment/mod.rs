@@ -68,16 +68,18 @@ pub struct ExperimentArgs {
     /// Planners trained for an experiment, one directory per configuration hash.
     #[arg(long, default_value = "experiments/cache")]
     cache: PathBuf,
-    /// Where the shipped planners are (<models>/<rung>).
-    #[arg(long, default_value = "models/planner")]
-    models: PathBuf,
-    /// The CGM every learned policy plans with and training workers serve.
-    #[arg(long, default_value = "models/cgm")]
-    cgm: PathBuf,
-    /// The 8 × 8 grid's CGM and planners (`<dir>/cgm`, `<dir>/planner/<rung>`), for `single`'s
-    /// 8 × 8 section; without them it runs the baselines only there.
-    #[arg(long, default_value = "models/8x8")]
-    models_8x8: PathBuf,
+    /// Where the 5 × 5 planners are, <models>/<rung> (default: the shipped models/planner).
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// The CGM every 5 × 5 planner plans with and training workers serve (default: the shipped
+    /// models/cgm).
+    #[arg(long)]
+    cgm: Option<PathBuf>,
+    /// The 8 × 8 grid's CGM and planners (`<dir>/cgm`, `<dir>/planner/<rung>`; default: the
+    /// shipped models/8x8), for `single`'s 8 × 8 section; without them it runs the baselines
+    /// only there.
+    #[arg(long)]
+    models_8x8: Option<PathBuf>,
     #[command(flatten)]
     sampler: SamplerArgs,
     /// Test episodes per budget and row (default: 40 with --quick, else 500).
@@ -210,11 +212,15 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     let episodes = args.episodes.unwrap_or(if args.quick { 40 } else { 500 });
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     let source = SourceArgs { real: args.real.clone(), ..SourceArgs::default() };
+    let shipped = ModelSet::shipped(GridSpec::new(5, 5));
     let ctx = Context {
         quick: args.quick,
         episodes,
-        models: ModelSet { planners: args.models.clone(), cgm: args.cgm.clone() },
-        models_8x8: ModelSet::under(&args.models_8x8),
+        models: ModelSet {
+            planners: args.models.clone().unwrap_or(shipped.planners),
+            cgm: args.cgm.clone().unwrap_or(shipped.cgm),
+        },
+        models_8x8: args.models_8x8.as_deref().map_or_else(|| ModelSet::shipped(GridSpec::new(8, 8)), ModelSet::under),
         sampler: args.sampler.clone(),
         cache: args.cache.clone(),
         actors: args.actors,

@@ -30,8 +30,8 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     noisy.episodes.false_negative = TRAIN_RATE;
     noisy.episodes.false_positive = TRAIN_RATE;
     let mut lineup = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
-    lineup.planners.push(Planner::at(trained(ctx, "diffvas", &clean)?, "diffvas", &ctx.models.cgm));
-    lineup.planners.push(Planner::at(trained(ctx, "diffvas-noisy", &noisy)?, "diffvas-noise-trained", &ctx.models.cgm));
+    lineup.planners.push(trained(ctx, "diffvas", &clean, "diffvas")?);
+    lineup.planners.push(trained(ctx, "diffvas-noisy", &noisy, "diffvas-noise-trained")?);
     if let Some(greedy) = Planner::shipped(&ctx.models, "greedy-cgm") {
         lineup.planners.push(greedy.adapted());
         lineup.planners.push(greedy);

@@ -9,12 +9,7 @@ use anyhow::Result;
 use diffvas_actor::{baselines::Baseline, eval::EvalReport};
 use diffvas_common::{Category, category::WORLD_CATEGORIES, text::TargetEncoder};
 
-use super::{
-    Context, Findings, Row, Section,
-    cache::trained,
-    lineup::{Lineup, Planner},
-    table::Cell,
-};
+use super::{Context, Findings, Row, Section, cache::trained, lineup::Lineup, table::Cell};
 
 /// Categories the held-out run never trains on.
 pub const HELD_OUT: [&str; 2] = ["ship", "plane"];
@@ -46,9 +41,9 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let planners = Lineup {
         baselines: Vec::new(),
         planners: vec![
-            Planner::at(trained(ctx, "zero-shot-every", &every)?, "trained on every category", &ctx.models.cgm),
-            Planner::at(trained(ctx, "zero-shot-held-out", &held_out)?, HELD_OUT_RUN, &ctx.models.cgm),
-            Planner::at(trained(ctx, "zero-shot-held-out-synonyms", &augmented)?, AUGMENTED_RUN, &ctx.models.cgm),
+            trained(ctx, "zero-shot-every", &every, "trained on every category")?,
+            trained(ctx, "zero-shot-held-out", &held_out, HELD_OUT_RUN)?,
+            trained(ctx, "zero-shot-held-out-synonyms", &augmented, AUGMENTED_RUN)?,
         ],
     };
     let references = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
