@@ -36,6 +36,7 @@ mod lettering;
 mod models;
 mod monitor;
 mod plot;
+mod progress;
 mod render;
 mod roles;
 mod source;

@@ -1,11 +1,11 @@
 //! `diffvas monitor`: every process of a run, live, through Zenoh queries only — each
 //! process's stats (`diffvas/<run>/stats/**`), liveliness tokens for who is alive, and the
 //! learner's memory of who has left (its `members/<role>/<id>` metrics), so a process that
-//! died is still listed. `--once --json` prints one snapshot for scripts; `--plot` draws what
-//! the view collected.
+//! died is still listed. Each snapshot waits for every living process to answer (`--wait`).
+//! `--once --json` prints one snapshot for scripts; `--plot` draws what the view collected.
 
 use std::{
-    collections::BTreeMap,
+    collections::{BTreeMap, BTreeSet},
     io::IsTerminal,
     path::PathBuf,
     time::{Duration, Instant},
@@ -34,6 +34,10 @@ pub struct MonitorArgs {
     /// Seconds between refreshes.
     #[arg(long, default_value_t = 2.0)]
     interval: f64,
+    /// Longest a snapshot waits for every living process to answer; those that have not are
+    /// shown as alive without an answer.
+    #[arg(long, default_value_t = 5.0)]
+    wait: f64,
     /// Also draw the learner's episodes collected so far (against seconds) into this PNG on
     /// exit (Ctrl-C) or after --once.
     #[arg(long)]
@@ -47,8 +51,10 @@ pub struct MonitorArgs {
 pub struct Process {
     /// `<role>/<id>`.
     pub name: String,
-    /// Holds its liveliness token now.
+    /// Alive now: it answered, or holds its liveliness token, or the learner sees it.
     pub alive: bool,
+    /// Answering, alive without an answer in time, or dead.
+    pub state: State,
     /// Its stats, when it answered (absent for one that died).
     pub stats: Option<RoleStats>,
     /// Rates since the previous snapshot (or since it started), per second.
@@ -59,27 +65,75 @@ pub struct Process {
 const RATES: [(&str, &str); 3] =
     [("charts/episodes", "episodes_per_s"), ("recon/served", "recons_per_s"), ("charts/steps", "steps_per_s")];
 
-/// Every process of the run now, dead ones included.
+/// Where a process stands in a snapshot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum State {
+    /// Alive, and its stats came.
+    Answering,
+    /// Alive (its token, or the learner, says so) but its stats did not come in time: busy, or
+    /// not yet reachable from this session.
+    NoAnswer,
+    /// Gone: the learner saw it leave, or it answered an earlier snapshot and is gone now.
+    Dead,
+}
+
+/// Who a snapshot waits for: alive by their liveliness tokens or by the learner's memory.
+#[derive(Default)]
+struct Roll {
+    alive: BTreeSet<String>,
+    left: BTreeSet<String>,
+    stats: BTreeMap<String, RoleStats>,
+}
+
+impl Roll {
+    /// Takes in one round of answers: stats, tokens, and the learner's members.
+    fn take(&mut self, stats: Vec<RoleStats>, living: Vec<String>) {
+        for s in stats {
+            if s.role == Role::Learner.to_string() {
+                for (k, v) in &s.metrics {
+                    if let Some(name) = k.strip_prefix("members/") {
+                        let set = if *v > 0.0 { &mut self.alive } else { &mut self.left };
+                        set.insert(name.to_string());
+                    }
+                }
+            }
+            self.stats.insert(format!("{}/{}", s.role, s.id), s);
+        }
+        self.alive.extend(living);
+    }
+
+    /// Everyone alive has answered (and someone is there to have answered).
+    fn complete(&self) -> bool {
+        !self.stats.is_empty() && self.alive.iter().all(|n| self.stats.contains_key(n) || self.left.contains(n))
+    }
+}
+
+/// Every process of the run now, dead ones included: queries until every living process has
+/// answered or `wait` has passed (a session just opened does not reach every peer at once, and
+/// a busy process answers late), so that one snapshot shows everyone who is there.
 async fn snapshot(
     session: &Session,
     keys: &Keys,
     previous: &BTreeMap<String, Process>,
     dt: f64,
+    wait: Duration,
 ) -> Result<Vec<Process>> {
-    let stats = query_stats(session, &keys.stats_any(), Duration::from_secs(2)).await?;
-    let mut by_name: BTreeMap<String, Process> = BTreeMap::new();
-    let living = living(session, keys).await?;
-    // The learner remembers everyone it saw; whoever it saw leave is listed as dead.
-    for s in stats.iter().filter(|s| s.role == Role::Learner.to_string()) {
-        for name in s.metrics.keys().filter_map(|k| k.strip_prefix("members/")) {
-            by_name.entry(name.to_string()).or_insert_with(|| dead(name));
+    let deadline = Instant::now() + wait;
+    let mut roll = Roll::default();
+    loop {
+        let round = deadline.saturating_duration_since(Instant::now()).clamp(Duration::from_millis(100), QUERY);
+        roll.take(query_stats(session, &keys.stats_any(), round).await?, living(session, keys).await?);
+        if roll.complete() || Instant::now() >= deadline {
+            break;
         }
+        tokio::time::sleep(RETRY).await;
     }
-    for name in previous.keys() {
+    let mut by_name: BTreeMap<String, Process> = BTreeMap::new();
+    for name in roll.left.iter().chain(&roll.alive).chain(previous.keys()) {
         by_name.entry(name.clone()).or_insert_with(|| dead(name));
     }
-    for s in stats {
-        let name = format!("{}/{}", s.role, s.id);
+    for (name, s) in roll.stats {
         let rates = RATES
             .iter()
             .filter(|(counter, _)| s.metrics.contains_key(*counter))
@@ -92,16 +146,22 @@ async fn snapshot(
                 (rate.to_string(), per_s)
             })
             .collect();
-        by_name.insert(name.clone(), Process { name, alive: false, stats: Some(s), rates });
+        by_name.insert(name.clone(), Process { name, alive: true, state: State::Answering, stats: Some(s), rates });
     }
-    for p in by_name.values_mut() {
-        p.alive = living.contains(&p.name);
+    for p in by_name.values_mut().filter(|p| p.stats.is_none()) {
+        p.alive = roll.alive.contains(&p.name) && !roll.left.contains(&p.name);
+        p.state = if p.alive { State::NoAnswer } else { State::Dead };
     }
     Ok(by_name.into_values().collect())
 }
 
+/// Longest one stats query of a snapshot gathers replies.
+const QUERY: Duration = Duration::from_secs(1);
+/// Pause between rounds of a snapshot still missing someone.
+const RETRY: Duration = Duration::from_millis(100);
+
 fn dead(name: &str) -> Process {
-    Process { name: name.to_string(), alive: false, stats: None, rates: BTreeMap::new() }
+    Process { name: name.to_string(), alive: false, state: State::Dead, stats: None, rates: BTreeMap::new() }
 }
 
 /// Sum of every metric named `…/refused` or `…/rejected`.
@@ -130,7 +190,8 @@ pub fn table(processes: &[Process]) -> String {
     );
     for p in processes {
         let Some(s) = &p.stats else {
-            out.push_str(&format!("{:<32} {:>5}  (no answer)\n", p.name, if p.alive { "yes" } else { "DEAD" }));
+            let why = if p.alive { "yes    (no answer in time)" } else { "DEAD" };
+            out.push_str(&format!("{:<32} {why:>5}\n", p.name));
             continue;
         };
         let queue = s.get("intake/queued") + s.get("recon/queue_depth");
@@ -171,11 +232,12 @@ pub fn run(args: MonitorArgs) -> Result<()> {
         let mut last = Instant::now();
         let mut curve: Curve = Vec::new();
         let interval = Duration::from_secs_f64(args.interval.max(0.1));
+        let wait = Duration::from_secs_f64(args.wait.max(0.1));
         let redraw = std::io::stdout().is_terminal() && !args.json;
         loop {
             let dt = if previous.is_empty() { 0.0 } else { last.elapsed().as_secs_f64() };
             last = Instant::now();
-            let now = snapshot(&session, &keys, &previous, dt).await?;
+            let now = snapshot(&session, &keys, &previous, dt, wait).await?;
             if let Some(s) = now.iter().find_map(|p| p.stats.as_ref().filter(|s| s.role == "learner")) {
                 curve.push((started.elapsed().as_secs_f64(), s.get("charts/episodes"), s.get("losses/entropy")));
             }
@@ -202,4 +264,33 @@ pub fn run(args: MonitorArgs) -> Result<()> {
         session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use diffvas_common::keys::Role;
+
+    use super::*;
+
+    fn stats(role: Role, id: &str, members: &[(&str, f64)]) -> RoleStats {
+        let mut s = RoleStats::new(role, id, Instant::now());
+        for (name, alive) in members {
+            s.metrics.insert(format!("members/{name}"), *alive);
+        }
+        s
+    }
+
+    #[test]
+    fn a_snapshot_is_complete_once_everyone_alive_has_answered() {
+        let mut roll = Roll::default();
+        assert!(!roll.complete(), "nobody has answered yet");
+        // The learner answers first (the session reaches it first) and names who is alive.
+        let learner = stats(Role::Learner, "learner-0", &[("actor/actor-0", 1.0), ("actor/actor-1", 0.0)]);
+        roll.take(vec![learner], vec!["learner/learner-0".into(), "diffusion-worker/diffusion-worker-0".into()]);
+        assert!(!roll.complete(), "actor-0 and the worker are alive and silent");
+        roll.take(vec![stats(Role::Actor, "actor-0", &[])], vec![]);
+        assert!(!roll.complete(), "the worker is still silent");
+        roll.take(vec![stats(Role::DiffusionWorker, "diffusion-worker-0", &[])], vec![]);
+        assert!(roll.complete(), "actor-1 has left: nobody waits for it");
+    }
 }

@@ -1,11 +1,12 @@
 //! `diffvas train`: the whole system on this machine as separate processes over loopback
 //! Zenoh (peer mode, explicit endpoints, no multicast). The learner listens on a free port;
 //! workers and actors connect to it and listen on their own ports, which Zenoh's gossip
-//! passes around so that every pair meshes directly. A progress line comes from querying
-//! the learner's stats; at the end the trained policy is evaluated on the test split next to
-//! the baselines, and ANT vs training episodes is plotted.
+//! passes around so that every pair meshes directly. Progress (a bar on a terminal, log lines
+//! elsewhere) comes from querying the learner's stats; at the end the best validated version
+//! is evaluated on the test split next to the baselines, and ANT vs training episodes is plotted.
 
 use std::{
+    io::IsTerminal,
     path::{Path, PathBuf},
     time::{Duration, Instant},
 };
@@ -26,7 +27,10 @@ use diffvas_common::{
     transport::{Endpoints, open, query_stats},
     world::Split,
 };
-use diffvas_learner::checkpoint::{EvalPoint, read_meta};
+use diffvas_learner::{
+    best,
+    checkpoint::{EvalPoint, LearnerMeta, read_meta},
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
@@ -35,6 +39,7 @@ use crate::{
     fleet::{Fleet, FleetSpec, System, start},
     models::ModelSet,
     plot::plot_history,
+    progress::Progress,
     source::RealDataArgs,
 };
 
@@ -84,16 +89,23 @@ pub struct TrainArgs {
     #[arg(long)]
     resume: bool,
     /// Start from this policy checkpoint's weights (`[model] init_from`): fine-tuning, e.g. PPO
-    /// from the supervised `models/planner/greedy-cgm`.
+    /// from the supervised `models/planner/greedy-cgm` (with --supervised-fraction 0).
     #[arg(long)]
     init_from: Option<PathBuf>,
+    /// Share of the episodes trained by the presence loss alone before PPO takes over
+    /// (`[schedule] supervised_fraction`; 0.5 by default, 0.25 with --full; 0: PPO throughout).
+    #[arg(long)]
+    supervised_fraction: Option<f64>,
+    /// Seconds between progress lines when the output is not a terminal.
+    #[arg(long, default_value_t = 20.0)]
+    progress_every: f64,
     /// CGM checkpoint the workers serve (default: the shipped one of the run's grid,
     /// models/cgm or models/8x8/cgm).
     #[arg(long)]
     cgm: Option<PathBuf>,
     #[command(flatten)]
     sampler: SamplerArgs,
-    /// Test episodes per category and budget of the final evaluation (0: skip it).
+    /// Test episodes per category and budget of the final evaluation (0: skip it; default 500).
     #[arg(long)]
     eval_episodes: Option<usize>,
     /// Budgets of the final evaluation.
@@ -105,6 +117,7 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
+    let started = Instant::now();
     // Flags override the file before it is checked (`--dota` changes which categories exist).
     let flags = |cfg: &mut TrainConfig| {
         if let Some(view) = args.view {
@@ -122,6 +135,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         if let Some(dir) = &args.init_from {
             cfg.model.init_from = Some(dir.clone());
+        }
+        if let Some(f) = args.supervised_fraction {
+            cfg.schedule.supervised_fraction = f;
         }
         if let Some(data) = args.real.data() {
             (cfg.episodes.dota, cfg.episodes.xview) = match data {
@@ -155,7 +171,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
         return Ok(());
     }
     let cgm = args.cgm.clone().unwrap_or_else(|| ModelSet::shipped(cfg.episodes.grid).cgm);
-    let system = TrainSystem { actors: args.actors, workers: args.workers, cgm: &cgm, sampler: &args.sampler };
+    let system = TrainSystem {
+        actors: args.actors,
+        workers: args.workers,
+        cgm: &cgm,
+        sampler: &args.sampler,
+        progress_every: Duration::from_secs_f64(args.progress_every.max(1.0)),
+    };
     train_policy(&cfg, &args.out, &system, args.resume)?;
     let policy_dir = args.out.join("policy");
     let meta = read_meta(&policy_dir)?;
@@ -166,9 +188,25 @@ pub fn run(args: TrainArgs) -> Result<()> {
         println!("val ANT (B = {}) vs episodes: {}", cfg.schedule.eval_budget, png.display());
         print!("{}", history_table(&meta.history, &cats));
     }
-    let episodes = args.eval_episodes.unwrap_or(if args.full { 500 } else { 100 });
+    let episodes = args.eval_episodes.unwrap_or(500);
     if episodes > 0 {
-        final_eval(&args, &cfg, &cgm, &final_categories, &policy_dir, episodes)?;
+        let (tested, which) = tested_version(&policy_dir, &meta)?;
+        println!("{which}");
+        let tables = final_eval(&args, &cfg, &cgm, &final_categories, &tested, episodes)?;
+        // What `docs/` quotes of a run: the command, how long it took, which version, the tables.
+        let command: Vec<String> = std::env::args().skip(1).collect();
+        let minutes = started.elapsed().as_secs_f64() / 60.0;
+        let md = format!(
+            "`diffvas {}`: {} episodes ({} PPO updates) trained in {:.1} min, {minutes:.1} min for the whole command.\n\n\
+             {which}\n\nTest split, {episodes} episodes per category and budget.\n{tables}",
+            command.join(" "),
+            meta.episodes,
+            meta.version,
+            meta.train_seconds / 60.0,
+        );
+        let path = args.out.join("results.md");
+        diffvas_common::record::write_atomic(&path, md.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
@@ -183,6 +221,8 @@ pub struct TrainSystem<'a> {
     pub cgm: &'a Path,
     /// How the workers sample.
     pub sampler: &'a SamplerArgs,
+    /// Time between progress lines off a terminal.
+    pub progress_every: Duration,
 }
 
 /// Trains `cfg` into `<out>/policy` (`train.toml` and `logs/` beside it) on `system`; with
@@ -237,6 +277,34 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
         policy_dir.display()
     );
     Ok(())
+}
+
+/// The checkpoint the final table tests — `policy/best`, the best validated version, where the
+/// run has one, else the last — and a sentence saying which, with both versions' val scores.
+fn tested_version(policy_dir: &Path, last: &LearnerMeta) -> Result<(PathBuf, String)> {
+    let val = |version: u64| {
+        last.history.iter().find(|p| p.version == version).map_or(String::from("not evaluated"), |p| {
+            let ci = (p.ant_ci95.iter().map(|c| c * c).sum::<f64>()).sqrt() / p.ant_ci95.len().max(1) as f64;
+            format!("mean val ANT {:.3} ± {ci:.3}", best::score(p))
+        })
+    };
+    let dir = best::best_dir(policy_dir);
+    let Ok(best) = read_meta(&dir) else {
+        return Ok((
+            policy_dir.to_path_buf(),
+            format!("tested: the last version, v{} ({})", last.version, val(last.version)),
+        ));
+    };
+    let which = format!(
+        "tested: {} = the best validated version, v{} at {} episodes ({}); the last, v{}: {}",
+        dir.display(),
+        best.version,
+        best.episodes,
+        val(best.version),
+        last.version,
+        val(last.version)
+    );
+    Ok((dir, which))
 }
 
 /// Leaves out of the val curve the categories no val scene holds (a small real dataset may
@@ -307,23 +375,26 @@ fn train_fleet(
     tracing::info!("watch it from another terminal: diffvas monitor --run {run_name} --connect {hub}");
 
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    let categories = cfg.schedule.eval_categories.clone();
-    rt.block_on(monitor(&mut fleet, &run_name, &hub, cfg.schedule.total_episodes, &categories))?;
+    let progress = Progress::new(cfg.schedule.total_episodes, &cfg.schedule.eval_categories);
+    rt.block_on(monitor(&mut fleet, &run_name, &hub, progress, system.progress_every))?;
     fleet.stop();
     Ok(())
 }
 
-/// Shows progress from the learner's stats until the learner process ends.
-async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories: &[String]) -> Result<()> {
+/// Shows progress from the learner's stats until the learner process ends: a bar on a
+/// terminal, a log line every `every` elsewhere.
+async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, mut progress: Progress, every: Duration) -> Result<()> {
     let session = open(&Endpoints::connecting_to(&[hub.to_string()])).await?;
     let keys = Keys::new(run)?;
     let key = keys.stats(Role::Learner, "learner-0")?;
-    let bar = ProgressBar::new(total);
+    let on_terminal = std::io::stderr().is_terminal();
+    let bar = if on_terminal { ProgressBar::new(progress.total()) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}")
             .expect("valid template"),
     );
     let mut tick = tokio::time::interval(Duration::from_secs(1));
+    let mut last_line = Instant::now();
     // Stopped from outside, `train` takes its processes down with it (the fleet stops on drop).
     let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
@@ -335,14 +406,13 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
         if let Ok(mut replies) = query_stats(&session, &key, Duration::from_secs(2)).await
             && let Some(s) = replies.pop()
         {
-            let val: Vec<f64> = categories
-                .iter()
-                .filter_map(|c| s.metrics.get(&format!("eval/ant/{c}")))
-                .map(|a| (a * 100.0).round() / 100.0)
-                .collect();
-            let val = if val.is_empty() { String::new() } else { format!("  val ANT {val:?}") };
-            bar.set_position(s.get("charts/episodes") as u64);
-            bar.set_message(format!("v{}  recent found {:.2}{val}", s.version, s.get("charts/recent_found")));
+            progress.observe(s, Instant::now());
+            bar.set_position(progress.episodes());
+            bar.set_message(progress.summary());
+        }
+        if !on_terminal && last_line.elapsed() >= every {
+            tracing::info!("progress: {}", progress.line());
+            last_line = Instant::now();
         }
         for (id, child) in &mut fleet.children {
             if let Ok(Some(code)) = child.try_wait() {
@@ -358,7 +428,8 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, total: u64, categories
     }
 }
 
-/// The trained policy next to random and prior on the test split.
+/// The trained policy next to random and prior on the test split: printed, written to
+/// `results.json`, and returned as Markdown.
 fn final_eval(
     args: &TrainArgs,
     cfg: &TrainConfig,
@@ -366,11 +437,12 @@ fn final_eval(
     categories: &[String],
     policy_dir: &Path,
     episodes: usize,
-) -> Result<()> {
+) -> Result<String> {
     let scenes = cfg.scenes(Split::Test)?;
     let fit = cfg.scenes(Split::Train)?;
     let learned = LearnedPolicies::load(&[policy_dir.to_path_buf()], args.sampler.load(cgm)?.0)?;
     let mut all = Vec::new();
+    let mut markdown = String::new();
     for cat in categories {
         let targets = vec![Category::new(cat)];
         let eval = EvalConfig {
@@ -396,8 +468,11 @@ fn final_eval(
         let mut reports = vec![random, evaluate(&mut PriorPolicy::fit(&fit, &targets), &scenes, &eval, &bar)?];
         reports.extend(learned.evaluate(&scenes, &eval, 32, false, &bar)?);
         bar.finish_and_clear();
-        print!("{}", format_table(&reports));
+        let table = format_table(&reports);
+        print!("{table}");
+        markdown.push_str(&format!("\n### {cat}\n\n```\n{table}```\n"));
         all.extend(reports);
     }
-    write_json(&args.out.join("results.json"), &all)
+    write_json(&args.out.join("results.json"), &all)?;
+    Ok(markdown)
 }

@@ -6,6 +6,10 @@
 use std::{
     path::Path,
     process::{Command, Output, Stdio},
+    sync::{
+        Arc,
+        atomic::{AtomicBool, Ordering},
+    },
     time::{Duration, Instant},
 };
 
@@ -43,9 +47,11 @@ fn tiny_config(dir: &Path, total: u64) -> std::path::PathBuf {
     path
 }
 
-fn train(out: &Path, config: &Path, resume: bool) {
+/// `diffvas train` with its output piped (as under `nohup` or a service manager); returns its stderr.
+fn train(out: &Path, config: &Path, resume: bool) -> String {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_diffvas"));
     cmd.args(["train", "--actors", "2", "--workers", "1", "--eval-episodes", "0", "--cgm", &cgm()]);
+    cmd.args(["--progress-every", "1"]);
     cmd.arg("--config").arg(config).arg("--out").arg(out);
     if resume {
         cmd.arg("--resume");
@@ -58,6 +64,7 @@ fn train(out: &Path, config: &Path, resume: bool) {
         String::from_utf8_lossy(&result.stderr),
         log.lines().rev().take(20).collect::<Vec<_>>().join("\n")
     );
+    String::from_utf8_lossy(&result.stderr).into_owned()
 }
 
 /// Each role prints its final stats as one JSON line.
@@ -71,7 +78,10 @@ fn final_stats(out: &Path, id: &str) -> serde_json::Value {
 fn two_actor_processes_train_the_policy_and_the_checkpoint_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    train(&out, &tiny_config(dir.path(), 24), false);
+    let stderr = train(&out, &tiny_config(dir.path(), 24), false);
+    // Off a terminal, progress comes as log lines.
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.contains("progress: ")).collect();
+    assert!(lines.iter().any(|l| l.contains("/24 episodes") && l.contains("episodes/s")), "{stderr}");
     let meta = read_meta(&out.join("policy")).unwrap();
     assert!(meta.version >= 2, "policy version only reached {}", meta.version);
     assert!(meta.episodes >= 24 && meta.steps >= 96, "{} episodes, {} steps", meta.episodes, meta.steps);
@@ -90,6 +100,18 @@ fn two_actor_processes_train_the_policy_and_the_checkpoint_resumes() {
     // The evaluator's results reached the checkpoint, the last version's among them.
     let evaluated: Vec<u64> = meta.history.iter().map(|p| p.version).collect();
     assert!(evaluated.last() == Some(&meta.version), "evaluated {evaluated:?}");
+    // Half the episodes supervised, then PPO; the best validated version is kept beside the last.
+    let log = std::fs::read_to_string(out.join("logs/learner-0.log")).unwrap();
+    assert!(log.contains("the supervised phase is over"), "{log}");
+    let best = read_meta(&out.join("policy/best")).unwrap();
+    let score = |v: u64| diffvas_learner::best::score(meta.history.iter().find(|p| p.version == v).unwrap());
+    assert!(
+        score(best.version) >= score(meta.version),
+        "best v{} vs last v{}: {:?}",
+        best.version,
+        meta.version,
+        meta.history
+    );
 
     // Same target: the resumed learner has nothing to do and keeps its version.
     train(&out, &tiny_config(dir.path(), 24), true);
@@ -177,19 +199,40 @@ fn the_monitor_lists_every_process_of_a_running_train_and_sigterm_stops_them_all
         "actor/actor-1",
         "evaluator/evaluator-0",
     ];
-    let started = Instant::now();
-    let listed = loop {
-        let all = monitor(&line);
-        let answering =
-            |name: &str| all.iter().any(|p| p["name"] == name && p["alive"] == true && !p["stats"].is_null());
-        let learner = all.iter().find(|p| p["name"] == expected[0]);
-        let trained = learner.is_some_and(|l| l["stats"]["version"].as_u64().unwrap_or(0) >= 1);
-        if expected.iter().all(|n| answering(n)) && trained {
-            break all;
-        }
-        assert!(started.elapsed() < DEADLINE, "the monitor never listed every process of the run: {all:?}");
-        std::thread::sleep(Duration::from_millis(200));
+    let answering = |all: &[serde_json::Value], name: &str| {
+        all.iter()
+            .any(|p| p["name"] == name && p["alive"] == true && p["state"] == "answering" && !p["stats"].is_null())
     };
+    let started = Instant::now();
+    loop {
+        let all = monitor(&line);
+        let learner = all.iter().find(|p| p["name"] == expected[0]);
+        if learner.is_some_and(|l| l["stats"]["version"].as_u64().unwrap_or(0) >= 1) {
+            break;
+        }
+        assert!(started.elapsed() < DEADLINE, "the learner never trained: {all:?}");
+    }
+    // Under load (every core busy beside the run), each snapshot still finds everyone.
+    let stop = Arc::new(AtomicBool::new(false));
+    let busy: Vec<_> = (0..std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let snapshots: Vec<Vec<serde_json::Value>> = (0..10).map(|_| monitor(&line)).collect();
+    stop.store(true, Ordering::Relaxed);
+    busy.into_iter().for_each(|t| t.join().unwrap());
+    for (k, all) in snapshots.iter().enumerate() {
+        let missing: Vec<&str> = expected.iter().copied().filter(|n| !answering(all, n)).collect();
+        assert!(missing.is_empty(), "snapshot {} of 10 under load lacks {missing:?}: {all:?}", k + 1);
+    }
+    let listed = snapshots.last().unwrap();
     let pids: Vec<u32> = listed
         .iter()
         .filter(|p| expected.contains(&p["name"].as_str().unwrap()))

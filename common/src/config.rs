@@ -269,6 +269,11 @@ pub struct ScheduleConfig {
     pub eval_budget: u32,
     /// Checkpoint every this many updates (and at the end).
     pub checkpoint_every: u64,
+    /// The first this share of `total_episodes` trains the network by the presence loss alone
+    /// (as the `greedy-cgm` rung is trained), the rest by PPO from there: PPO from random
+    /// weights learns far less in the same episodes. 0: PPO from the first episode (e.g. when
+    /// `[model] init_from` already starts from a supervised network).
+    pub supervised_fraction: f64,
 }
 
 impl Default for ScheduleConfig {
@@ -284,7 +289,24 @@ impl Default for ScheduleConfig {
             eval_categories: ["ship", "plane", "large-vehicle"].map(String::from).to_vec(),
             eval_budget: 5,
             checkpoint_every: 5,
+            // Supervision saturates the val curve within ~10,000 episodes (the greedy-cgm rung's
+            // run); PPO from there gained 5–15% over the next 10,000 (the shipped diffvas run).
+            supervised_fraction: 0.5,
         }
+    }
+}
+
+impl ScheduleConfig {
+    /// Episodes of the supervised phase.
+    pub fn supervised_episodes(&self) -> u64 {
+        (self.supervised_fraction * self.total_episodes as f64).round() as u64
+    }
+}
+
+impl PpoConfig {
+    /// These settings with only the presence loss on: what the supervised phase trains by.
+    pub fn supervised(&self) -> PpoConfig {
+        PpoConfig { policy_coef: 0.0, value_coef: 0.0, entropy_coef: 0.0, ..self.clone() }
     }
 }
 
@@ -318,6 +340,9 @@ impl TrainConfig {
         let mut c = TrainConfig::default();
         c.schedule.total_episodes = 60_000;
         c.schedule.eval_every = 80;
+        // As long a supervised phase as the greedy-cgm rung's run (15,000 of 20,000 episodes
+        // reached its best), then three times as much PPO.
+        c.schedule.supervised_fraction = 0.25;
         c
     }
 
@@ -438,6 +463,14 @@ impl TrainConfig {
         if s.total_episodes == 0 {
             return bad("schedule.total_episodes must be >= 1".into());
         }
+        if !(0.0..=1.0).contains(&s.supervised_fraction) {
+            return bad(format!("schedule.supervised_fraction = {} must lie in 0..=1", s.supervised_fraction));
+        }
+        if s.supervised_fraction > 0.0 && p.presence_coef == 0.0 {
+            return bad(
+                "schedule.supervised_fraction > 0 trains by the presence loss, but ppo.presence_coef = 0".into()
+            );
+        }
         if s.eval_every > 0 && (s.eval_episodes == 0 || s.eval_budget == 0 || s.eval_categories.is_empty()) {
             return bad(format!(
                 "schedule: evaluating every {} versions needs eval_episodes >= 1 (is {}), eval_budget >= 1 (is {}) \
@@ -488,6 +521,12 @@ impl TrainConfig {
     /// only latents of patches sent (revealed ones, or all for the full view), exact with one.
     pub fn recon_samples(&self) -> u8 {
         if self.model.view == View::Cgm { self.episodes.recon_samples } else { 1 }
+    }
+
+    /// The PPO settings in force after `episodes` training episodes: the presence loss alone
+    /// during the supervised phase, the configured ones after it.
+    pub fn ppo_at(&self, episodes: u64) -> PpoConfig {
+        if episodes < self.schedule.supervised_episodes() { self.ppo.supervised() } else { self.ppo.clone() }
     }
 
     /// Whether the network is trained by the presence loss alone: it then searches by its
@@ -556,11 +595,28 @@ mod tests {
             ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
             ("[episodes]\ngrid = { rows = 0, cols = 8 }\n", "episodes.grid: a 0x8 grid"),
             ("[episodes]\nbudget_max = 30\n", "may not exceed the 25 cells of the 5x5 grid"),
+            ("[schedule]\nsupervised_fraction = 1.5\n", "schedule.supervised_fraction = 1.5 must lie in 0..=1"),
+            ("[ppo]\npresence_coef = 0.0\n", "supervised_fraction > 0 trains by the presence loss"),
         ] {
             std::fs::write(&path, text).unwrap();
             let msg = TrainConfig::load(&path).unwrap_err().to_string();
             assert!(msg.contains("train.toml") && msg.contains(expected), "{text:?}: {msg}");
         }
+    }
+
+    #[test]
+    fn the_supervised_phase_trains_by_the_presence_loss_alone_then_hands_over_to_ppo() {
+        let mut cfg = TrainConfig::default();
+        cfg.schedule.total_episodes = 1000;
+        cfg.schedule.supervised_fraction = 0.4;
+        assert_eq!(cfg.schedule.supervised_episodes(), 400);
+        let early = cfg.ppo_at(399);
+        assert_eq!((early.policy_coef, early.value_coef, early.entropy_coef), (0.0, 0.0, 0.0));
+        assert_eq!((early.presence_coef, early.lr), (cfg.ppo.presence_coef, cfg.ppo.lr));
+        assert_eq!(cfg.ppo_at(400), cfg.ppo, "PPO from the phase's last episode on");
+        cfg.schedule.supervised_fraction = 0.0;
+        assert_eq!(cfg.ppo_at(0), cfg.ppo, "no phase: PPO from the start");
+        assert!(TrainConfig::full().schedule.supervised_episodes() > 0, "--full has the phase too");
     }
 
     #[test]

@@ -91,18 +91,31 @@ impl LearnerMeta {
 /// Writes `model` and `optimizer` as version `meta.version`, then `learner.json`, then
 /// removes the previous version's files.
 pub fn save(dir: &Path, meta: &LearnerMeta, model: &Tcpm, optimizer: &[u8]) -> Result<(), CheckpointError> {
+    save_policy(dir, meta, &module_bytes(model), Some(optimizer))
+}
+
+/// [`save`] from the weights' bytes; without an optimiser state the checkpoint evaluates but
+/// does not resume (as the shipped planners).
+pub fn save_policy(
+    dir: &Path,
+    meta: &LearnerMeta,
+    weights: &[u8],
+    optimizer: Option<&[u8]>,
+) -> Result<(), CheckpointError> {
     std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io { path: dir.to_path_buf(), source })?;
     let previous = read_meta(dir).ok();
     let mut meta = meta.clone();
     meta.policy_file = format!("policy-v{}.bpk", meta.version);
-    meta.optimizer_file = format!("optimizer-v{}.bin", meta.version);
+    meta.optimizer_file = if optimizer.is_some() { format!("optimizer-v{}.bin", meta.version) } else { String::new() };
     meta.checksums.clear();
-    write_summed(dir, &meta.policy_file, &module_bytes(model), &mut meta.checksums)?;
-    write_summed(dir, &meta.optimizer_file, optimizer, &mut meta.checksums)?;
+    write_summed(dir, &meta.policy_file, weights, &mut meta.checksums)?;
+    if let Some(optimizer) = optimizer {
+        write_summed(dir, &meta.optimizer_file, optimizer, &mut meta.checksums)?;
+    }
     write(&dir.join("learner.json"), &serde_json::to_vec_pretty(&meta).expect("metadata serialises"))?;
     if let Some(old) = previous {
         for f in [old.policy_file, old.optimizer_file] {
-            if f != meta.policy_file && f != meta.optimizer_file {
+            if !f.is_empty() && f != meta.policy_file && f != meta.optimizer_file {
                 let _ = std::fs::remove_file(dir.join(f));
             }
         }

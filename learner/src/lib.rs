@@ -7,9 +7,11 @@
 //! - [`trainer`]: the thread that checks trajectories and turns them into updates.
 //! - [`ppo`]: GAE and the clipped PPO update (CleanRL's `ppo.py`).
 //! - [`checkpoint`]: atomic policy checkpoints the learner resumes from and `eval` loads.
+//! - [`best`]: the best validated version, kept beside the last.
 //! - [`metrics_log`]: `metrics.jsonl`, one line per update and evaluation.
 #![deny(missing_docs)]
 
+pub mod best;
 pub mod checkpoint;
 pub mod metrics_log;
 pub mod ppo;

@@ -193,6 +193,19 @@ impl Ppo {
         }
     }
 
+    /// The settings it trains by.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// Trains by `cfg` from here with a fresh optimiser, as a run started from this network's
+    /// weights would: the hand-over from the supervised phase to PPO (the recipe the shipped
+    /// diffvas was measured with, `init_from` the supervised network).
+    pub fn switch_to(&mut self, cfg: &PpoConfig) {
+        self.optim = optimizer_from(cfg, None).expect("a fresh optimiser needs no state");
+        self.cfg = cfg.clone();
+    }
+
     /// The optimiser state, for checkpoints.
     pub fn optimizer_bytes(&self) -> Vec<u8> {
         self.optim.into_bytes().expect("optimiser state serialises").to_vec()

@@ -26,6 +26,7 @@ use diffvas_common::{
 use tokio::sync::watch;
 
 use crate::{
+    best::BestPolicy,
     checkpoint::{self, EvalPoint, LearnerMeta},
     metrics_log::MetricsLog,
     ppo::Ppo,
@@ -108,7 +109,8 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
     };
     let shape = (model_cfg.cells, model_cfg.features, model_cfg.text_dim);
     let optimizer_path = cfg.dir.join(&meta.optimizer_file);
-    let ppo = Ppo::new(model, shape, &cfg.train.ppo, optimizer, &dev)
+    // A resumed run continues in the phase its episodes reached.
+    let ppo = Ppo::new(model, shape, &cfg.train.ppo_at(meta.episodes), optimizer, &dev)
         .map_err(|msg| CheckpointError::corrupt(&optimizer_path, msg))?;
     Ok(Trainer { ppo, dir: cfg.dir.clone(), meta })
 }
@@ -125,6 +127,7 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
         .metric("learner/total_episodes", st.total_episodes as f64)
         .metric("learner/finished", f64::from(u8::from(st.finished)))
         .metric("learner/undone_updates", st.undone_updates as f64)
+        .metric("learner/supervised", f64::from(u8::from(st.supervised)))
         .metric("intake/dropped_stale", st.dropped_stale as f64)
         .metric("weights/republished", st.republished as f64)
         .metric("intake/dropped_full", st.dropped_full.values().sum::<u64>() as f64)
@@ -152,6 +155,9 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
     }
     for (actor, seq) in shared.sequences.per_sender().into_iter().filter(|(_, q)| q.gaps > 0) {
         s.metrics.insert(format!("intake/gaps/{actor}"), seq.gaps as f64);
+    }
+    if let Some((version, score)) = shared.best.lock().expect("best lock").best() {
+        s = s.metric("eval/best_version", version as f64).metric("eval/best_score", score);
     }
     match st.history.last() {
         Some(p) => s.with_ant(categories, &p.ant).metric("eval/version", p.version as f64),
@@ -181,11 +187,19 @@ async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recor
             tracing::info!(version = e.version, ant = ?e.ant, "val ANT (B = {})", e.budget);
             let point = EvalPoint::from(&e);
             shared.metrics.eval(&e.categories, &point);
-            st.history.push(point);
+            st.history.push(point.clone());
             st.history.sort_by_key(|p| p.version);
+            // A failed write of the best loses that copy, never the run.
+            if let Err(err) = shared.best.lock().expect("best lock").judge(&point, &st.history) {
+                tracing::warn!(%err, version = e.version, "the best version could not be written");
+            }
         }
         recorded.send_replace(Some(e.version));
     }
+}
+
+fn finished_already_at(trainer: &Trainer, cfg: &LearnerConfig) -> bool {
+    trainer.meta.episodes >= cfg.train.schedule.total_episodes
 }
 
 /// Trains until the configured episode count (or `shutdown`); returns the final stats.
@@ -210,8 +224,10 @@ pub async fn run(
         sequences: Arc::default(),
         stop: Default::default(),
         metrics: MetricsLog::open(&cfg.dir),
+        best: Mutex::new(BestPolicy::new(&cfg.dir, &trainer.meta.history)),
     });
-    let finished_already = trainer.meta.episodes >= cfg.train.schedule.total_episodes;
+    trainer.offer_for_evaluation(&shared, true, finished_already_at(&trainer, &cfg));
+    let finished_already = finished_already_at(&trainer, &cfg);
     let (weights_tx, weights_rx) = watch::channel(Arc::new(trainer.weights(finished_already)));
     if trainer.meta.version == 0 && !cfg.resume {
         trainer.checkpoint(&shared)?;

@@ -22,6 +22,7 @@ use diffvas_common::{
 use tokio::sync::watch;
 
 use crate::{
+    best::BestPolicy,
     checkpoint::{self, EvalPoint, LearnerMeta},
     metrics_log::MetricsLog,
     ppo::{Batch, Ppo, UpdateStats},
@@ -62,6 +63,8 @@ pub struct LearnerStatus {
     pub history: Vec<EvalPoint>,
     /// Whether training has finished.
     pub finished: bool,
+    /// Whether the network trains by the presence loss alone now (the supervised phase).
+    pub supervised: bool,
 }
 
 /// Everything the trainer thread needs.
@@ -87,6 +90,8 @@ pub struct Shared {
     pub stop: AtomicBool,
     /// `metrics.jsonl` beside the checkpoint.
     pub metrics: MetricsLog,
+    /// The best validated version and the weights of versions awaiting evaluation.
+    pub best: Mutex<BestPolicy>,
 }
 
 impl Trainer {
@@ -94,6 +99,29 @@ impl Trainer {
     pub fn weights(&self, last: bool) -> Vec<u8> {
         let m = &self.meta;
         encode(&PolicyWeights::from_model(m.version, m.episodes, last, &m.model, &self.ppo.model))
+    }
+
+    /// Hands the current weights to `best` when an evaluator will judge this version: every
+    /// `eval_every`-th, the first (`start`) and the last.
+    pub fn offer_for_evaluation(&self, shared: &Shared, start: bool, last: bool) {
+        let every = self.meta.train.schedule.eval_every;
+        if every > 0 && (start || last || self.meta.version.is_multiple_of(every)) {
+            shared.best.lock().expect("best lock").offer(&self.meta, &self.ppo.model);
+        }
+    }
+
+    /// Switches from the supervised phase to PPO once its episodes are done.
+    fn follow_schedule(&mut self, shared: &Shared) {
+        let due = self.meta.train.ppo_at(self.meta.episodes);
+        if &due != self.ppo.config() {
+            tracing::info!(
+                version = self.meta.version,
+                episodes = self.meta.episodes,
+                "the supervised phase is over: PPO from here, with a fresh optimiser"
+            );
+            self.ppo.switch_to(&due);
+        }
+        shared.status.lock().expect("status lock").supervised = self.ppo.config() != &self.meta.train.ppo;
     }
 
     /// Writes a checkpoint of the current state (with the shared history).
@@ -140,6 +168,7 @@ impl Trainer {
         let mut recent: VecDeque<f64> = VecDeque::new();
         let mut started = Instant::now();
         let mut republished = None;
+        self.follow_schedule(&shared);
         while self.meta.episodes < s.total_episodes && !shared.stop.load(Ordering::Relaxed) {
             let arrival = match queue.recv_timeout(Duration::from_millis(100)) {
                 Ok(a) => a,
@@ -205,6 +234,8 @@ impl Trainer {
             );
             let finished = self.meta.episodes >= s.total_episodes;
             weights.send_replace(Arc::new(self.weights(finished)));
+            self.offer_for_evaluation(&shared, false, finished);
+            self.follow_schedule(&shared);
             let m = &self.meta;
             shared.metrics.update(m.version, m.episodes, m.steps, m.train_seconds, &stats);
             {
@@ -277,18 +308,49 @@ mod tests {
         }
     }
 
+    fn shared(dir: &std::path::Path) -> Arc<Shared> {
+        Arc::new(Shared {
+            status: Mutex::default(),
+            refusals: Arc::default(),
+            sequences: Arc::default(),
+            stop: AtomicBool::new(false),
+            metrics: MetricsLog::open(dir),
+            best: Mutex::new(BestPolicy::new(dir, &[])),
+        })
+    }
+
+    #[test]
+    fn the_supervised_phase_hands_over_to_ppo_at_its_episode_count() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = trainer(dir.path(), 4, 8);
+        t.meta.train.schedule.supervised_fraction = 0.5;
+        let ppo = t.meta.train.ppo.clone();
+        let shared = shared(dir.path());
+        // Two updates of two episodes each: the fourth episode ends the phase.
+        let mut supervised_after = Vec::new();
+        let mut t = Some(t);
+        for version in 0..2 {
+            let (tx, rx) = fair_queue(64);
+            let trainer = t.take().unwrap();
+            let (weights_tx, _) = watch::channel(Arc::new(trainer.weights(false)));
+            for _ in 0..2 {
+                tx.push("in-order", Arrival::new("actor-0", encode(&episode("actor-0", version)))).unwrap();
+            }
+            drop(tx);
+            let trainer = trainer.run(rx, shared.clone(), weights_tx).unwrap();
+            supervised_after.push((trainer.ppo.config().policy_coef, shared.status.lock().unwrap().supervised));
+            t = Some(trainer);
+        }
+        assert_eq!(supervised_after, [(0.0, true), (ppo.policy_coef, false)]);
+        assert_eq!(t.unwrap().ppo.config(), &ppo);
+    }
+
     #[test]
     fn the_contract_between_actors_and_the_learner() {
         let dir = tempfile::tempdir().unwrap();
         // Two steps per episode, four per update: every second fitting episode is a version.
         let t = trainer(dir.path(), 4, 8);
-        let shared = Arc::new(Shared {
-            status: Mutex::default(),
-            refusals: Arc::default(),
-            sequences: Arc::default(),
-            stop: AtomicBool::new(false),
-            metrics: MetricsLog::open(dir.path()),
-        });
+        let shared = shared(dir.path());
         let (tx, rx) = fair_queue(64);
         let (weights_tx, weights_rx) = watch::channel(Arc::new(t.weights(false)));
         // One queue key for all: the fair queue then keeps the order this contract is written in.

@@ -27,7 +27,13 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig, name: &str) -> Res
         return Ok(Planner::at(policy, name, &ctx.models.cgm));
     }
     tracing::info!(%label, dir = %dir.display(), episodes = cfg.schedule.total_episodes, "training a planner");
-    let system = TrainSystem { actors: ctx.actors, workers: 1, cgm: &ctx.models.cgm, sampler: &ctx.sampler };
+    let system = TrainSystem {
+        actors: ctx.actors,
+        workers: 1,
+        cgm: &ctx.models.cgm,
+        sampler: &ctx.sampler,
+        progress_every: std::time::Duration::from_secs(20),
+    };
     let resume = meta_path(&policy).exists();
     train_policy(cfg, &dir, &system, resume).with_context(|| format!("training {label} in {}", dir.display()))?;
     Ok(Planner::at(policy, name, &ctx.models.cgm))

@@ -15,7 +15,7 @@
 
 use burn::{
     nn::{
-        Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
+        Embedding, EmbeddingConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
         attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig},
     },
     prelude::*,
@@ -181,7 +181,10 @@ impl TcpmConfig {
             mlp_in: LinearConfig::new(d, 2 * d).init(device),
             mlp_out: LinearConfig::new(2 * d, d).init(device),
             actor_hidden: LinearConfig::new(d, d).init(device),
-            actor_out: LinearConfig::new(d, 1).init(device),
+            // Zero: the correction starts at nothing, so the policy *is* the presence searcher
+            // until RL moves it (a random correction cost the greedy-cgm network 15% of its val
+            // ANT on plane when run as a policy).
+            actor_out: LinearConfig::new(d, 1).with_initializer(Initializer::Zeros).init(device),
             presence: LinearConfig::new(d, 1).init(device),
             critic_hidden: LinearConfig::new(d, d).init(device),
             critic_out: LinearConfig::new(d, 1).init(device),
@@ -272,12 +275,16 @@ mod tests {
         let text_b = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
         let a = m.forward(x.clone(), text_a, illegal.clone());
         let b = m.forward(x, text_b, illegal);
-        let pa = to_vec(softmax(a.logits, 1));
+        let pa = to_vec(softmax(a.logits.clone(), 1));
         let pb = to_vec(softmax(b.logits, 1));
         assert_eq!((a.value.dims(), a.presence.dims()), ([2], [2, 9]));
         assert!(pa[3] == 0.0 && pa[17] == 0.0, "masked cells: {} {}", pa[3], pa[17]);
         assert!(((pa[..9].iter().sum::<f32>()) - 1.0).abs() < 1e-5);
         let diff: f32 = pa.iter().zip(&pb).map(|(a, b)| (a - b).abs()).sum();
         assert!(diff > 1e-3, "the target embedding must change the distribution (L1 {diff})");
+        // Untrained, the policy is the presence searcher: its logits are the presence logits.
+        let (logits, presence) = (to_vec(a.logits), to_vec(a.presence));
+        let off = (0..18).filter(|&i| i != 3 && i != 17).map(|i| (logits[i] - presence[i]).abs()).fold(0.0, f32::max);
+        assert!(off < 1e-6, "logits differ from the presence logits by {off}");
     }
 }
