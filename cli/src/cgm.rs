@@ -309,6 +309,22 @@ pub async fn shutdown_signal() {
 mod tests {
     use super::*;
 
+    /// The golden check of the shipped CGM: on 100 test scenes with 5 cells seen, its samples'
+    /// latent MSE on the unseen cells stays well below the mean reconstruction's (0.58 vs 1.05 in
+    /// `docs/cgm-quality.json`): a change that loses what the CGM learnt fails here.
+    #[test]
+    fn golden_the_shipped_cgm_reconstructs_better_than_the_mean() {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/cgm");
+        let (cgm, meta) = SamplerArgs::default().load(&shipped).unwrap();
+        let world = world_of(&meta).unwrap();
+        let train: Vec<_> = world.split(Split::Train).take(100).map(|i| world.gridded(i)).collect();
+        let test: Vec<_> = world.split(Split::Test).take(100).map(|i| world.gridded(i)).collect();
+        let rows = evaluate_quality(&cgm, &TerrainProbe::fit(&cgm, &train), &test, &[5], 2, 0);
+        let (ours, mean) = (rows[0].cgm.latent_mse, rows[0].mean.latent_mse);
+        println!("5 cells seen, 100 test scenes: latent MSE {ours:.3}, the mean reconstruction {mean:.3}");
+        assert!(ours < 0.8 * mean, "latent MSE {ours:.3} vs the mean's {mean:.3}");
+    }
+
     #[test]
     fn auto_picks_the_shipped_student_and_the_flags_pass_to_a_child_unchanged() {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/cgm");

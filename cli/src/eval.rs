@@ -450,6 +450,60 @@ mod tests {
         assert_eq!(run(), run());
     }
 
+    /// What the shipped models stand for, on fixed test episodes (150 per category, B = 7):
+    /// per category, the planner in `diffvas` over the shipped no-CGM and over random.
+    fn golden_ratios(diffvas: &Path) -> Vec<(&'static str, f64, f64)> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let scenes = World::new(WorldConfig::default()).gridded_split(Split::Test);
+        let cgm = SamplerArgs::default().load(&root.join("models/cgm")).unwrap().0;
+        let dirs = [diffvas.to_path_buf(), root.join("models/planner/no-cgm")];
+        let learned = LearnedPolicies::load(&dirs, cgm).unwrap();
+        let bar = ProgressBar::hidden();
+        ["ship", "plane"]
+            .into_iter()
+            .map(|c| {
+                let cfg = EvalConfig {
+                    targets: vec![Category::new(c)],
+                    budgets: vec![7],
+                    episodes: 150,
+                    cost: CostModel::Uniform,
+                    options: EnvOptions::default(),
+                    seed: 0,
+                };
+                let random = evaluate(&mut RandomPolicy, &scenes, &cfg, &bar).unwrap().rows[0].ant;
+                let r = learned.evaluate(&scenes, &cfg, 32, false, &bar).unwrap();
+                let (planner, no_cgm) = (r[0].rows[0].ant, r[1].rows[0].ant);
+                println!("{c}, B = 7, 150 test episodes: {planner} vs no-cgm {no_cgm}, random {random}");
+                (c, planner / no_cgm, planner / random)
+            })
+            .collect()
+    }
+
+    /// The golden check: the shipped DiffVAS finds ≥ 1.2× what no-CGM and random find (the
+    /// README's table at 500 episodes: 1.6–1.7× and 1.7–2.1×), so a change that loses what the
+    /// CGM gives the planner fails here.
+    #[test]
+    fn golden_the_shipped_diffvas_beats_no_cgm_and_random_by_a_fifth() {
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/planner");
+        for (c, over_no_cgm, over_random) in golden_ratios(&models.join("diffvas")) {
+            assert!(
+                over_no_cgm >= 1.2 && over_random >= 1.2,
+                "{c}: {over_no_cgm:.2}× no-cgm, {over_random:.2}× random"
+            );
+        }
+    }
+
+    /// The golden check can fail: with no-CGM in DiffVAS's place it does.
+    #[test]
+    fn golden_the_check_fails_with_no_cgm_in_place_of_diffvas() {
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/planner");
+        let ratios = golden_ratios(&models.join("no-cgm"));
+        assert!(
+            ratios.iter().any(|(_, over_no_cgm, over_random)| *over_no_cgm < 1.2 || *over_random < 1.2),
+            "{ratios:?}"
+        );
+    }
+
     #[test]
     fn rungs_come_from_the_shipped_models_unless_a_checkpoint_is_given() {
         let models = tempfile::tempdir().unwrap();

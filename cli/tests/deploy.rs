@@ -302,15 +302,11 @@ fn zenohd() -> Option<PathBuf> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "needs root and iproute2 for its network namespaces; .ci/run runs it where it can"]
 async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_link_comes_back() {
     let tag = format!("{}", std::process::id() % 100_000);
-    let hosts = match Hosts::make(&tag, 2) {
-        Ok(h) => h,
-        Err(e) => {
-            println!("SKIPPED the three-host test: cannot make network namespaces ({e}); it needs root and iproute2");
-            return;
-        }
-    };
+    let hosts = Hosts::make(&tag, 2)
+        .unwrap_or_else(|e| panic!("cannot make network namespaces ({e}): this test needs root and iproute2"));
     let dir = tempfile::tempdir().unwrap();
     let dir = dir.path();
     // The router answers at 10.213.1.1 (the worker's side) and 10.213.2.1 (the actors').
@@ -401,11 +397,8 @@ async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_l
 /// The shipped systemd units pass `systemd-analyze verify` (keys, sections, values); only the
 /// binaries they start are absent on a test machine.
 #[test]
+#[ignore = "needs systemd-analyze; .ci/run runs it where it can"]
 fn the_systemd_units_verify() {
-    if Command::new("systemd-analyze").arg("--version").output().is_err() {
-        println!("SKIPPED the unit check: no systemd-analyze");
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
     let mut units = Vec::new();
     for entry in std::fs::read_dir(repo("deploy/systemd")).unwrap() {

@@ -306,8 +306,8 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
         meta.norm = Some(norm.clone());
         let mut latents = PoolLatents { values: norm.whiten_values(&raw), norm };
         if meta.phase == Phase::Denoiser {
-            let (trained, losses) =
-                train_denoiser(&cfg, &mut meta, &ae, dn, &mut pool, &mut latents, optimizer_state.take(), dir)?;
+            let run = DenoiserTraining { ae: &ae, pool: &mut pool, latents: &mut latents, dir };
+            let (trained, losses) = run.train(&cfg, &mut meta, dn, optimizer_state.take())?;
             dn = trained;
             report.dn_loss = summarize(&losses);
             (student, meta.phase) = (None, Phase::Distill);
@@ -437,44 +437,57 @@ fn train_autoencoder(
     Ok((ae, log.finish("autoencoder trained", meta.autoencoder_steps)))
 }
 
-fn train_denoiser(
-    cfg: &CgmTrainingConfig,
-    meta: &mut CgmMeta,
-    ae: &PatchAutoencoder,
-    mut dn: Denoiser,
-    pool: &mut ScenePool,
-    latents: &mut PoolLatents,
-    optimizer_state: Option<Vec<u8>>,
-    dir: &Path,
-) -> Result<(Denoiser, Vec<f32>), TrainingError> {
-    let dev = device::cpu_autodiff();
-    let mut optim = adam(optimizer_state, dir)?;
-    let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
-    let scenes = pool.scenes.len();
-    let frozen = ae.valid();
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
-    let mut log = LossLog::new(cfg.dn_steps, meta.denoiser_steps, "denoiser");
-    while meta.denoiser_steps < cfg.dn_steps {
-        let fresh = pool.refresh(cfg.fresh_per_step);
-        latents.update(&frozen, pool, &fresh, &dev);
-        let batch = DenoiserBatch::sample(&latents.values, scenes, n, d, b, &mut rng);
-        let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
-        let (noisy, observed, mask, target) =
-            (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
-        let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
-        let pred = dn.forward(noisy, observed, mask.clone(), time);
-        let loss = unobserved_mse(pred, target, mask);
-        let value = loss.clone().into_scalar();
-        let grads = GradientsParams::from_grads(loss.backward(), &dn);
-        dn = optim.step(cfg.dn_lr, dn, grads);
-        log.record(value);
-        meta.denoiser_steps += 1;
-        if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
-            meta.id = checkpoint_id(meta);
-            checkpoint::save(dir, meta, ae, &dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
+/// What the denoiser phase reads and moves on (as [`distill::Distillation`] for the next phase).
+struct DenoiserTraining<'a> {
+    /// The frozen autoencoder (saved with every checkpoint).
+    ae: &'a PatchAutoencoder,
+    /// Training scenes.
+    pool: &'a mut ScenePool,
+    /// Their latents.
+    latents: &'a mut PoolLatents,
+    /// Checkpoint directory.
+    dir: &'a Path,
+}
+
+impl DenoiserTraining<'_> {
+    /// Trains `dn` until `meta.denoiser_steps` reaches `cfg.dn_steps`; returns it with its losses.
+    fn train(
+        self,
+        cfg: &CgmTrainingConfig,
+        meta: &mut CgmMeta,
+        mut dn: Denoiser,
+        optimizer_state: Option<Vec<u8>>,
+    ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
+        let DenoiserTraining { ae, pool, latents, dir } = self;
+        let dev = device::cpu_autodiff();
+        let mut optim = adam(optimizer_state, dir)?;
+        let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
+        let scenes = pool.scenes.len();
+        let frozen = ae.valid();
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xD0 ^ meta.denoiser_steps as u64);
+        let mut log = LossLog::new(cfg.dn_steps, meta.denoiser_steps, "denoiser");
+        while meta.denoiser_steps < cfg.dn_steps {
+            let fresh = pool.refresh(cfg.fresh_per_step);
+            latents.update(&frozen, pool, &fresh, &dev);
+            let batch = DenoiserBatch::sample(&latents.values, scenes, n, d, b, &mut rng);
+            let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
+            let (noisy, observed, mask, target) =
+                (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
+            let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
+            let pred = dn.forward(noisy, observed, mask.clone(), time);
+            let loss = unobserved_mse(pred, target, mask);
+            let value = loss.clone().into_scalar();
+            let grads = GradientsParams::from_grads(loss.backward(), &dn);
+            dn = optim.step(cfg.dn_lr, dn, grads);
+            log.record(value);
+            meta.denoiser_steps += 1;
+            if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
+                meta.id = checkpoint_id(meta);
+                checkpoint::save(dir, meta, ae, &dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
+            }
         }
+        Ok((dn, log.finish("denoiser trained", meta.denoiser_steps)))
     }
-    Ok((dn, log.finish("denoiser trained", meta.denoiser_steps)))
 }
 
 /// One denoiser training batch, built on the host: clean latents of random pool scenes,
