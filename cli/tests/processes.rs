@@ -198,16 +198,34 @@ async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     timeout(T, watcher.close()).await.unwrap().unwrap();
 }
 
-/// Every process's stats as `deploy/stats.py` (Python, eclipse-zenoh) prints them, if Python
-/// has the package.
-fn python_stats(router: &str) -> Option<Vec<RoleStats>> {
-    let has = Command::new("python3").args(["-c", "import zenoh"]).output().is_ok_and(|o| o.status.success());
-    if !has {
-        return None;
-    }
-    let out = Command::new("python3").arg(repo("deploy/stats.py")).args([router, RUN]).output().unwrap();
+/// Any Zenoh client reads the same keys: `deploy/stats.py` (Python, eclipse-zenoh) lists every
+/// process of a routed run with its stats.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "needs Python's eclipse-zenoh 1.10; .ci/run installs it and runs this"]
+async fn deploy_stats_py_lists_every_process_of_a_routed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let cluster = Cluster::new(dir.path(), true);
+    let learner = cluster.learner(false);
+    let worker = cluster.worker("diffusion-worker-0");
+    let actor = cluster.actor("actor-0", 0);
+    let mut ep = Endpoints::connecting_to(std::slice::from_ref(&cluster.hub));
+    ep.config_file = Some(repo("deploy/zenoh/client.json5").into());
+    let watcher = timeout(T, open(&ep)).await.unwrap().unwrap();
+    until(&watcher, "the actor's episodes train the policy through the router", |s| {
+        version(s, "learner-0") >= 1 && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+    })
+    .await;
+    let out = Command::new("python3").arg(repo("deploy/stats.py")).args([cluster.hub.as_str(), RUN]).output().unwrap();
     assert!(out.status.success(), "deploy/stats.py: {}", String::from_utf8_lossy(&out.stderr));
-    Some(String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect())
+    let all: Vec<RoleStats> =
+        String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    for id in ["learner-0", "diffusion-worker-0", "actor-0"] {
+        assert!(of(&all, id).is_some(), "deploy/stats.py lists {id}: {all:?}");
+    }
+    for r in [actor, worker, learner] {
+        r.stop();
+    }
+    timeout(T, watcher.close()).await.unwrap().unwrap();
 }
 
 /// The processes the monitor lists, by name.
@@ -252,15 +270,6 @@ async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_p
     let dead = listed(&all, "actor/actor-1");
     assert!(dead["alive"] == false && dead["stats"].is_null(), "the killed actor is listed dead: {dead}");
     assert!(image::open(cluster.dir.join("monitor.png")).is_ok(), "--plot drew a PNG");
-    // Any Zenoh client reads the same keys: the README's Python snippet, where the package is.
-    match python_stats(&cluster.hub) {
-        Some(all) => {
-            for id in ["learner-0", "diffusion-worker-0", "actor-0"] {
-                assert!(of(&all, id).is_some(), "deploy/stats.py lists {id}: {all:?}");
-            }
-        }
-        None => println!("SKIPPED deploy/stats.py: no Python `zenoh` (pip install eclipse-zenoh==1.10.2)"),
-    }
     let log = std::fs::read_to_string(cluster.dir.join("policy/metrics.jsonl")).unwrap();
     let updates = log.lines().filter(|l| l.contains("\"kind\":\"update\"")).count();
     assert!(updates >= 2, "metrics.jsonl: {log}");
