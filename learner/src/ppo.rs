@@ -106,6 +106,23 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// How much of the returns' variance the recorded values explain (CleanRL's
+    /// `losses/explained_variance`): 1 for a perfect critic, 0 for one no better than the mean
+    /// return, below 0 for worse; 0 when the returns do not vary.
+    pub fn explained_variance(&self) -> f64 {
+        let var = |v: &mut dyn Iterator<Item = f64>| {
+            let v: Vec<f64> = v.collect();
+            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len().max(1) as f64
+        };
+        let returns = var(&mut self.returns.iter().map(|&r| f64::from(r)));
+        // Returns minus values is the advantage.
+        let residual = var(&mut self.advantage.iter().map(|&a| f64::from(a)));
+        if returns > 0.0 { 1.0 - residual / returns } else { 0.0 }
+    }
+}
+
 /// Losses of one update, averaged over its minibatches.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct UpdateStats {
@@ -122,6 +139,9 @@ pub struct UpdateStats {
     pub approx_kl: f64,
     /// Fraction of steps whose ratio was clipped.
     pub clip_fraction: f64,
+    /// [`Batch::explained_variance`] of the batch, by the values it was collected with.
+    #[serde(default)]
+    pub explained_variance: f64,
     /// Steps in the batch.
     pub steps: usize,
 }
@@ -221,7 +241,8 @@ impl Ppo {
         let (n, f, td) = (self.cells, self.features, self.text_dim);
         let mut order: Vec<usize> = (0..batch.len).collect();
         let advantage = batch.normalised_advantages();
-        let mut stats = UpdateStats { steps: batch.len, ..UpdateStats::default() };
+        let mut stats =
+            UpdateStats { steps: batch.len, explained_variance: batch.explained_variance(), ..UpdateStats::default() };
         let mut minibatches = 0usize;
         for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
@@ -316,6 +337,23 @@ mod tests {
                 done: true,
             }],
         }
+    }
+
+    #[test]
+    fn explained_variance_is_one_for_a_perfect_critic_and_zero_for_the_mean() {
+        let with_values = |values: [f32; 2]| {
+            let mut t = one_step(1, 1.0, -(9f32).ln());
+            t.steps[0].value = values[0];
+            let mut u = one_step(2, 0.0, -(9f32).ln());
+            u.steps[0].value = values[1];
+            let mut b = Batch::default();
+            b.push(&t, 0.99, 0.9);
+            b.push(&u, 0.99, 0.9);
+            b.explained_variance()
+        };
+        assert_eq!(with_values([1.0, 0.0]), 1.0, "values equal to the returns");
+        assert_eq!(with_values([0.5, 0.5]), 0.0, "the mean return everywhere");
+        assert!(with_values([0.0, 1.0]) < 0.0, "worse than the mean");
     }
 
     #[test]

@@ -53,8 +53,10 @@ pub struct LearnerStatus {
     pub undone_updates: u64,
     /// Arrivals waiting in the intake queue (as the trainer last saw it).
     pub queued: usize,
-    /// Mean targets found by the last 100 training episodes (sampled actions).
+    /// Mean targets found by the last [`RECENT`] training episodes (sampled actions).
     pub recent_found: f64,
+    /// Targets found by those episodes.
+    pub(crate) recent: VecDeque<f64>,
     /// Episodes learned from, per actor.
     pub per_actor: BTreeMap<String, u64>,
     /// Losses of the last update.
@@ -66,6 +68,32 @@ pub struct LearnerStatus {
     /// Whether the network trains by the presence loss alone now (the supervised phase).
     pub supervised: bool,
 }
+
+/// The batch being filled and the episodes it holds.
+#[derive(Default)]
+struct Collecting {
+    steps: Batch,
+    episodes: u64,
+}
+
+impl Collecting {
+    /// Adds an episode and reports it in the shared status.
+    fn push(&mut self, t: &Trajectory, gamma: f32, lambda: f32, shared: &Shared, queued: usize) {
+        self.steps.push(t, gamma, lambda);
+        self.episodes += 1;
+        let mut st = shared.status.lock().expect("status lock");
+        *st.per_actor.entry(t.actor.clone()).or_default() += 1;
+        st.queued = queued;
+        st.recent.push_back(f64::from(t.found));
+        if st.recent.len() > RECENT {
+            st.recent.pop_front();
+        }
+        st.recent_found = st.recent.iter().sum::<f64>() / st.recent.len() as f64;
+    }
+}
+
+/// Training episodes `recent_found` averages over.
+const RECENT: usize = 100;
 
 /// Everything the trainer thread needs.
 pub struct Trainer {
@@ -154,103 +182,121 @@ impl Trainer {
     }
 
     /// Learns from `queue` until `total_episodes` or a stop; every new version's weights go to
-    /// `weights`. Returns the trainer for the final checkpoint.
+    /// `weights`. Returns the trainer for the final checkpoint. Each arrival goes through
+    /// intake (checked, not stale), into the batch; a full batch is an update, then published.
     pub fn run(
         mut self,
         queue: FairReceiver<Arrival>,
         shared: Arc<Shared>,
         weights: watch::Sender<Arc<Vec<u8>>>,
     ) -> Result<Self, CheckpointError> {
-        let p = self.meta.train.ppo.clone();
-        let s = self.meta.train.schedule.clone();
-        let mut batch = Batch::default();
-        let mut batch_episodes = 0u64;
-        let mut recent: VecDeque<f64> = VecDeque::new();
+        let mut batch = Collecting::default();
         let mut started = Instant::now();
         let mut republished = None;
         self.follow_schedule(&shared);
-        while self.meta.episodes < s.total_episodes && !shared.stop.load(Ordering::Relaxed) {
+        let total = self.meta.train.schedule.total_episodes;
+        while self.meta.episodes < total && !shared.stop.load(Ordering::Relaxed) {
             let arrival = match queue.recv_timeout(Duration::from_millis(100)) {
                 Ok(a) => a,
                 Err(RecvTimeoutError::Timeout) => continue,
                 Err(RecvTimeoutError::Disconnected) => break,
             };
-            let Some(t) = self.accept(&arrival, &shared) else { continue };
-            if self.meta.version.saturating_sub(t.policy_version) > p.max_policy_lag {
-                self.meta.dropped_stale += 1;
-                let mut st = shared.status.lock().expect("status lock");
-                st.dropped_stale += 1;
-                // Its actor missed the newer weights (a flood pushed them out of its ring, or
-                // Zenoh lost them): no new version, and so no publication, comes without fresh
-                // episodes, so a lone actor would stay stale for good. Publish them again.
-                if republished.is_none_or(|at: Instant| at.elapsed() >= REPUBLISH_EVERY) {
-                    weights.send_modify(|_| {});
-                    republished = Some(Instant::now());
-                    st.republished += 1;
-                }
+            let Some(t) = self.intake(&arrival, &shared, &weights, &mut republished) else { continue };
+            let p = &self.meta.train.ppo;
+            batch.push(&t, p.gamma, p.gae_lambda, &shared, queue.len());
+            if batch.steps.len < p.steps_per_update {
                 continue;
             }
-            batch.push(&t, p.gamma, p.gae_lambda);
-            batch_episodes += 1;
-            recent.push_back(f64::from(t.found));
-            if recent.len() > 100 {
-                recent.pop_front();
-            }
-            {
-                let mut st = shared.status.lock().expect("status lock");
-                *st.per_actor.entry(t.actor.clone()).or_default() += 1;
-                st.queued = queue.len();
-                st.recent_found = recent.iter().sum::<f64>() / recent.len() as f64;
-            }
-            if batch.len < p.steps_per_update {
-                continue;
-            }
-            let stats = match self.ppo.update_finite(&batch) {
-                Ok(stats) => stats,
-                Err(what) => {
-                    // The batch is dropped with the update; the next one starts afresh.
-                    tracing::error!(%what, steps = batch.len, "a PPO update went non-finite: undone, batch dropped");
-                    shared.status.lock().expect("status lock").undone_updates += 1;
-                    batch = Batch::default();
-                    batch_episodes = 0;
-                    continue;
-                }
-            };
-            self.meta.version += 1;
-            self.meta.episodes += batch_episodes;
-            self.meta.steps += batch.len as u64;
-            self.meta.train_seconds += started.elapsed().as_secs_f64();
-            started = Instant::now();
-            batch = Batch::default();
-            batch_episodes = 0;
-            tracing::info!(
-                version = self.meta.version,
-                episodes = self.meta.episodes,
-                entropy = format!("{:.3}", stats.entropy),
-                kl = format!("{:.4}", stats.approx_kl),
-                value_loss = format!("{:.3}", stats.value_loss),
-                presence_loss = format!("{:.3}", stats.presence_loss),
-                "PPO update"
-            );
-            let finished = self.meta.episodes >= s.total_episodes;
-            weights.send_replace(Arc::new(self.weights(finished)));
-            self.offer_for_evaluation(&shared, false, finished);
-            self.follow_schedule(&shared);
-            let m = &self.meta;
-            shared.metrics.update(m.version, m.episodes, m.steps, m.train_seconds, &stats);
-            {
-                let mut st = shared.status.lock().expect("status lock");
-                st.version = self.meta.version;
-                st.episodes = self.meta.episodes;
-                st.steps = self.meta.steps;
-                st.last_update = stats;
-            }
-            if s.checkpoint_every > 0 && self.meta.version.is_multiple_of(s.checkpoint_every) {
-                self.checkpoint(&shared)?;
-            }
+            let full = std::mem::take(&mut batch);
+            let Some(stats) = self.update(&full, &shared, &mut started) else { continue };
+            self.publish(&stats, &shared, &weights)?;
         }
         self.meta.train_seconds += started.elapsed().as_secs_f64();
         Ok(self)
+    }
+
+    /// The trajectory of an arrival that is checked and recent enough to learn from. A stale one
+    /// is dropped, and the current weights are published again for its actor: it missed the
+    /// newer ones (a flood pushed them out of its ring, or Zenoh lost them), and no new version
+    /// comes without fresh episodes, so a lone actor would stay stale for good.
+    fn intake(
+        &mut self,
+        arrival: &Arrival,
+        shared: &Shared,
+        weights: &watch::Sender<Arc<Vec<u8>>>,
+        republished: &mut Option<Instant>,
+    ) -> Option<Trajectory> {
+        let t = self.accept(arrival, shared)?;
+        if self.meta.version.saturating_sub(t.policy_version) <= self.meta.train.ppo.max_policy_lag {
+            return Some(t);
+        }
+        self.meta.dropped_stale += 1;
+        let mut st = shared.status.lock().expect("status lock");
+        st.dropped_stale += 1;
+        if republished.is_none_or(|at| at.elapsed() >= REPUBLISH_EVERY) {
+            weights.send_modify(|_| {});
+            *republished = Some(Instant::now());
+            st.republished += 1;
+        }
+        None
+    }
+
+    /// One PPO update on a full batch: the new version, or `None` when it went non-finite (undone,
+    /// the batch dropped with it).
+    fn update(&mut self, batch: &Collecting, shared: &Shared, started: &mut Instant) -> Option<UpdateStats> {
+        let stats = match self.ppo.update_finite(&batch.steps) {
+            Ok(stats) => stats,
+            Err(what) => {
+                tracing::error!(%what, steps = batch.steps.len, "a PPO update went non-finite: undone, batch dropped");
+                shared.status.lock().expect("status lock").undone_updates += 1;
+                return None;
+            }
+        };
+        let m = &mut self.meta;
+        m.version += 1;
+        m.episodes += batch.episodes;
+        m.steps += batch.steps.len as u64;
+        m.train_seconds += started.elapsed().as_secs_f64();
+        *started = Instant::now();
+        Some(stats)
+    }
+
+    /// Publishes the new version: its weights, its stats, its place in the schedule and, when
+    /// due, a checkpoint.
+    fn publish(
+        &mut self,
+        stats: &UpdateStats,
+        shared: &Shared,
+        weights: &watch::Sender<Arc<Vec<u8>>>,
+    ) -> Result<(), CheckpointError> {
+        tracing::info!(
+            version = self.meta.version,
+            episodes = self.meta.episodes,
+            entropy = format!("{:.3}", stats.entropy),
+            kl = format!("{:.4}", stats.approx_kl),
+            value_loss = format!("{:.3}", stats.value_loss),
+            presence_loss = format!("{:.3}", stats.presence_loss),
+            explained_variance = format!("{:.3}", stats.explained_variance),
+            "PPO update"
+        );
+        let finished = self.meta.episodes >= self.meta.train.schedule.total_episodes;
+        weights.send_replace(Arc::new(self.weights(finished)));
+        self.offer_for_evaluation(shared, false, finished);
+        self.follow_schedule(shared);
+        let m = &self.meta;
+        shared.metrics.update(m.version, m.episodes, m.steps, m.train_seconds, stats);
+        {
+            let mut st = shared.status.lock().expect("status lock");
+            st.version = m.version;
+            st.episodes = m.episodes;
+            st.steps = m.steps;
+            st.last_update = stats.clone();
+        }
+        let every = m.train.schedule.checkpoint_every;
+        if every > 0 && m.version.is_multiple_of(every) {
+            self.checkpoint(shared)?;
+        }
+        Ok(())
     }
 }
 
