@@ -480,7 +480,7 @@ mod tests {
     }
 
     /// The golden check: the shipped DiffVAS finds ≥ 1.2× what no-CGM and random find (the
-    /// README's table at 500 episodes: 1.6–1.7× and 1.7–2.1×), so a change that loses what the
+    /// table of `docs/experiments/single.md`: 1.6–1.7× and 1.7–2.1×), so a change that loses what the
     /// CGM gives the planner fails here.
     #[test]
     fn golden_the_shipped_diffvas_beats_no_cgm_and_random_by_a_fifth() {

@@ -55,7 +55,7 @@ pub struct TrainArgs {
     /// Training configuration (TOML); see `diffvas train --print-config`.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// The longer preset behind the README's results (ignored with --config).
+    /// The longer preset behind the shipped results (ignored with --config).
     #[arg(long)]
     full: bool,
     /// Train the no-CGM baseline: reconstruction features zeroed, active-search reward only

@@ -1,6 +1,6 @@
 //! The roles as separate `diffvas` processes over loopback Zenoh. Assertions are on behaviour
 //! only (no timed asserts): every wait is bounded, and the recovery times are printed for the
-//! README's fault table (`cargo test --test processes -- --nocapture`).
+//! fault table of `docs/faults.md` (`cargo test --test processes -- --nocapture`).
 //!
 //! Operations: the learner hosts the router (`--mode router`), a worker and two actors join it
 //! as clients through `deploy/zenoh/client.json5`; training advances through the router, and

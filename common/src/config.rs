@@ -335,7 +335,7 @@ pub enum ConfigError {
 }
 
 impl TrainConfig {
-    /// The longer preset behind the README's results (`diffvas train --full`).
+    /// The longer preset behind the shipped results (`diffvas train --full`).
     pub fn full() -> Self {
         let mut c = TrainConfig::default();
         c.schedule.total_episodes = 60_000;
