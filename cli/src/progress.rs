@@ -7,6 +7,9 @@ use std::time::{Duration, Instant};
 
 use diffvas_common::msg::RoleStats;
 
+/// Seconds between progress lines off a terminal, unless `train --progress-every` says otherwise.
+pub const LINE_EVERY_S: f64 = 20.0;
+
 /// Episodes/s over the last this long (the rate of a training shifts as actors tune up).
 const RATE_WINDOW: Duration = Duration::from_secs(60);
 

@@ -97,7 +97,7 @@ pub struct TrainArgs {
     #[arg(long)]
     supervised_fraction: Option<f64>,
     /// Seconds between progress lines when the output is not a terminal.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = crate::progress::LINE_EVERY_S)]
     progress_every: f64,
     /// CGM checkpoint the workers serve (default: the shipped one of the run's grid,
     /// models/cgm or models/8x8/cgm).

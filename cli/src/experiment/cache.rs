@@ -32,7 +32,7 @@ pub fn trained(ctx: &Context, label: &str, cfg: &TrainConfig, name: &str) -> Res
         workers: 1,
         cgm: &ctx.models.cgm,
         sampler: &ctx.sampler,
-        progress_every: std::time::Duration::from_secs(20),
+        progress_every: std::time::Duration::from_secs_f64(crate::progress::LINE_EVERY_S),
     };
     let resume = meta_path(&policy).exists();
     train_policy(cfg, &dir, &system, resume).with_context(|| format!("training {label} in {}", dir.display()))?;
