@@ -10,7 +10,7 @@ use burn::prelude::Device;
 use diffvas_common::{
     msg::{
         PolicyWeights,
-        validate::{Refusal, weights_version},
+        validate::{self, Refusal, Validated},
         weights::PolicyShape,
     },
     nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
@@ -63,8 +63,8 @@ impl CurrentPolicy {
     ) -> Option<Self> {
         loop {
             let w = feed.recv().await?;
-            match adopt(&w, None, &shape, device) {
-                Ok((config, model)) => {
+            match adopt(w, None, &shape, device) {
+                Ok((w, config, model)) => {
                     let shape = PolicyShape { adopted: Some(config.clone()), ..shape };
                     let mut policy = CurrentPolicy {
                         version: w.version,
@@ -102,7 +102,7 @@ impl CurrentPolicy {
         loop {
             let Some((feed, _)) = &mut self.feed else { return changed };
             match feed.try_recv() {
-                Ok(w) => changed |= self.consider(&w),
+                Ok(w) => changed |= self.consider(w),
                 Err(TryRecvError::Empty | TryRecvError::Disconnected) => return changed,
             }
         }
@@ -113,11 +113,11 @@ impl CurrentPolicy {
     pub async fn next_arrival(&mut self) -> Option<bool> {
         let (feed, _) = self.feed.as_mut()?;
         let w = feed.recv().await?;
-        let changed = self.consider(&w);
+        let changed = self.consider(w);
         Some(self.refresh() || changed)
     }
 
-    fn consider(&mut self, w: &PolicyWeights) -> bool {
+    fn consider(&mut self, w: Arc<PolicyWeights>) -> bool {
         let Some((_, shape)) = &self.feed else { return false };
         if w.version == self.version && w.last && !self.last {
             // The learner finished at the version in use: nothing to load, only the flag.
@@ -128,7 +128,7 @@ impl CurrentPolicy {
             return false;
         }
         match adopt(w, Some(self.version), shape, &self.device) {
-            Ok((config, model)) => {
+            Ok((w, config, model)) => {
                 (self.config, self.model) = (config, model);
                 (self.version, self.episodes, self.last) = (w.version, w.episodes, w.last);
                 true
@@ -141,14 +141,16 @@ impl CurrentPolicy {
     }
 }
 
+/// The network of `w`, checked against the newest version held and the receiver's shape.
 fn adopt(
-    w: &PolicyWeights,
+    w: Arc<PolicyWeights>,
     newest: Option<u64>,
     shape: &PolicyShape,
     device: &Device,
-) -> Result<(TcpmConfig, Tcpm), Refusal> {
-    weights_version(w.version, newest)?;
-    w.to_model(shape, device)
+) -> Result<(Validated<PolicyWeights>, TcpmConfig, Tcpm), Refusal> {
+    let w = validate::weights(Arc::unwrap_or_clone(w), newest)?;
+    let (config, model) = w.to_model(shape, device)?;
+    Ok((w, config, model))
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ use diffvas_common::{
     category::Category,
     config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
-    msg::{ObservedPatch, ReconRequest, Reconstruction, TrajectoryStep},
+    msg::{ObservedPatch, ReconRequest, Reconstruction, TrajectoryStep, validate::Validated},
     nn::tcpm::View,
     reconstruct::{ReconError, Reconstruct},
     scene::GriddedScene,
@@ -209,7 +209,7 @@ impl<'s> Lockstep<'s> {
         let recons = recon.reconstruct_all(requests).await?;
 
         let mut finished = Vec::new();
-        let mut deciding: Vec<(Slot, Reconstruction)> = Vec::new();
+        let mut deciding: Vec<(Slot, Validated<Reconstruction>)> = Vec::new();
         let mut inputs: Vec<PlannerInput> = Vec::new();
         for (mut slot, r) in std::mem::take(&mut self.slots).into_iter().zip(recons) {
             if let Some((cells, before)) = slot.pending_gr.take() {
@@ -239,7 +239,12 @@ impl<'s> Lockstep<'s> {
         for (((mut slot, r), input), d) in deciding.into_iter().zip(inputs).zip(decisions) {
             let step = slot.env.step(d.action).expect("the policy only picks legal cells");
             if let Some(scores) = scores.next() {
-                slot.trace.push(TracedStep { recon: r.clone(), scores, query: d.action, hit: step.reward > 0 });
+                slot.trace.push(TracedStep {
+                    recon: r.clone().into_inner(),
+                    scores,
+                    query: d.action,
+                    hit: step.reward > 0,
+                });
             }
             if let Some(head) = &mut slot.head {
                 head.observe(&step.outcome);

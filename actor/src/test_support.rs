@@ -3,7 +3,10 @@
 
 use diffvas_common::{
     GridSpec,
-    msg::{ReconRequest, Reconstruction, validate},
+    msg::{
+        ReconRequest, Reconstruction,
+        validate::{self, Validated},
+    },
     nn::{
         device,
         tcpm::{TcpmConfig, feature_width},
@@ -53,15 +56,8 @@ impl StubRecon {
 }
 
 impl Reconstruct for StubRecon {
-    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
-        requests
-            .iter()
-            .map(|r| {
-                let rec = Self::one(r);
-                validate::reconstruction(r, &rec)?;
-                Ok(rec)
-            })
-            .collect()
+    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Validated<Reconstruction>>, ReconError> {
+        Ok(requests.iter().map(|r| validate::reconstruction(r, Self::one(r))).collect::<Result<_, _>>()?)
     }
 }
 

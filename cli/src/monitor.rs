@@ -20,6 +20,8 @@ use diffvas_common::{
 };
 use serde::Serialize;
 
+use diffvas_viz::plot::{Panel, Point, Series, plot};
+
 use crate::zenoh_args::ZenohArgs;
 
 /// Flags of `diffvas monitor`.
@@ -255,15 +257,27 @@ pub fn run(args: MonitorArgs) -> Result<()> {
             }
             tokio::select! {
                 _ = tokio::time::sleep(interval) => {}
-                _ = crate::cgm::shutdown_signal() => break,
+                _ = crate::roles::shutdown_signal() => break,
             }
         }
         if let Some(path) = &args.plot {
-            crate::plot::plot_learner_curve(&curve, path)?;
+            plot(&learner_curve(&curve), path)?;
         }
         session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
         Ok(())
     })
+}
+
+/// The learner's episodes learned from against seconds of monitoring (`--plot`).
+fn learner_curve(curve: &[(f64, f64, f64)]) -> Panel {
+    let points = curve.iter().map(|&(t, episodes, _)| Point { x: t, y: episodes, ci95: 0.0 }).collect();
+    Panel {
+        title: "learner".into(),
+        x_label: "seconds monitored".into(),
+        y_label: "episodes learned from".into(),
+        series: vec![Series { name: "learner".into(), points }],
+        categories: Vec::new(),
+    }
 }
 
 #[cfg(test)]

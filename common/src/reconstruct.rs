@@ -5,18 +5,18 @@
 
 use std::future::Future;
 
-use crate::{
-    msg::{ReconRequest, Reconstruction, validate::Refusal},
-    transport::TransportError,
+use crate::msg::{
+    ReconRequest, Reconstruction,
+    validate::{Refusal, Validated},
 };
 
 /// A source of reconstructions.
 pub trait Reconstruct: Send + Sync {
-    /// Reconstructs every request, in order; every reply fits its request.
+    /// Reconstructs every request, in order; every reply was checked against its request.
     fn reconstruct_all(
         &self,
         requests: Vec<ReconRequest>,
-    ) -> impl Future<Output = Result<Vec<Reconstruction>, ReconError>> + Send;
+    ) -> impl Future<Output = Result<Vec<Validated<Reconstruction>>, ReconError>> + Send;
 }
 
 /// Why a reconstruction did not come back.
@@ -39,9 +39,9 @@ pub enum ReconError {
     /// An in-process reconstruction did not fit its request.
     #[error(transparent)]
     Refused(#[from] Refusal),
-    /// The transport failed locally.
-    #[error(transparent)]
-    Transport(#[from] TransportError),
+    /// The transport failed locally (what failed, in words: this trait knows no transport).
+    #[error("{0}")]
+    Transport(String),
     /// The request's task was cancelled (the runtime is shutting down).
     #[error("reconstruction cancelled: {0}")]
     Cancelled(String),

@@ -3,11 +3,17 @@
 //! replies through the same check the network client applies.
 
 use diffvas_common::{
-    msg::{ReconRequest, Reconstruction, validate},
+    msg::{
+        ReconRequest, Reconstruction,
+        validate::{self, Validated},
+    },
     reconstruct::{ReconError, Reconstruct},
 };
 
-use crate::{cgm::Cgm, serve::answer};
+use crate::{
+    cgm::Cgm,
+    serve::{answer, shape},
+};
 
 /// A CGM sampled here, by its sampler.
 pub struct LocalCgm {
@@ -16,15 +22,15 @@ pub struct LocalCgm {
 }
 
 impl Reconstruct for LocalCgm {
-    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
-        answer(&self.cgm, &requests)
-            .into_iter()
-            .zip(&requests)
-            .map(|(rec, req)| {
-                let rec = rec?;
-                validate::reconstruction(req, &rec)?;
-                Ok(rec)
-            })
-            .collect()
+    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Validated<Reconstruction>>, ReconError> {
+        let shape = shape(&self.cgm);
+        let requests =
+            requests.into_iter().map(|r| validate::recon_request(r, &shape)).collect::<Result<Vec<_>, _>>()?;
+        let replies = answer(&self.cgm, &requests);
+        Ok(requests
+            .iter()
+            .zip(replies)
+            .map(|(req, rec)| validate::reconstruction(req, rec))
+            .collect::<Result<_, _>>()?)
     }
 }

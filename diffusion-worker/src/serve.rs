@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use diffvas_common::msg::{
     ReconRequest, Reconstruction,
-    validate::{self, ReconShape, Refusal},
+    validate::{ReconShape, Validated},
 };
 
 use crate::cgm::{Cgm, ReconInput};
@@ -16,17 +16,13 @@ pub fn shape(cgm: &Cgm) -> ReconShape {
     ReconShape { grid: cgm.grid, cell_px: cgm.patch_px, latent_dim: cgm.latent_dim }
 }
 
-/// Answers every request, in order: each is checked against the model; the valid ones run
-/// together, one batch per sample count (one network forward per sampler step each).
-pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction, Refusal>> {
-    let shape = shape(cgm);
-    let mut out: Vec<Option<Result<Reconstruction, Refusal>>> = vec![None; requests.len()];
+/// Answers every request, in order: requests checked against the model, run together, one
+/// batch per sample count (one network forward per sampler step each).
+pub fn answer(cgm: &Cgm, requests: &[Validated<ReconRequest>]) -> Vec<Reconstruction> {
+    let mut out: Vec<Option<Reconstruction>> = vec![None; requests.len()];
     let mut groups: BTreeMap<u8, Vec<usize>> = BTreeMap::new();
     for (i, r) in requests.iter().enumerate() {
-        match validate::recon_request(r, &shape) {
-            Ok(()) => groups.entry(r.samples).or_default().push(i),
-            Err(e) => out[i] = Some(Err(e)),
-        }
+        groups.entry(r.samples).or_default().push(i);
     }
     for (samples, group) in groups {
         let inputs: Vec<ReconInput> = group
@@ -54,7 +50,7 @@ pub fn answer(cgm: &Cgm, requests: &[ReconRequest]) -> Vec<Result<Reconstruction
                 rgb,
                 samples: if requests[i].return_samples { o.samples } else { Vec::new() },
             };
-            out[i] = Some(Ok(rec));
+            out[i] = Some(rec);
         }
     }
     out.into_iter().map(|r| r.expect("every request answered")).collect()

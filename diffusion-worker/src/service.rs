@@ -24,7 +24,10 @@ use diffvas_common::{
     transport::{PendingRecon, Session, TransportError, announce, serve_recon, serve_stats},
 };
 
-use crate::{cgm::Cgm, serve::answer};
+use crate::{
+    cgm::Cgm,
+    serve::{answer, shape},
+};
 
 /// How a worker batches and samples.
 #[derive(Clone, Debug)]
@@ -197,12 +200,13 @@ fn batch_loop(rx: &Receiver<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counte
     }
 }
 
-/// Decodes every query, answers the decodable ones together and refuses the rest.
+/// Decodes and checks every query, answers the valid ones together and refuses the rest.
 fn serve_batch(batch: Vec<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counters: &Counters) {
+    let shape = shape(cgm);
     let mut pending = Vec::new();
     let mut requests = Vec::new();
     for p in batch {
-        match p.request() {
+        match p.request(&shape) {
             Ok(r) => {
                 requests.push(r);
                 pending.push(p);
@@ -210,19 +214,13 @@ fn serve_batch(batch: Vec<PendingRecon>, cgm: &Cgm, cfg: &WorkerConfig, counters
             Err(e) => refuse(p, &e.to_string(), cfg, counters),
         }
     }
-    for ((p, req), result) in pending.into_iter().zip(&requests).zip(answer(cgm, &requests)) {
-        match result {
-            Err(e) => refuse(p, &e.to_string(), cfg, counters),
-            Ok(rec) => {
-                // Counted before the reply leaves, so that whoever holds the reply sees it counted.
-                counters.served.fetch_add(1, Ordering::Relaxed);
-                counters.record_latency(p.arrived.elapsed().as_secs_f64() * 1e3);
-                let reply =
-                    ReconReply { request_id: req.request_id, result: Ok(rec), checkpoint: cfg.checkpoint.clone() };
-                if let Err(e) = p.answer(&reply) {
-                    tracing::debug!(error = %e, "reply failed");
-                }
-            }
+    for ((p, req), rec) in pending.into_iter().zip(&requests).zip(answer(cgm, &requests)) {
+        // Counted before the reply leaves, so that whoever holds the reply sees it counted.
+        counters.served.fetch_add(1, Ordering::Relaxed);
+        counters.record_latency(p.arrived.elapsed().as_secs_f64() * 1e3);
+        let reply = ReconReply { request_id: req.request_id, result: Ok(rec), checkpoint: cfg.checkpoint.clone() };
+        if let Err(e) = p.answer(&reply) {
+            tracing::debug!(error = %e, "reply failed");
         }
     }
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use diffvas_common::{
     config::TrainConfig,
-    msg::Evaluation,
+    msg::{Evaluation, validate::Validated},
     nn::tcpm::{Tcpm, TcpmConfig},
     record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
 };
@@ -32,8 +32,8 @@ pub struct EvalPoint {
     pub ant_ci95: Vec<f64>,
 }
 
-impl From<&Evaluation> for EvalPoint {
-    fn from(e: &Evaluation) -> Self {
+impl From<&Validated<Evaluation>> for EvalPoint {
+    fn from(e: &Validated<Evaluation>) -> Self {
         EvalPoint { episodes: e.episodes, version: e.version, ant: e.ant.clone(), ant_ci95: e.ant_ci95.clone() }
     }
 }

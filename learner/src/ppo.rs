@@ -375,7 +375,8 @@ mod tests {
         let mut batch = Batch::default();
         batch.push(&one_step(3, 1.0, before[3].ln()), 0.99, 0.95);
         batch.push(&one_step(5, 0.0, before[5].ln()), 0.99, 0.95);
-        assert_eq!(validate::trajectory(&one_step(3, 1.0, -0.1), &ppo.shape(), 0..=0), Ok(()));
+        let expected = validate::TrajectoryExpected { shape: ppo.shape(), published: 0..=0, sender: "actor-0" };
+        assert!(validate::trajectory(one_step(3, 1.0, -0.1), &expected).is_ok());
         let stats = ppo.update(&batch);
         let after = probs(&ppo);
         assert!(after[3] > before[3] * 1.05, "rewarded cell: {} -> {}", before[3], after[3]);

@@ -168,16 +168,10 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
 
 /// Records evaluations as they come, refusing those of versions never published.
 async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recorded: watch::Sender<Option<u64>>) {
-    while let Some((peer, e)) = inbox.recv().await {
-        let version = shared.status.lock().expect("status lock").version;
+    let published = || 0..=shared.status.lock().expect("status lock").version;
+    while let Some((peer, e)) = inbox.recv(|e| validate::evaluation(e, published())).await {
         let e = match e {
-            Ok(e) => match validate::evaluation(&e, 0..=version) {
-                Ok(()) => e,
-                Err(r) => {
-                    shared.refusals.refuse(&peer, "Evaluation", &r);
-                    continue;
-                }
-            },
+            Ok(e) => e,
             Err(why) => {
                 shared.refusals.refuse(&peer, "Evaluation", &why);
                 continue;

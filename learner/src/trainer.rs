@@ -15,7 +15,7 @@ use std::{
 };
 
 use diffvas_common::{
-    msg::{PolicyWeights, Trajectory, encode, validate},
+    msg::{PolicyWeights, Trajectory, encode, validate::Validated},
     record::CheckpointError,
     transport::{Arrival, FairReceiver, Refusals, Sequences},
 };
@@ -78,7 +78,7 @@ struct Collecting {
 
 impl Collecting {
     /// Adds an episode and reports it in the shared status.
-    fn push(&mut self, t: &Trajectory, gamma: f32, lambda: f32, shared: &Shared, queued: usize) {
+    fn push(&mut self, t: &Validated<Trajectory>, gamma: f32, lambda: f32, shared: &Shared, queued: usize) {
         self.steps.push(t, gamma, lambda);
         self.episodes += 1;
         let mut st = shared.status.lock().expect("status lock");
@@ -159,26 +159,10 @@ impl Trainer {
     }
 
     /// The trajectory an arrival carries, if it decodes and fits; refusals are counted.
-    fn accept(&self, a: &Arrival, shared: &Shared) -> Option<Trajectory> {
-        let refuse = |why: &dyn std::fmt::Display| shared.refusals.refuse(&a.sender, "Trajectory", why);
-        let t = match a.decode() {
-            Ok(t) => t,
-            Err(e) => {
-                refuse(&e);
-                return None;
-            }
-        };
-        if t.actor != a.sender {
-            refuse(&format!("claims to be from {} on {}'s key", t.actor, a.sender));
-            return None;
-        }
-        match validate::trajectory(&t, &self.ppo.shape(), 0..=self.meta.version) {
-            Ok(()) => Some(t),
-            Err(e) => {
-                refuse(&e);
-                None
-            }
-        }
+    fn accept(&self, a: &Arrival, shared: &Shared) -> Option<Validated<Trajectory>> {
+        a.accept(self.ppo.shape(), 0..=self.meta.version)
+            .map_err(|e| shared.refusals.refuse(&a.sender, "Trajectory", &e))
+            .ok()
     }
 
     /// Learns from `queue` until `total_episodes` or a stop; every new version's weights go to
@@ -225,7 +209,7 @@ impl Trainer {
         shared: &Shared,
         weights: &watch::Sender<Arc<Vec<u8>>>,
         republished: &mut Option<Instant>,
-    ) -> Option<Trajectory> {
+    ) -> Option<Validated<Trajectory>> {
         let t = self.accept(arrival, shared)?;
         if self.meta.version.saturating_sub(t.policy_version) <= self.meta.train.ppo.max_policy_lag {
             return Some(t);
@@ -306,7 +290,7 @@ mod tests {
 
     use diffvas_common::{
         config::TrainConfig,
-        msg::{PolicyWeights, TrajectoryStep, decode, weights::PolicyShape},
+        msg::{PolicyWeights, TrajectoryStep, decode, validate, weights::PolicyShape},
         nn::{device, tcpm::TcpmConfig},
     };
 
@@ -438,6 +422,6 @@ mod tests {
         let w: PolicyWeights = decode(&weights_rx.borrow()).unwrap();
         assert_eq!((w.version, w.episodes, w.last), (4, 8, true));
         let shape = PolicyShape { cells: CELLS, text_dim: TEXT, adopted: Some(t.meta.model.clone()) };
-        w.to_model(&shape, &device::cpu()).unwrap();
+        validate::weights(w, Some(3)).unwrap().to_model(&shape, &device::cpu()).unwrap();
     }
 }

@@ -159,22 +159,23 @@ fn every_decoder_and_validator_survives_mangled_input() {
     let req = request();
     for _ in 0..N {
         if let Ok(r) = decode::<ReconRequest>(&mangled(&encode(&req), &mut rng)) {
-            let _ = validate::recon_request(&r, &recon_shape);
+            let _ = validate::recon_request(r, &recon_shape);
         }
     }
     let reply = reply();
     for _ in 0..N {
         if let Ok(ReconReply { result: Ok(r), .. }) = decode::<ReconReply>(&mangled(&encode(&reply), &mut rng)) {
-            let _ = validate::reconstruction(&req, &r);
+            let _ = validate::reconstruction(&req, r);
         }
     }
     let traj = trajectory();
     let traj_shape = validate::TrajectoryShape { cells: 4, features: 2, text_dim: 3 };
     // Valid bases, so that manglings reach the validators' deeper checks.
-    assert_eq!(validate::trajectory(&traj, &traj_shape, 0..=3), Ok(()));
+    let expected = validate::TrajectoryExpected { shape: traj_shape, published: 0..=3, sender: &traj.actor };
+    assert!(validate::trajectory(traj.clone(), &expected).is_ok());
     for _ in 0..N {
         if let Ok(t) = decode::<Trajectory>(&mangled(&encode(&traj), &mut rng)) {
-            let _ = validate::trajectory(&t, &traj_shape, 0..=3);
+            let _ = validate::trajectory(t, &expected);
         }
     }
     let dev = device::cpu();
@@ -184,15 +185,16 @@ fn every_decoder_and_validator_survives_mangled_input() {
     for _ in 0..N / 10 {
         // Loading a network is the slow part: a tenth as many.
         if let Ok(w) = decode::<PolicyWeights>(&mangled(&weights, &mut rng)) {
-            let _ = validate::weights_version(w.version, Some(2));
-            let _ = w.to_model(&weights_shape, &dev);
+            if let Ok(w) = validate::weights(w, Some(2)) {
+                let _ = w.to_model(&weights_shape, &dev);
+            }
         }
     }
     let eval = evaluation();
-    assert_eq!(validate::evaluation(&eval, 0..=3), Ok(()));
+    assert!(validate::evaluation(eval.clone(), 0..=3).is_ok());
     for _ in 0..N {
         if let Ok(e) = decode::<Evaluation>(&mangled(&encode(&eval), &mut rng)) {
-            let _ = validate::evaluation(&e, 0..=3);
+            let _ = validate::evaluation(e, 0..=3);
         }
     }
     for _ in 0..N {

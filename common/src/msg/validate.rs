@@ -1,11 +1,31 @@
 //! Checks of decoded messages against what the receiver expects. A decoded message is only
 //! well formed; these say whether it *fits*: shapes, finite numbers, legal actions, versions
-//! inside a window of what the receiver knows. Each check returns a [`Refusal`] naming what
-//! did not match, which the receiver logs, counts and survives.
+//! inside a window of what the receiver knows. Each check takes the message and gives it back
+//! as a [`Validated`] one, or a [`Refusal`] naming what did not match, which the receiver logs,
+//! counts and survives.
+//!
+//! Only this module makes a [`Validated`]: the code that uses a message takes a `Validated<M>`,
+//! and the endpoints hand out nothing else, so an unchecked message cannot reach it.
+//!
+//! ```compile_fail
+//! use diffvas_common::msg::{Evaluation, validate::Validated};
+//! fn record(e: Validated<Evaluation>) -> u64 { e.version }
+//! let e = Evaluation {
+//!     evaluator: "evaluator-0".into(),
+//!     version: 3,
+//!     episodes: 100,
+//!     budget: 5,
+//!     episodes_per_category: 10,
+//!     categories: vec!["ship".into()],
+//!     ant: vec![1.0],
+//!     ant_ci95: vec![0.1],
+//! };
+//! record(Validated(e)); // error: the field is private to `validate`
+//! ```
 
 use std::ops::RangeInclusive;
 
-use super::{Evaluation, ReconRequest, Reconstruction, Trajectory};
+use super::{Evaluation, PolicyWeights, ReconRequest, Reconstruction, Trajectory};
 use crate::grid::GridSpec;
 
 /// Furthest a policy version may jump past the newest one a receiver knows (or past 0 when it
@@ -27,6 +47,30 @@ pub struct Refusal {
 
 fn refuse(what: &'static str, why: impl Into<String>) -> Refusal {
     Refusal { what, why: why.into() }
+}
+
+/// A message that passed the check of what its receiver expects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Validated<M>(M);
+
+impl<M> Validated<M> {
+    /// The message, for a receiver that takes it apart.
+    pub fn into_inner(self) -> M {
+        self.0
+    }
+
+    /// `Ok(m)` as validated, or the refusal.
+    fn of(m: M, checked: Result<(), Refusal>) -> Result<Self, Refusal> {
+        checked.map(|()| Validated(m))
+    }
+}
+
+impl<M> std::ops::Deref for Validated<M> {
+    type Target = M;
+
+    fn deref(&self) -> &M {
+        &self.0
+    }
 }
 
 /// Largest magnitude a network input, embedding, latent or value estimate may have: all are
@@ -54,7 +98,12 @@ pub struct ReconShape {
 pub const MAX_SAMPLES: u8 = 64;
 
 /// A reconstruction request against the worker's model.
-pub fn recon_request(r: &ReconRequest, shape: &ReconShape) -> Result<(), Refusal> {
+pub fn recon_request(r: ReconRequest, shape: &ReconShape) -> Result<Validated<ReconRequest>, Refusal> {
+    let checked = check_recon_request(&r, shape);
+    Validated::of(r, checked)
+}
+
+fn check_recon_request(r: &ReconRequest, shape: &ReconShape) -> Result<(), Refusal> {
     let what = "ReconRequest";
     let n = shape.grid.cells();
     let patch_bytes = shape.cell_px * shape.cell_px * 3;
@@ -90,7 +139,12 @@ pub fn recon_request(r: &ReconRequest, shape: &ReconShape) -> Result<(), Refusal
 }
 
 /// A reconstruction against the request it answers.
-pub fn reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), Refusal> {
+pub fn reconstruction(req: &ReconRequest, rec: Reconstruction) -> Result<Validated<Reconstruction>, Refusal> {
+    let checked = check_reconstruction(req, &rec);
+    Validated::of(rec, checked)
+}
+
+fn check_reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), Refusal> {
     let what = "Reconstruction";
     let (n, d) = (req.grid.cells(), req.latent_dim as usize);
     if rec.latent_dim != req.latent_dim {
@@ -139,9 +193,30 @@ pub struct TrajectoryShape {
     pub text_dim: usize,
 }
 
-/// A trajectory against the learner's network and the versions it has published.
-pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclusive<u64>) -> Result<(), Refusal> {
+/// What a learner expects of a trajectory: its network's shapes, the versions it has
+/// published, and the actor whose key it came on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TrajectoryExpected<'a> {
+    /// The learner's network.
+    pub shape: TrajectoryShape,
+    /// The versions it has published.
+    pub published: RangeInclusive<u64>,
+    /// The id on the key it came on.
+    pub sender: &'a str,
+}
+
+/// A trajectory against what the learner expects.
+pub fn trajectory(t: Trajectory, expected: &TrajectoryExpected) -> Result<Validated<Trajectory>, Refusal> {
+    let checked = check_trajectory(&t, expected);
+    Validated::of(t, checked)
+}
+
+fn check_trajectory(t: &Trajectory, expected: &TrajectoryExpected) -> Result<(), Refusal> {
     let what = "Trajectory";
+    let (shape, published) = (&expected.shape, &expected.published);
+    if t.actor != expected.sender {
+        return Err(refuse(what, format!("claims to be from {} on {}'s key", t.actor, expected.sender)));
+    }
     if !published.contains(&t.policy_version) {
         return Err(refuse(
             what,
@@ -205,8 +280,14 @@ pub fn trajectory(t: &Trajectory, shape: &TrajectoryShape, published: RangeInclu
     Ok(())
 }
 
-/// A weights version against the newest one the receiver holds (`None`: none yet).
-pub fn weights_version(version: u64, newest: Option<u64>) -> Result<(), Refusal> {
+/// Weights against the newest version the receiver holds (`None`: none yet); their network is
+/// checked against the receiver's when it is built ([`PolicyWeights::to_model`]).
+pub fn weights(w: PolicyWeights, newest: Option<u64>) -> Result<Validated<PolicyWeights>, Refusal> {
+    let checked = check_weights_version(w.version, newest);
+    Validated::of(w, checked)
+}
+
+fn check_weights_version(version: u64, newest: Option<u64>) -> Result<(), Refusal> {
     let base = newest.unwrap_or(0);
     if version > base.saturating_add(MAX_VERSION_JUMP) {
         return Err(refuse("PolicyWeights", format!("version {version} is far beyond {base}, the newest known")));
@@ -215,7 +296,12 @@ pub fn weights_version(version: u64, newest: Option<u64>) -> Result<(), Refusal>
 }
 
 /// An evaluation against the learner's published versions.
-pub fn evaluation(e: &Evaluation, published: RangeInclusive<u64>) -> Result<(), Refusal> {
+pub fn evaluation(e: Evaluation, published: RangeInclusive<u64>) -> Result<Validated<Evaluation>, Refusal> {
+    let checked = check_evaluation(&e, &published);
+    Validated::of(e, checked)
+}
+
+fn check_evaluation(e: &Evaluation, published: &RangeInclusive<u64>) -> Result<(), Refusal> {
     let what = "Evaluation";
     if !published.contains(&e.version) {
         return Err(refuse(what, format!("version {} was never published (known {published:?})", e.version)));

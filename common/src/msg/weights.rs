@@ -4,7 +4,10 @@
 
 use burn::prelude::Device;
 
-use super::{PolicyWeights, validate::Refusal};
+use super::{
+    PolicyWeights,
+    validate::{Refusal, Validated},
+};
 use crate::{
     nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
     record::{first_non_finite, load_module_bytes, module_bytes},
@@ -36,7 +39,9 @@ impl PolicyWeights {
             record: module_bytes(model),
         }
     }
+}
 
+impl Validated<PolicyWeights> {
     /// The network this message describes, if it fits `shape` and its weights are finite.
     pub fn to_model(&self, shape: &PolicyShape, device: &Device) -> Result<(TcpmConfig, Tcpm), Refusal> {
         let config: TcpmConfig = serde_json::from_str(&self.model).map_err(|e| refuse(format!("model config: {e}")))?;

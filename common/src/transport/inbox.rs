@@ -1,6 +1,6 @@
 //! A typed subscription: Zenoh's ring handler keeps the newest `capacity` samples (the
-//! callback only stores them), and [`Inbox::recv`] checks each one's stamp, size-checks and
-//! decodes it on the receiving task.
+//! callback only stores them), and [`Inbox::recv`] checks each one's stamp, size-checks,
+//! decodes it and checks it against what the receiver expects on the receiving task.
 
 use std::{marker::PhantomData, sync::Arc};
 
@@ -12,7 +12,7 @@ use super::{
 };
 use crate::{
     keys::last_chunk,
-    msg::{Message, MsgError, decode},
+    msg::{Message, MsgError, decode, validate},
 };
 
 /// Why an arrival was refused before anything could use it.
@@ -24,6 +24,9 @@ pub enum Refusal {
     /// Its stamp is missing, undecodable or replayed.
     #[error("{0}")]
     Sequence(String),
+    /// It does not fit what the receiver expects.
+    #[error(transparent)]
+    Invalid(#[from] validate::Refusal),
 }
 
 /// Messages of type `M` arriving on one key expression, newest kept when the reader lags.
@@ -45,13 +48,17 @@ impl<M: Message> Inbox<M> {
         Ok(Inbox { sub, sequences: Arc::default(), _m: PhantomData })
     }
 
-    /// The next message and the last chunk of its key (its sender's id); `None` once the
-    /// subscription has closed.
-    pub async fn recv(&self) -> Option<(String, Result<M, Refusal>)> {
+    /// The next message as `check` makes it when it arrives (a [`validate`] check against
+    /// what the receiver expects: a [`validate::Validated`] message), and the last chunk of its key (its
+    /// sender's id); `None` once the subscription has closed.
+    pub async fn recv<T>(
+        &self,
+        check: impl FnOnce(M) -> Result<T, validate::Refusal>,
+    ) -> Option<(String, Result<T, Refusal>)> {
         let s = self.sub.recv_async().await.ok()?;
         let sender = last_chunk(s.key_expr().as_str()).to_string();
         let m = match self.sequences.observe(&sender, s.attachment()) {
-            Ok(()) => decode_payload(s.payload()).map_err(Refusal::from),
+            Ok(()) => decode_payload(s.payload()).map_err(Refusal::from).and_then(|m| Ok(check(m)?)),
             Err(why) => Err(Refusal::Sequence(why)),
         };
         Some((sender, m))

@@ -25,12 +25,15 @@ use zenoh::{
 
 use super::{
     error::{TransportError, ctx},
-    inbox::decode_payload,
+    inbox::{Refusal, decode_payload},
     refusals::Refusals,
 };
 use crate::{
     keys::{Keys, Role, last_chunk},
-    msg::{Message, MsgError, ReconReply, ReconRequest, Reconstruction, encode, validate},
+    msg::{
+        Message, MsgError, ReconReply, ReconRequest, Reconstruction, encode,
+        validate::{self, ReconShape, Validated},
+    },
     reconstruct::{ReconError, Reconstruct},
 };
 
@@ -94,7 +97,7 @@ impl ReconClient {
     /// Reconstructs `req` on some live worker, moving on to the next after a timeout, a
     /// vanished worker or a reply that does not fit; each live worker is tried at most twice,
     /// and one that refused the request (or answered it wrongly) not again.
-    pub async fn reconstruct(&self, req: &ReconRequest) -> Result<(Reconstruction, String), ReconError> {
+    pub async fn reconstruct(&self, req: &ReconRequest) -> Result<(Validated<Reconstruction>, String), ReconError> {
         let payload = encode(req);
         let mut tried = Vec::new();
         let mut refused_by = BTreeSet::new();
@@ -142,7 +145,11 @@ impl ReconClient {
             .await
         {
             Ok(r) => r,
-            Err(e) => return Attempt::Done(Err(TransportError::new("sending a reconstruction query", e).into())),
+            Err(e) => {
+                return Attempt::Done(Err(ReconError::Transport(
+                    TransportError::new("sending a reconstruction query", e).to_string(),
+                )));
+            }
         };
         let mut live = self.live.clone();
         let reply = tokio::select! {
@@ -165,8 +172,8 @@ impl ReconClient {
                     refused(format!("reply to request {} instead", r.request_id))
                 }
                 Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
-                Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, &rec) {
-                    Ok(()) => Attempt::Done(Ok((rec, checkpoint))),
+                Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, rec) {
+                    Ok(rec) => Attempt::Done(Ok((rec, checkpoint))),
                     Err(e) => refused(e.to_string()),
                 },
             },
@@ -175,7 +182,7 @@ impl ReconClient {
 }
 
 enum Attempt {
-    Done(Result<(Reconstruction, String), ReconError>),
+    Done(Result<(Validated<Reconstruction>, String), ReconError>),
     /// The worker was silent or gone: worth another try.
     Retry(String),
     /// The worker refused the request or answered it wrongly: not asked again for it.
@@ -184,14 +191,14 @@ enum Attempt {
 
 impl Reconstruct for Arc<ReconClient> {
     /// Every request goes out at once, so that workers can batch them.
-    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Reconstruction>, ReconError> {
+    async fn reconstruct_all(&self, requests: Vec<ReconRequest>) -> Result<Vec<Validated<Reconstruction>>, ReconError> {
         let mut set = JoinSet::new();
         let n = requests.len();
         for (i, req) in requests.into_iter().enumerate() {
             let client = self.clone();
             set.spawn(async move { (i, client.reconstruct(&req).await) });
         }
-        let mut out: Vec<Option<Reconstruction>> = vec![None; n];
+        let mut out: Vec<Option<Validated<Reconstruction>>> = vec![None; n];
         while let Some(done) = set.join_next().await {
             let (i, r) = done.map_err(|e| ReconError::Cancelled(e.to_string()))?;
             out[i] = Some(r?.0);
@@ -208,12 +215,14 @@ pub struct PendingRecon {
 }
 
 impl PendingRecon {
-    /// The request it carries (size-checked, bounded decode).
-    pub fn request(&self) -> Result<ReconRequest, MsgError> {
-        match self.query.payload() {
-            Some(p) => decode_payload(p),
-            None => Err(MsgError::Frame { name: ReconRequest::NAME, why: "empty query".into() }),
-        }
+    /// The request it carries (size-checked, bounded decode), checked against the model the
+    /// worker serves.
+    pub fn request(&self, shape: &ReconShape) -> Result<Validated<ReconRequest>, Refusal> {
+        let r = match self.query.payload() {
+            Some(p) => decode_payload(p)?,
+            None => return Err(MsgError::Frame { name: ReconRequest::NAME, why: "empty query".into() }.into()),
+        };
+        Ok(validate::recon_request(r, shape)?)
     }
 
     /// Answers with `reply` (from the batcher thread: blocking is fine there).

@@ -3,7 +3,7 @@
 //! learner's callback checks the size and the sender's sequence stamp and pushes the payload
 //! (a cheap, reference-counted handle) into a bounded [`FairReceiver`] queue, never blocking
 //! Zenoh: a flooding sender loses its own oldest arrivals, not the others'. The trainer
-//! thread decodes and checks each one.
+//! thread decodes and checks each one ([`Arrival::accept`]).
 
 use std::sync::Arc;
 
@@ -18,7 +18,11 @@ use super::{
 };
 use crate::{
     keys::{Keys, last_chunk},
-    msg::{Message, MsgError, Trajectory},
+    msg::{
+        Message, Trajectory,
+        validate::{self, TrajectoryExpected, Validated},
+    },
+    transport::Refusal,
 };
 
 /// A trajectory as it arrived: its sender and its still-encoded payload.
@@ -35,9 +39,15 @@ impl Arrival {
         Arrival { sender: sender.to_string(), payload: bytes.into() }
     }
 
-    /// Decodes the trajectory (bounded).
-    pub fn decode(&self) -> Result<Trajectory, MsgError> {
-        decode_payload(&self.payload)
+    /// The trajectory, decoded (bounded) and checked against what the learner expects of its
+    /// sender ([`TrajectoryExpected::sender`] is this arrival's).
+    pub fn accept(
+        &self,
+        shape: validate::TrajectoryShape,
+        published: std::ops::RangeInclusive<u64>,
+    ) -> Result<Validated<Trajectory>, Refusal> {
+        let t = decode_payload(&self.payload)?;
+        Ok(validate::trajectory(t, &TrajectoryExpected { shape, published, sender: &self.sender })?)
     }
 }
 

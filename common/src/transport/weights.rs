@@ -75,7 +75,9 @@ impl WeightsOut {
     }
 }
 
-/// Decoded weights in arrival order, for the one policy that follows them.
+/// Decoded weights in arrival order, for the one policy that follows them: only the policy
+/// knows the version it holds, so it checks each ([`crate::msg::validate::weights`]) before a
+/// network can be built from it.
 pub type WeightsFeed = mpsc::Receiver<Arc<PolicyWeights>>;
 
 /// Arrivals the feed holds before newer ones are dropped (and counted).
@@ -127,7 +129,7 @@ impl WeightsIn {
                 tokio::pin!(ask);
                 let replies = loop {
                     tokio::select! {
-                        got = inbox.recv() => match got {
+                        got = inbox.recv(Ok) => match got {
                             Some((peer, w)) => offer(&peer, w),
                             None => return,
                         },
@@ -140,7 +142,7 @@ impl WeightsIn {
                     tokio::time::sleep(retry).await;
                 }
             }
-            while let Some((peer, w)) = inbox.recv().await {
+            while let Some((peer, w)) = inbox.recv(Ok).await {
                 offer(&peer, w);
             }
         });

@@ -25,7 +25,7 @@ fn refused(t: &Trajectory) -> String {
 }
 
 fn trajectory_check(t: &Trajectory) -> Result<(), Refusal> {
-    trajectory(t, &SHAPE, 0..=5)
+    check_trajectory(t, &TrajectoryExpected { shape: SHAPE, published: 0..=5, sender: "actor-0" })
 }
 
 #[test]
@@ -37,6 +37,9 @@ fn a_fitting_trajectory_passes_and_each_misfit_is_named() {
     let mut t = sample();
     t.policy_version = 6;
     assert!(refused(&t).contains("never published"));
+    let mut t = sample();
+    t.actor = "actor-9".into();
+    assert_eq!(refused(&t), "claims to be from actor-9 on actor-0's key");
     let mut t = sample();
     t.budget = 1;
     assert!(refused(&t).contains("budget 1"));
@@ -105,20 +108,20 @@ fn request() -> ReconRequest {
 #[test]
 fn requests_are_checked_against_the_workers_model() {
     let shape = ReconShape { grid: GridSpec::new(2, 2), cell_px: 2, latent_dim: 3 };
-    assert_eq!(recon_request(&request(), &shape), Ok(()));
+    assert_eq!(check_recon_request(&request(), &shape), Ok(()));
     let other = ReconShape { latent_dim: 8, ..shape };
-    assert!(recon_request(&request(), &other).unwrap_err().why.contains("latent width 3 asked for"));
+    assert!(check_recon_request(&request(), &other).unwrap_err().why.contains("latent width 3 asked for"));
     let other = ReconShape { grid: GridSpec::new(3, 3), ..shape };
-    assert!(recon_request(&request(), &other).unwrap_err().why.contains("grid 2x2"));
+    assert!(check_recon_request(&request(), &other).unwrap_err().why.contains("grid 2x2"));
     let mut r = request();
     r.observed.push(ObservedPatch { cell: 1, rgb: vec![0; 12] });
-    assert!(recon_request(&r, &shape).unwrap_err().why.contains("twice"));
+    assert!(check_recon_request(&r, &shape).unwrap_err().why.contains("twice"));
     let mut r = request();
     r.observed[0].cell = 4;
-    assert!(recon_request(&r, &shape).unwrap_err().why.contains("outside"));
+    assert!(check_recon_request(&r, &shape).unwrap_err().why.contains("outside"));
     let mut r = request();
     r.samples = 0;
-    assert!(recon_request(&r, &shape).is_err());
+    assert!(check_recon_request(&r, &shape).is_err());
 }
 
 #[test]
@@ -131,37 +134,37 @@ fn replies_must_fit_their_request() {
         rgb: None,
         samples: Vec::new(),
     };
-    assert_eq!(reconstruction(&req, &good), Ok(()));
+    assert_eq!(check_reconstruction(&req, &good), Ok(()));
     let wider = Reconstruction { latent_dim: 8, latents: vec![0.0; 32], ..good.clone() };
-    assert!(reconstruction(&req, &wider).unwrap_err().why.contains("latent width 8"));
+    assert!(check_reconstruction(&req, &wider).unwrap_err().why.contains("latent width 8"));
     let short = Reconstruction { latents: vec![0.0; 11], ..good.clone() };
-    assert!(reconstruction(&req, &short).unwrap_err().why.contains("11 latents"));
+    assert!(check_reconstruction(&req, &short).unwrap_err().why.contains("11 latents"));
     let nan = Reconstruction { uncertainty: vec![0.1, f32::NAN, 0.1, 0.1], ..good.clone() };
-    assert!(reconstruction(&req, &nan).unwrap_err().why.contains("non-finite"));
+    assert!(check_reconstruction(&req, &nan).unwrap_err().why.contains("non-finite"));
     let decode = ReconRequest { decode: true, ..req.clone() };
-    assert!(reconstruction(&decode, &good).unwrap_err().why.contains("no image"));
+    assert!(check_reconstruction(&decode, &good).unwrap_err().why.contains("no image"));
     let with_image = Reconstruction { rgb: Some(vec![0; 48]), ..good.clone() };
-    assert_eq!(reconstruction(&decode, &with_image), Ok(()));
-    assert!(reconstruction(&req, &with_image).is_err());
+    assert_eq!(check_reconstruction(&decode, &with_image), Ok(()));
+    assert!(check_reconstruction(&req, &with_image).is_err());
     // Samples come back only when asked for, all of them, and finite.
     let wants_samples = ReconRequest { return_samples: true, ..req.clone() };
     let per_sample = 12;
     let with_samples = Reconstruction { samples: vec![0.5; req.samples as usize * per_sample], ..good.clone() };
-    assert_eq!(reconstruction(&wants_samples, &with_samples), Ok(()));
-    assert!(reconstruction(&wants_samples, &good).unwrap_err().why.contains("0 sample latents"));
-    assert!(reconstruction(&req, &with_samples).unwrap_err().why.contains("sample latents, expected 0"));
+    assert_eq!(check_reconstruction(&wants_samples, &with_samples), Ok(()));
+    assert!(check_reconstruction(&wants_samples, &good).unwrap_err().why.contains("0 sample latents"));
+    assert!(check_reconstruction(&req, &with_samples).unwrap_err().why.contains("sample latents, expected 0"));
     let mut bad = with_samples.samples.clone();
     bad[3] = f32::INFINITY;
     let infinite = Reconstruction { samples: bad, ..good };
-    assert!(reconstruction(&wants_samples, &infinite).unwrap_err().why.contains("non-finite"));
+    assert!(check_reconstruction(&wants_samples, &infinite).unwrap_err().why.contains("non-finite"));
 }
 
 #[test]
 fn versions_far_beyond_the_known_are_refused() {
-    assert_eq!(weights_version(7, None), Ok(()));
-    assert_eq!(weights_version(12 + MAX_VERSION_JUMP, Some(12)), Ok(()));
-    assert!(weights_version(13 + MAX_VERSION_JUMP, Some(12)).is_err());
-    assert!(weights_version(u64::MAX, None).is_err());
+    assert_eq!(check_weights_version(7, None), Ok(()));
+    assert_eq!(check_weights_version(12 + MAX_VERSION_JUMP, Some(12)), Ok(()));
+    assert!(check_weights_version(13 + MAX_VERSION_JUMP, Some(12)).is_err());
+    assert!(check_weights_version(u64::MAX, None).is_err());
     let e = Evaluation {
         evaluator: "evaluator-0".into(),
         version: 2,
@@ -172,9 +175,11 @@ fn versions_far_beyond_the_known_are_refused() {
         ant: vec![1.5],
         ant_ci95: vec![0.2],
     };
-    assert_eq!(evaluation(&e, 0..=2), Ok(()));
-    assert!(evaluation(&e, 0..=1).is_err());
-    assert!(evaluation(&Evaluation { ant: vec![f64::NAN], ..e.clone() }, 0..=2).is_err());
-    assert!(evaluation(&Evaluation { ant: vec![6.0], ..e.clone() }, 0..=2).is_err());
-    assert!(evaluation(&Evaluation { categories: vec![], ant: vec![], ant_ci95: vec![], ..e }, 0..=2).is_err());
+    assert_eq!(check_evaluation(&e, &(0..=2)), Ok(()));
+    assert!(check_evaluation(&e, &(0..=1)).is_err());
+    assert!(check_evaluation(&Evaluation { ant: vec![f64::NAN], ..e.clone() }, &(0..=2)).is_err());
+    assert!(check_evaluation(&Evaluation { ant: vec![6.0], ..e.clone() }, &(0..=2)).is_err());
+    assert!(
+        check_evaluation(&Evaluation { categories: vec![], ant: vec![], ant_ci95: vec![], ..e }, &(0..=2)).is_err()
+    );
 }

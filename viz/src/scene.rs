@@ -6,7 +6,7 @@ use image::{Rgb, RgbImage, imageops};
 use diffvas_actor::lockstep::TracedStep;
 use diffvas_common::{category::Category, scene::GriddedScene};
 
-use crate::{glyphs::HEIGHT, lettering::text};
+use crate::lettering::{LINE, text};
 
 /// Outline colours for target categories, in the order they are given.
 const PALETTE: [[u8; 3]; 6] =
@@ -134,7 +134,7 @@ pub fn episode_frames(scene: &GriddedScene, targets: &[Category], trace: &[Trace
             format!("found {found} of {total}"),
         ];
         for (l, line) in lines.iter().enumerate() {
-            text(&mut frame, 8, 8 + l as u32 * (HEIGHT + 4), line, [0, 0, 0]);
+            text(&mut frame, 8, 8 + l as u32 * (LINE + 4), line, [0, 0, 0]);
         }
         frames.push(frame);
     }
@@ -145,15 +145,15 @@ pub fn episode_frames(scene: &GriddedScene, targets: &[Category], trace: &[Trace
     imageops::replace(&mut last, &revealed_view(scene, &revealed, &queries, zoom), i64::from(STRIP_MARGIN), 0);
     imageops::replace(&mut last, &draw_scene(scene, targets, zoom), i64::from(STRIP_MARGIN + panel + gap), 0);
     text(&mut last, 8, 8, "after the search", [0, 0, 0]);
-    text(&mut last, 8, 8 + HEIGHT + 4, &format!("found {found} of {total}"), [0, 0, 0]);
+    text(&mut last, 8, 8 + LINE + 4, &format!("found {found} of {total}"), [0, 0, 0]);
     let names: Vec<String> = targets.iter().map(ToString::to_string).collect();
-    text(&mut last, 8, 8 + 2 * (HEIGHT + 4), &format!("right: {} cells", names.join(", ")), [0, 0, 0]);
+    text(&mut last, 8, 8 + 2 * (LINE + 4), &format!("right: {} cells", names.join(", ")), [0, 0, 0]);
     frames.push(last);
     frames
 }
 
 fn column_header(width: u32) -> RgbImage {
-    let mut img = RgbImage::from_pixel(width, HEIGHT + 12, Rgb([255, 255, 255]));
+    let mut img = RgbImage::from_pixel(width, LINE + 12, Rgb([255, 255, 255]));
     let step = (width - STRIP_MARGIN) / STRIP_COLUMNS.len() as u32;
     for (k, name) in STRIP_COLUMNS.iter().enumerate() {
         text(&mut img, STRIP_MARGIN + k as u32 * step, 4, name, [0, 0, 0]);

@@ -8,7 +8,7 @@ use diffvas_actor::eval::EvalReport;
 use serde::{Deserialize, Serialize};
 
 use super::Findings;
-use crate::plot::{Panel, plot_panels};
+use diffvas_viz::plot::{Panel, Point, Series, plot_panels};
 
 /// One table.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -162,35 +162,33 @@ pub fn markdown(findings: &Findings) -> String {
     out
 }
 
-/// One chart per section (ANT against the rows' x, a line per policy), three to a row.
+/// One chart per section (ANT against the rows' x, a line per policy, with its CI), three to a
+/// row, as PNG and SVG.
 pub fn figure(findings: &Findings, path: &Path) -> Result<()> {
     let panels: Vec<Panel> = findings
         .sections
         .iter()
         .map(|s| {
-            let names = s.policies();
             let categorical = s.rows.iter().any(|r| r.x.is_none());
             let at = |i: usize, r: &Row| if categorical { i as f64 } else { r.x.unwrap_or(0.0) };
-            let lines = names
-                .iter()
-                .map(|p| {
-                    s.rows
+            let series = s
+                .policies()
+                .into_iter()
+                .map(|name| {
+                    let points = s
+                        .rows
                         .iter()
                         .enumerate()
-                        .filter_map(|(i, r)| r.cells.iter().find(|c| &c.policy == p).map(|c| (at(i, r), c.ant)))
-                        .collect()
+                        .filter_map(|(i, r)| {
+                            let c = r.cells.iter().find(|c| c.policy == name)?;
+                            Some(Point { x: at(i, r), y: c.ant, ci95: c.ant_ci95 })
+                        })
+                        .collect();
+                    Series { name, points }
                 })
                 .collect();
             let categories = if categorical { s.rows.iter().map(|r| r.label.clone()).collect() } else { Vec::new() };
-            Panel {
-                title: s.title.clone(),
-                x_label: s.x_label.clone(),
-                y_label: "ANT".into(),
-                names,
-                lines,
-                y_grid: 0.5,
-                categories,
-            }
+            Panel { title: s.title.clone(), x_label: s.x_label.clone(), y_label: "ANT".into(), series, categories }
         })
         .collect();
     plot_panels(&panels, 3, path)
@@ -246,6 +244,7 @@ mod tests {
         let sections = vec![Section::by_budget("a", &reports), Section::by_budget("b", &reports).with_path()];
         figure(&Findings { sections, notes: vec![] }, &path).unwrap();
         let img = image::open(&path).unwrap();
-        assert_eq!((img.width(), img.height()), (2 * 720, 440));
+        assert_eq!((img.width(), img.height()), (2 * diffvas_viz::plot::W, diffvas_viz::plot::H));
+        assert!(path.with_extension("svg").exists());
     }
 }

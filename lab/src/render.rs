@@ -7,7 +7,9 @@ use anyhow::{Context, Result, ensure};
 use clap::Args;
 use diffvas_common::{Category, category::WORLD_CATEGORIES, scene::GriddedScene};
 
-use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
+use diffvas_viz::scene as viz;
+
+use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs};
 
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]

@@ -1,28 +1,23 @@
-//! The CGM commands: `train-cgm`, `eval-cgm`, `reconstruct` and `diffusion-worker`.
+//! The CGM commands: `train-cgm`, `eval-cgm` and `reconstruct`, and how every command that
+//! reconstructs loads and samples the CGM ([`SamplerArgs`]).
 
-use std::{
-    path::{Path, PathBuf},
-    time::Duration,
-};
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
 use clap::{Args, ValueEnum};
 use diffvas_common::{
     data::RealData,
-    keys::Keys,
     nn::device,
     world::{Split, World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
-    batch_size,
     cgm::{Cgm, CgmMeta, Sampler, load_cgm},
     picture::reconstruction_panel,
     quality::{TerrainProbe, evaluate_quality, format_quality},
-    service::{self, WorkerConfig},
     training::{CgmTrainingConfig, train_cgm},
 };
 
-use crate::{source::RealDataArgs, zenoh_args::ZenohArgs};
+use crate::source::RealDataArgs;
 
 /// Which sampler reconstructs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -225,86 +220,6 @@ pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
     Ok(())
 }
 
-/// A worker's largest batch: measured, or given.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MaxBatch {
-    /// Measured at start ([`batch_size::calibrate`]).
-    Auto,
-    /// This many requests.
-    Fixed(usize),
-}
-
-impl std::str::FromStr for MaxBatch {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "auto" => Ok(MaxBatch::Auto),
-            n => match n.parse::<usize>() {
-                Ok(n) if n >= 1 => Ok(MaxBatch::Fixed(n)),
-                _ => Err(format!("{n:?}: expected `auto` or a batch size >= 1")),
-            },
-        }
-    }
-}
-
-/// Flags of `diffvas diffusion-worker`.
-#[derive(Args, Debug)]
-pub struct WorkerArgs {
-    /// Checkpoint directory.
-    #[arg(long, default_value = "models/cgm")]
-    checkpoint: PathBuf,
-    /// Instance id (unique per run).
-    #[arg(long, default_value = "diffusion-worker-0")]
-    id: String,
-    /// Largest batch, in requests: `auto` times the model at batch sizes 1…64 before serving
-    /// and takes the smallest within 90% of the best throughput.
-    #[arg(long, default_value = "auto")]
-    max_batch: MaxBatch,
-    /// Longest a batch waits for more requests, ms.
-    #[arg(long, default_value_t = 5)]
-    max_wait_ms: u64,
-    #[command(flatten)]
-    sampler: SamplerArgs,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-}
-
-pub fn worker(args: WorkerArgs) -> Result<()> {
-    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
-    let keys = Keys::new(&args.zenoh.run)?;
-    let max_batch = match args.max_batch {
-        MaxBatch::Auto => batch_size::calibrate(&cgm),
-        MaxBatch::Fixed(n) => n,
-    };
-    let cfg = WorkerConfig {
-        id: args.id.clone(),
-        keys,
-        max_batch,
-        max_wait: Duration::from_millis(args.max_wait_ms),
-        queue: 1024,
-        checkpoint: meta.id,
-    };
-    crate::roles::run_role(&args.zenoh, |session| service::run(session, cfg, cgm, shutdown_signal()))
-}
-
-/// Resolves on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending().await,
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term => {}
-    }
-    tracing::info!("shutting down");
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -335,14 +250,5 @@ mod tests {
         assert_eq!(ddim.to_args(), ["--sampler", "ddim", "--steps", "3"]);
         let mean = SamplerArgs { sampler: SamplerChoice::DistilledMean, steps: 10 };
         assert_eq!(mean.to_args()[1], "distilled-mean");
-    }
-
-    #[test]
-    fn max_batch_is_auto_or_a_positive_count() {
-        assert_eq!("auto".parse::<MaxBatch>(), Ok(MaxBatch::Auto));
-        assert_eq!("16".parse::<MaxBatch>(), Ok(MaxBatch::Fixed(16)));
-        for bad in ["0", "-3", "big", ""] {
-            assert!(bad.parse::<MaxBatch>().is_err(), "{bad:?} accepted");
-        }
     }
 }

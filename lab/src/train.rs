@@ -31,6 +31,7 @@ use diffvas_learner::{
     best,
     checkpoint::{EvalPoint, LearnerMeta, read_meta},
 };
+use diffvas_viz::plot::{Panel, Point, Series, plot};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
@@ -38,7 +39,6 @@ use crate::{
     eval::{LearnedPolicies, write_json},
     fleet::{Fleet, FleetSpec, System, start},
     models::ModelSet,
-    plot::plot_history,
     progress::Progress,
     source::RealDataArgs,
 };
@@ -184,7 +184,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let cats: Vec<String> = cfg.schedule.eval_categories.clone();
     if !meta.history.is_empty() {
         let png = args.out.join("ant-vs-episodes.png");
-        plot_history(&meta.history, &cats, cfg.schedule.eval_budget, &png)?;
+        plot(&history_panel(&meta.history, &cats, cfg.schedule.eval_budget), &png)?;
         println!("val ANT (B = {}) vs episodes: {}", cfg.schedule.eval_budget, png.display());
         print!("{}", history_table(&meta.history, &cats));
     }
@@ -322,6 +322,30 @@ fn keep_val_categories_present(cfg: &mut TrainConfig) -> Result<()> {
         s.eval_every = 0;
     }
     Ok(())
+}
+
+/// Val ANT against training episodes, a line per category with its CI (the evaluator's greedy
+/// episodes at `budget`).
+fn history_panel(history: &[EvalPoint], categories: &[String], budget: u32) -> Panel {
+    let series = (0..categories.len())
+        .map(|k| Series {
+            name: categories[k].clone(),
+            points: history
+                .iter()
+                .filter_map(|p| {
+                    let ci95 = p.ant_ci95.get(k).copied().unwrap_or(0.0);
+                    p.ant.get(k).map(|&y| Point { x: p.episodes as f64, y, ci95 })
+                })
+                .collect(),
+        })
+        .collect();
+    Panel {
+        title: "val ANT while training".into(),
+        x_label: "training episodes".into(),
+        y_label: format!("val ANT at B = {budget} (greedy)"),
+        series,
+        categories: Vec::new(),
+    }
 }
 
 /// The val curve as a table, with each category's last-over-first ratio.

@@ -20,7 +20,7 @@ use anyhow::{Context, Result};
 use diffvas_common::{
     GridSpec,
     keys::Keys,
-    msg::{ObservedPatch, ReconRequest, Trajectory, TrajectoryStep},
+    msg::{ObservedPatch, ReconRequest, Trajectory, TrajectoryStep, validate::TrajectoryShape},
     nn::{device, tcpm::feature_width},
     scene::GriddedScene,
     transport::{Endpoints, Outbox, ReconClient, Refusals, listening_locators, open, trajectory_intake},
@@ -40,6 +40,9 @@ use crate::{cpu_time::cpu_seconds, eval::write_json};
 const BUDGET: usize = 7;
 /// Samples per request (the default `recon_samples`).
 const SAMPLES: u8 = 4;
+/// The shapes of the simulated actors' trajectories: the CGM's latent width, MiniLM's.
+const LATENT_DIM: usize = 12;
+const TEXT_DIM: usize = 384;
 /// Client sessions the simulated actors share (many actors per process, as a real deployment
 /// runs several actor processes per machine).
 const CLIENT_SESSIONS: usize = 4;
@@ -155,7 +158,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
             .map_err(anyhow::Error::from)
         }));
     }
-    // The learner's receiving side: decode and count.
+    // The learner's receiving side: decode, check as the learner does, and count.
     let refusals = Arc::new(Refusals::default());
     let full = Arc::new(AtomicU64::new(0));
     let on_full = full.clone();
@@ -164,11 +167,12 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     })
     .await?;
     let arrived = Arc::new(AtomicU64::new(0));
-    let undecodable = Arc::new(AtomicU64::new(0));
-    let (a, u) = (arrived.clone(), undecodable.clone());
+    let refused = Arc::new(AtomicU64::new(0));
+    let (a, u) = (arrived.clone(), refused.clone());
+    let shape = TrajectoryShape { cells: grid.cells(), features: feature_width(LATENT_DIM), text_dim: TEXT_DIM };
     let sink = std::thread::spawn(move || {
         while let Some(arrival) = intake.queue.recv() {
-            match arrival.decode() {
+            match arrival.accept(shape, 0..=0) {
                 Ok(_) => a.fetch_add(1, Ordering::Relaxed),
                 Err(_) => u.fetch_add(1, Ordering::Relaxed),
             };
@@ -237,7 +241,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
         latency_p99_ms: pct(0.99),
         failed_requests: tally.failed.load(Ordering::Relaxed),
         dropped_queries: dropped_queries as u64,
-        dropped_trajectories: full.load(Ordering::Relaxed) + undecodable.load(Ordering::Relaxed) + refusals.total(),
+        dropped_trajectories: full.load(Ordering::Relaxed) + refused.load(Ordering::Relaxed) + refusals.total(),
         trajectories_in_flight: published as i64 - arrived_all as i64,
         model_cores: model / dt,
         bus_cores: (end.2.total - start.2.total - model) / dt,
@@ -303,7 +307,7 @@ async fn simulated_actor(
             let cell = *free.choose(&mut rng).expect("a free cell");
             observed.push(ObservedPatch { cell: cell as u16, rgb: scene.patch(cell) });
             steps.push(TrajectoryStep {
-                inputs: vec![rng.random(); n * feature_width(12)],
+                inputs: vec![rng.random(); n * feature_width(LATENT_DIM)],
                 legal,
                 action: cell as u16,
                 log_prob: -(free.len() as f32).ln(),
@@ -317,7 +321,7 @@ async fn simulated_actor(
             actor: format!("sim-{i}"),
             policy_version: 0,
             targets: vec!["ship".into()],
-            target_embedding: vec![0.0; 384],
+            target_embedding: vec![0.0; TEXT_DIM],
             budget: BUDGET as u32,
             found: 0,
             target_cells: vec![false; n],

@@ -9,7 +9,9 @@ use clap::Args;
 use diffvas_common::Category;
 use image::{Delay, Frame, codecs::gif::GifEncoder};
 
-use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs, viz};
+use diffvas_viz::scene as viz;
+
+use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs};
 
 /// Flags of `diffvas episode`.
 #[derive(Args, Debug)]
