@@ -30,6 +30,7 @@ use crate::{
     lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
     planner::Mode,
     rollout::run_episode,
+    rung::RungSearch,
 };
 
 /// What to evaluate.
@@ -277,6 +278,13 @@ pub struct LearnedEvalConfig {
     pub concurrent: usize,
     /// Plan on each sample as if it were the scene ([`LockstepConfig::imagine`]).
     pub imagine: bool,
+}
+
+impl LearnedEvalConfig {
+    /// A rung's search, reported as `name`, with `concurrent` episodes in flight.
+    pub fn of(name: String, search: RungSearch, concurrent: usize) -> Self {
+        LearnedEvalConfig { name, mode: search.mode, samples: search.samples, concurrent, imagine: search.imagine }
+    }
 }
 
 /// Why a learned policy's evaluation failed.

@@ -26,7 +26,7 @@ use indicatif::ProgressBar;
 use crate::{
     baselines::{PriorPolicy, RandomPolicy, SearchPolicy},
     eval::{EvalConfig, LearnedEvalConfig, evaluate, evaluate_learned},
-    planner::Mode,
+    rung::RungSearch,
     service::{ActorConfig, ActorError, Follower},
 };
 
@@ -71,13 +71,8 @@ pub async fn run(
         _ = &mut shutdown => return Ok(RoleStats::new(Role::Evaluator, &cfg.id, started)),
         p = follower.ready(&cfg.id) => p.ok_or(ActorError::NoWeights)?,
     };
-    let run = LearnedEvalConfig {
-        name: cfg.train.policy_name().into(),
-        mode: if cfg.train.presence_only() { Mode::Presence } else { Mode::Greedy },
-        samples: cfg.train.recon_samples(),
-        concurrent: CONCURRENT,
-        imagine: false,
-    };
+    let rung = cfg.train.rung();
+    let run = LearnedEvalConfig::of(rung.name().into(), RungSearch::of(rung, &cfg.train, false), CONCURRENT);
     log_references(&cfg.train, &scenes, &categories);
     let mut done: Option<u64> = None;
     loop {

@@ -7,6 +7,7 @@
 //! - [`concurrency`]: how many of them are in flight, tuned to the measured rate.
 //! - [`planner`]: the policy's per-cell inputs and its (multi-target) decisions.
 //! - [`route`]: under Manhattan cost, a cell valued by the best route it starts.
+//! - [`rung`]: how each learned rung of the ladder searches with its network.
 //! - [`current_policy`]: the network in use, following the learner's weights after checks.
 //! - [`sampler`]: training episodes (scene, present category, budget).
 //! - [`synonyms`]: the other names training searches a category by (text augmentation).
@@ -22,6 +23,7 @@ pub mod lockstep;
 pub mod planner;
 pub mod rollout;
 pub mod route;
+pub mod rung;
 pub mod sampler;
 pub mod service;
 pub mod synonyms;

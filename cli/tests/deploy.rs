@@ -11,6 +11,8 @@
 //!   actors — train through the router over TLS; the actors' link goes down long enough for
 //!   the router to drop them and comes back: they reconnect by themselves and go on. Skips,
 //!   saying why, where namespaces cannot be made (they need root).
+// Process-level: built and run with `--features process-tests` (`.ci/run` runs them all).
+#![cfg(feature = "process-tests")]
 
 mod roles;
 #[allow(dead_code)] // the in-process tests' helpers; this file uses one

@@ -1,5 +1,7 @@
 //! `diffvas experiment NAME --quick` as a user runs it: the table on stdout, the JSON, markdown
 //! and figure beside, numbers that obey what the policies are, and trained planners cached.
+// Process-level: built and run with `--features process-tests` (`.ci/run` runs them all).
+#![cfg(feature = "process-tests")]
 
 use std::{
     path::Path,

@@ -17,6 +17,8 @@
 //!   restarted with `--resume`, twice: each resumes from a complete checkpoint, its versions
 //!   are newer than any published before the crash, and the actors follow without a restart;
 //!   while it is away (it is also the run's rendezvous) the actors' logs stay short.
+// Process-level: built and run with `--features process-tests` (`.ci/run` runs them all).
+#![cfg(feature = "process-tests")]
 
 mod roles;
 

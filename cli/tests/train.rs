@@ -2,6 +2,8 @@
 //! diffusion worker, two actors and an evaluator over loopback Zenoh; the policy version
 //! advances, both actors' trajectories arrive and both act with a trained version, the
 //! evaluations reach the checkpoint, and the checkpoint resumes at its version.
+// Process-level: built and run with `--features process-tests` (`.ci/run` runs them all).
+#![cfg(feature = "process-tests")]
 
 use std::{
     path::Path,

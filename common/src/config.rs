@@ -12,6 +12,7 @@ use crate::{
     env::{CostModel, DetectorNoise, EnvOptions},
     grid::GridSpec,
     nn::tcpm::{TcpmConfig, View, feature_width},
+    rung::Rung,
     scene::GriddedScene,
     world::{Split, World, WorldConfig},
 };
@@ -529,15 +530,13 @@ impl TrainConfig {
         if episodes < self.schedule.supervised_episodes() { self.ppo.supervised() } else { self.ppo.clone() }
     }
 
-    /// Whether the network is trained by the presence loss alone: it then searches by its
-    /// presence head, the ladder's `greedy-cgm` rung, and not by its (untrained) policy.
-    pub fn presence_only(&self) -> bool {
-        self.ppo.policy_coef == 0.0
-    }
-
-    /// The ladder rung this run trains: `diffvas`, `no-cgm`, `fullview` or `greedy-cgm`.
-    pub fn policy_name(&self) -> &'static str {
-        if self.presence_only() { "greedy-cgm" } else { self.model.view.policy_name() }
+    /// The ladder rung this run trains: its view's, or `greedy-cgm` when the presence loss
+    /// alone trains the network (no policy loss, or a supervised phase the whole run long), so
+    /// that it searches by its presence head and not by its untrained policy. The learner
+    /// writes it into its checkpoint ([`crate::rung`]).
+    pub fn rung(&self) -> Rung {
+        let presence_only = self.ppo.policy_coef == 0.0 || self.schedule.supervised_fraction >= 1.0;
+        Rung::trained(self.model.view, presence_only)
     }
 
     /// Reward weights in force: without the CGM's belief only the active-search reward exists.

@@ -21,6 +21,7 @@ pub mod msg;
 pub mod nn;
 pub mod reconstruct;
 pub mod record;
+pub mod rung;
 pub mod scene;
 pub mod text;
 pub mod transport;

@@ -7,7 +7,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use crate::eval::write_json;
+use crate::json::write_json;
 use anyhow::Result;
 use burn::prelude::*;
 use diffvas_common::{

@@ -34,7 +34,7 @@ use rand::{Rng, SeedableRng, seq::IndexedRandom};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::{cpu_time::cpu_seconds, eval::write_json};
+use crate::{cpu_time::cpu_seconds, json::write_json};
 
 /// Budget of every simulated episode.
 const BUDGET: usize = 7;

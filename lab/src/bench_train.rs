@@ -26,8 +26,8 @@ use serde::Serialize;
 use crate::{
     cgm::{SamplerArgs, SamplerChoice},
     cpu_time::cpu_seconds,
-    eval::write_json,
     fleet::{FleetSpec, System, start},
+    json::write_json,
 };
 
 /// What the defaults are measured against.

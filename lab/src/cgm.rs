@@ -180,7 +180,7 @@ pub fn eval(args: EvalCgmArgs) -> Result<()> {
     );
     print!("{}", format_quality(&rows));
     if let Some(p) = &args.json {
-        crate::eval::write_json(p, &rows)?;
+        crate::json::write_json(p, &rows)?;
     }
     Ok(())
 }

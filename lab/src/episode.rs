@@ -6,19 +6,20 @@ use std::{fs::File, path::PathBuf};
 
 use anyhow::{Context, Result, ensure};
 use clap::Args;
-use diffvas_common::Category;
+use diffvas_common::{Category, rung::Rung};
 use image::{Delay, Frame, codecs::gif::GifEncoder};
 
-use diffvas_viz::scene as viz;
+use diffvas_viz::scene::{draw_episode_strip, episode_frames};
 
-use crate::{cgm::SamplerArgs, eval::LearnedPolicies, source::SourceArgs};
+use crate::{cgm::SamplerArgs, eval::LearnedPolicies, models::ModelSet, source::SourceArgs};
 
 /// Flags of `diffvas episode`.
 #[derive(Args, Debug)]
 pub struct EpisodeArgs {
-    /// The planner (a `diffvas train` policy directory, or a shipped one).
-    #[arg(long, default_value = "models/planner/diffvas")]
-    checkpoint: PathBuf,
+    /// The planner (a `diffvas train` policy directory, or a shipped one; default: the shipped
+    /// diffvas of the --grid, models/planner/diffvas on 5x5).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Scene index in the embedded world (any split), or in the --dota/--xview dataset's --split.
     #[arg(long, default_value_t = 0)]
     seed: usize,
@@ -37,9 +38,9 @@ pub struct EpisodeArgs {
     /// Write an animated GIF, one frame per query.
     #[arg(long)]
     gif: bool,
-    /// CGM checkpoint the planner plans with.
-    #[arg(long, default_value = "models/cgm")]
-    cgm: PathBuf,
+    /// CGM checkpoint the planner plans with (default: the shipped one of the --grid).
+    #[arg(long)]
+    cgm: Option<PathBuf>,
     #[command(flatten)]
     sampler: SamplerArgs,
     #[command(flatten)]
@@ -52,20 +53,23 @@ pub fn run(args: EpisodeArgs) -> Result<()> {
     for t in &targets {
         ensure!(scene.target_count(t) > 0, "scene {} ({}) holds no {t}: pick another --seed", args.seed, scene.name);
     }
-    let planner = LearnedPolicies::load(std::slice::from_ref(&args.checkpoint), args.sampler.load(&args.cgm)?.0)?;
+    let shipped = ModelSet::shipped(args.source.grid);
+    let checkpoint = args.checkpoint.clone().unwrap_or_else(|| shipped.planners.join(Rung::Diffvas.name()));
+    let cgm = args.cgm.clone().unwrap_or(shipped.cgm);
+    let planner = LearnedPolicies::load(&[checkpoint], args.sampler.load(&cgm)?.0)?;
     let episode = planner.episode(&scene, &targets, args.budget, args.seed as u64)?;
     let zoom = args.zoom.max(1);
     if args.gif {
         let file = File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
         let mut gif = GifEncoder::new(file);
         gif.set_repeat(image::codecs::gif::Repeat::Infinite)?;
-        for f in viz::episode_frames(&scene, &targets, &episode.trace, zoom) {
+        for f in episode_frames(&scene, &targets, &episode.trace, zoom) {
             let rgba = image::DynamicImage::ImageRgb8(f).into_rgba8();
             gif.encode_frame(Frame::from_parts(rgba, 0, 0, Delay::from_numer_denom_ms(1200, 1)))
                 .with_context(|| format!("writing {}", args.out.display()))?;
         }
     } else {
-        viz::draw_episode_strip(&scene, &targets, &episode.trace, zoom)
+        draw_episode_strip(&scene, &targets, &episode.trace, zoom)
             .save(&args.out)
             .with_context(|| format!("writing {}", args.out.display()))?;
     }

@@ -27,13 +27,14 @@ use diffvas_actor::{
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
     lockstep::{EpisodeSpec, Finished, Lockstep, LockstepConfig},
-    planner::Mode,
+    rung::RungSearch,
 };
 use diffvas_common::{
     Category,
-    config::RewardWeights,
+    config::{RewardWeights, TrainConfig},
     env::{CostModel, DetectorNoise, EnvOptions},
-    nn::{device, tcpm::View},
+    nn::device,
+    rung::Rung,
     scene::GriddedScene,
     text::TargetEncoder,
 };
@@ -41,7 +42,7 @@ use diffvas_diffusion_worker::{cgm::Cgm, local::LocalCgm};
 use diffvas_learner::checkpoint::{load_policy, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::{cgm::SamplerArgs, models::ModelSet, source::SourceArgs};
+use crate::{cgm::SamplerArgs, json::write_json, models::ModelSet, source::SourceArgs};
 
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
@@ -166,53 +167,39 @@ pub fn run(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// The learned rungs, in the ladder's order.
-const LEARNED: [&str; 5] = ["no-cgm", "diffvas", "greedy-cgm", "fullview", "imagined"];
-
-/// The rung planning on each CGM sample, and the rung whose network it runs.
-const IMAGINED: (&str, &str) = ("imagined", "fullview");
-
-/// Samples the `imagined` rung averages over: with 4 (what the other rungs read a mean and a
-/// spread from) ship ANT at B = 5 / 7 / 10 was 1.01 / 1.62 / 2.37, with 16 1.09 / 1.66 / 2.46.
-const IMAGINED_SAMPLES: u8 = 16;
-
-/// A learned rung to evaluate: a checkpoint, planning on the reconstruction or, with `imagine`,
-/// on each CGM sample as if it were the scene ([`LockstepConfig::imagine`]).
+/// A learned rung to evaluate: the checkpoint whose network it runs, and the rung (a network
+/// trained as `fullview` also runs as `imagined`).
 #[derive(Clone, Debug, PartialEq)]
-pub struct Rung {
+pub struct RungDir {
     /// The checkpoint directory.
     pub dir: PathBuf,
-    /// Plan on each sample.
-    pub imagine: bool,
+    /// What it runs as.
+    pub rung: Rung,
 }
 
-impl Rung {
-    /// Each checkpoint planning on the reconstruction, as trained.
-    fn each(checkpoints: &[PathBuf]) -> Vec<Rung> {
-        checkpoints.iter().map(|d| Rung { dir: d.clone(), imagine: false }).collect()
+impl RungDir {
+    /// Each checkpoint as the rung it trained.
+    fn each(checkpoints: &[PathBuf]) -> Result<Vec<RungDir>> {
+        checkpoints.iter().map(|d| Ok(RungDir { dir: d.clone(), rung: read_meta(d)?.rung })).collect()
     }
 }
 
 /// The baselines and the learned rungs `--policy` asks for: a learned rung comes from a
-/// `--checkpoint` of that rung, else from `<models>/<rung>` (`imagined` from a full-view one);
-/// every `--checkpoint` is evaluated.
-fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<Rung>)> {
-    let (baselines, wanted): (Vec<Baseline>, Vec<&str>) = match policy {
-        "all" => (
-            Baseline::ALL.to_vec(),
-            LEARNED.iter().copied().filter(|r| models.join(network_of(r)).join("learner.json").exists()).collect(),
-        ),
+/// `--checkpoint` of its network, else from `<models>/<network>`; every `--checkpoint` is
+/// evaluated.
+fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<RungDir>)> {
+    let shipped = |r: &Rung| models.join(r.network().name()).join("learner.json").exists();
+    let (baselines, wanted): (Vec<Baseline>, Vec<Rung>) = match policy {
+        "all" => (Baseline::ALL.to_vec(), Rung::LEARNED.into_iter().filter(shipped).collect()),
         "none" => (Vec::new(), Vec::new()),
         list => {
             let (mut baselines, mut wanted) = (Vec::new(), Vec::new());
             for name in list.split(',').map(str::trim) {
-                match LEARNED.iter().find(|r| **r == name) {
-                    Some(rung) if !wanted.contains(rung) => wanted.push(*rung),
-                    Some(_) => {}
-                    None => {
-                        let b = name
-                            .parse::<Baseline>()
-                            .map_err(|e| anyhow::anyhow!("{e}; the learned rungs are {}", LEARNED.join(", ")))?;
+                match name.parse::<Rung>() {
+                    Ok(rung) if !wanted.contains(&rung) => wanted.push(rung),
+                    Ok(_) => {}
+                    Err(not_learned) => {
+                        let b = name.parse::<Baseline>().map_err(|e| anyhow::anyhow!("{e}; {not_learned}"))?;
                         if !baselines.contains(&b) {
                             baselines.push(b);
                         }
@@ -222,52 +209,35 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
             (baselines, wanted)
         }
     };
-    let mut out = Rung::each(checkpoints);
-    let given: Vec<&'static str> =
-        checkpoints.iter().map(|d| Ok(read_meta(d)?.train.policy_name())).collect::<Result<_>>()?;
+    let mut out = RungDir::each(checkpoints)?;
     for rung in wanted {
-        let imagine = rung == IMAGINED.0;
-        let network = network_of(rung);
-        let dir = match checkpoints.iter().zip(&given).find(|(_, g)| **g == network) {
-            Some(_) if !imagine => continue,
-            Some((dir, _)) => dir.clone(),
-            None => models.join(network),
+        let network = rung.network();
+        let dir = match out.iter().take(checkpoints.len()).find(|g| g.rung == network) {
+            Some(_) if rung == network => continue,
+            Some(given) => given.dir.clone(),
+            None => models.join(network.name()),
         };
         anyhow::ensure!(
             dir.join("learner.json").exists(),
             "no {network} planner in {} (ship one there, or pass --checkpoint DIR)",
             dir.display()
         );
-        out.push(Rung { dir, imagine });
+        out.push(RungDir { dir, rung });
     }
     Ok((baselines, out))
-}
-
-/// The rung whose trained network `rung` runs.
-fn network_of(rung: &str) -> &str {
-    if rung == IMAGINED.0 { IMAGINED.1 } else { rung }
-}
-
-/// Writes `value` as pretty JSON, atomically.
-pub fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)?;
-    diffvas_common::record::write_atomic(path, text.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    tracing::info!(path = %path.display(), "wrote JSON results");
-    Ok(())
 }
 
 /// One loaded planner.
 struct Learned {
     name: String,
     policy: CurrentPolicy,
-    samples: u8,
-    /// Searches by its presence head (`greedy-cgm`).
-    presence: bool,
-    /// Refits that head to each episode's outcomes (test-time adaptation).
+    rung: Rung,
+    /// How its network was trained (the samples it reads).
+    trained: TrainConfig,
+    /// Searches by its presence head refitted to each episode's outcomes (test-time adaptation).
     adaptive: bool,
-    /// Plans on each CGM sample as if it were the scene.
-    imagine: bool,
+    /// CGM samples per reconstruction, where not what it was trained with.
+    samples: Option<u8>,
 }
 
 /// Trained policies and the CGM they plan with.
@@ -277,62 +247,61 @@ pub struct LearnedPolicies {
 }
 
 impl Learned {
-    fn mode(&self, sample: bool) -> Mode {
-        match (self.presence, sample) {
-            _ if self.adaptive => Mode::Adaptive,
-            (true, _) => Mode::Presence,
-            (false, true) => Mode::Sample,
-            (false, false) => Mode::Greedy,
-        }
+    /// Its rung's search; `sample` draws a PPO planner's queries.
+    fn search(&self, sample: bool) -> RungSearch {
+        let search = RungSearch::of(self.rung, &self.trained, sample);
+        let search = if self.adaptive { search.adapted() } else { search };
+        RungSearch { samples: self.samples.unwrap_or(search.samples), ..search }
     }
 }
 
 impl LearnedPolicies {
-    /// Loads every checkpoint, to plan with `cgm`.
+    /// Loads every checkpoint as the rung it trained, to plan with `cgm`.
     pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        Self::load_as(&Rung::each(checkpoints), cgm, false)
+        Self::load_as(&RungDir::each(checkpoints)?, cgm, false)
     }
 
     /// Draws `n` CGM samples per reconstruction for every policy that reads the CGM's samples.
     pub fn set_samples(&mut self, n: u8) {
-        for p in self.policies.iter_mut().filter(|p| p.imagine || p.policy.config.view == View::Cgm) {
-            p.samples = n;
+        for p in self.policies.iter_mut().filter(|p| p.rung.reads_samples()) {
+            p.samples = Some(n);
         }
     }
 
     /// Loads every rung, to plan with `cgm`.
-    pub fn load_rungs(rungs: &[Rung], cgm: Cgm) -> Result<Self> {
+    pub fn load_rungs(rungs: &[RungDir], cgm: Cgm) -> Result<Self> {
         Self::load_as(rungs, cgm, false)
     }
 
     /// Loads every checkpoint to search by its presence head refitted online to each episode's
     /// outcomes (MPS-VAS-style test-time adaptation); callers name them (`Planner::adapted`).
     pub fn load_adaptive(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
-        Self::load_as(&Rung::each(checkpoints), cgm, true)
+        Self::load_as(&RungDir::each(checkpoints)?, cgm, true)
     }
 
-    fn load_as(rungs: &[Rung], cgm: Cgm, adaptive: bool) -> Result<Self> {
+    fn load_as(rungs: &[RungDir], cgm: Cgm, adaptive: bool) -> Result<Self> {
         let dev = device::cpu();
         let mut policies: Vec<Learned> = Vec::new();
-        for Rung { dir, imagine } in rungs {
+        for RungDir { dir, rung } in rungs {
             let (model, meta) = load_policy(dir, &dev)?;
             anyhow::ensure!(
-                !imagine || meta.model.view == View::Full,
-                "{}: planning on each CGM sample needs a full-view planner (this one is {})",
+                meta.rung == rung.network(),
+                "{}: {rung} runs a {} network (this one is {})",
                 dir.display(),
-                meta.train.policy_name()
+                rung.network(),
+                meta.rung
             );
-            let mut name = if *imagine { IMAGINED.0 } else { meta.train.policy_name() }.to_string();
+            let mut name = rung.name().to_string();
             if policies.iter().any(|p| p.name == name) {
                 name = format!("{name}:{}", dir.display());
             }
             tracing::info!(%name, version = meta.version, episodes = meta.episodes, "loaded policy");
             policies.push(Learned {
                 name,
-                samples: if *imagine { IMAGINED_SAMPLES } else { meta.train.recon_samples() },
-                presence: meta.train.presence_only(),
+                rung: *rung,
+                trained: meta.train,
                 adaptive,
-                imagine: *imagine,
+                samples: None,
                 policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
             });
         }
@@ -368,13 +337,7 @@ impl LearnedPolicies {
         let mut reports = Vec::new();
         for p in &self.policies {
             bar.set_message(p.name.clone());
-            let run = LearnedEvalConfig {
-                name: p.name.clone(),
-                mode: p.mode(sample),
-                samples: p.samples,
-                concurrent: batch.max(1),
-                imagine: p.imagine,
-            };
+            let run = LearnedEvalConfig::of(p.name.clone(), p.search(sample), batch.max(1));
             reports.push(rt.block_on(evaluate_learned(&p.policy, &self.recon, scenes, text, cfg, &run, bar))?);
         }
         Ok(reports)
@@ -384,17 +347,18 @@ impl LearnedPolicies {
     /// scores over the cells before each query ([`Finished::trace`]).
     pub fn episode(&self, scene: &GriddedScene, targets: &[Category], budget: u32, seed: u64) -> Result<Finished> {
         let learned = self.policies.first().context("no policy loaded")?;
+        let search = learned.search(false);
         let text = TargetEncoder::new()?.embed_categories(targets)?;
         let cfg = LockstepConfig {
-            mode: learned.mode(false),
+            mode: search.mode,
             reward: RewardWeights::ACTIVE_SEARCH,
             cost: CostModel::Uniform,
             options: EnvOptions::default(),
-            samples: learned.samples,
+            samples: search.samples,
             concurrent: 1,
             seed,
             trace: true,
-            imagine: learned.imagine,
+            imagine: search.imagine,
         };
         let mut lockstep = Lockstep::new(&text, cfg);
         let mut spec =
@@ -424,7 +388,7 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let models = root.join("models/planner");
         let (_, dirs) = rungs("all", &models, &[]).unwrap();
-        assert_eq!(dirs.len(), LEARNED.len(), "every learned rung is shipped");
+        assert_eq!(dirs.len(), Rung::LEARNED.len(), "every learned rung is shipped");
         let scenes = World::new(WorldConfig::default()).gridded_split(Split::Test);
         let cfg = EvalConfig {
             targets: vec![Category::new("ship")],
@@ -440,7 +404,7 @@ mod tests {
         let learned = LearnedPolicies::load_rungs(&dirs, cgm()).unwrap();
         let fullview_only = LearnedPolicies::load(&[models.join("fullview")], cgm()).unwrap();
         let names: Vec<&str> = learned.policies.iter().map(|p| p.name.as_str()).collect();
-        assert_eq!(names, LEARNED);
+        assert_eq!(names, Rung::LEARNED.map(Rung::name));
         let fullview = fullview_only.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows[0].ant;
         println!("ship, B = 5, 30 test episodes: fullview {fullview}, random {random}");
         assert!(fullview > random + 0.8, "fullview {fullview} vs random {random}");
@@ -518,7 +482,7 @@ mod tests {
         let dir = models.path().join("no-cgm");
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("learner.json"), "{}").unwrap();
-        let shipped = Rung { dir, imagine: false };
+        let shipped = RungDir { dir, rung: Rung::NoCgm };
         assert_eq!(rungs("all", models.path(), &[]).unwrap().1, vec![shipped.clone()]);
         assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped.clone()]));
         // A name given twice runs once, wherever it stands in the list.
@@ -530,10 +494,10 @@ mod tests {
         let full = models.path().join("fullview");
         std::fs::create_dir_all(&full).unwrap();
         std::fs::write(full.join("learner.json"), "{}").unwrap();
-        let on_samples = Rung { dir: full.clone(), imagine: true };
+        let on_samples = RungDir { dir: full.clone(), rung: Rung::Imagined };
         assert_eq!(
             rungs("all", models.path(), &[]).unwrap().1,
-            vec![shipped, Rung { dir: full, imagine: false }, on_samples.clone()]
+            vec![shipped, RungDir { dir: full, rung: Rung::Fullview }, on_samples.clone()]
         );
         assert_eq!(rungs("imagined", models.path(), &[]).unwrap().1, vec![on_samples]);
     }

@@ -12,7 +12,8 @@
 //! - `bench`: throughput benchmarks (`bench_recon`, `bench_train`, `bench_system`; `cpu_time`).
 //! - `render`, `episode`: a scene, and one search step by step, as PNG (drawn by `diffvas_viz`).
 //! - `text`: the target text-embedding table.
-//! - `source`: where scenes come from (`--world-*` or `--dota`); `models`: the shipped models.
+//! - `source`: where scenes come from (`--world-*` or `--dota`); `models`: the shipped models;
+//!   `json`: results written as JSON.
 
 pub mod bench;
 mod bench_recon;
@@ -24,6 +25,7 @@ pub mod episode;
 pub mod eval;
 pub mod experiment;
 mod fleet;
+mod json;
 pub mod models;
 pub mod progress;
 pub mod render;

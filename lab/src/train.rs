@@ -36,8 +36,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
     cgm::SamplerArgs,
-    eval::{LearnedPolicies, write_json},
+    eval::LearnedPolicies,
     fleet::{Fleet, FleetSpec, System, start},
+    json::write_json,
     models::ModelSet,
     progress::Progress,
     source::RealDataArgs,

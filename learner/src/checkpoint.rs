@@ -13,10 +13,11 @@ use diffvas_common::{
     msg::{Evaluation, validate::Validated},
     nn::tcpm::{Tcpm, TcpmConfig},
     record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
+    rung::Rung,
 };
 
 /// Format version of `learner.json`.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 /// One periodic evaluation on the val split (from an evaluator's [`Evaluation`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -57,6 +58,8 @@ pub struct LearnerMeta {
     pub model: TcpmConfig,
     /// The training configuration.
     pub train: TrainConfig,
+    /// The ladder rung it trains ([`TrainConfig::rung`]), for whoever runs the network.
+    pub rung: Rung,
     /// Evaluations so far.
     pub history: Vec<EvalPoint>,
     /// Weights file, relative to the directory.
@@ -79,6 +82,7 @@ impl LearnerMeta {
             dropped_stale: 0,
             train_seconds: 0.0,
             model,
+            rung: train.rung(),
             train,
             history: Vec::new(),
             policy_file: String::new(),

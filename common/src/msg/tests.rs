@@ -184,10 +184,10 @@ fn every_decoder_and_validator_survives_mangled_input() {
     let weights_shape = PolicyShape { cells: 4, text_dim: 3, adopted: None };
     for _ in 0..N / 10 {
         // Loading a network is the slow part: a tenth as many.
-        if let Ok(w) = decode::<PolicyWeights>(&mangled(&weights, &mut rng)) {
-            if let Ok(w) = validate::weights(w, Some(2)) {
-                let _ = w.to_model(&weights_shape, &dev);
-            }
+        if let Ok(w) = decode::<PolicyWeights>(&mangled(&weights, &mut rng))
+            && let Ok(w) = validate::weights(w, Some(2))
+        {
+            let _ = w.to_model(&weights_shape, &dev);
         }
     }
     let eval = evaluation();

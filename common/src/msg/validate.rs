@@ -7,7 +7,7 @@
 //! Only this module makes a [`Validated`]: the code that uses a message takes a `Validated<M>`,
 //! and the endpoints hand out nothing else, so an unchecked message cannot reach it.
 //!
-//! ```compile_fail
+//! ```compile_fail,E0423
 //! use diffvas_common::msg::{Evaluation, validate::Validated};
 //! fn record(e: Validated<Evaluation>) -> u64 { e.version }
 //! let e = Evaluation {

@@ -42,7 +42,8 @@ pub fn latent_dim_of(features: usize) -> Option<usize> {
     (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
 }
 
-/// What the planner is shown of the cells it has not revealed: the ladder's learned rungs.
+/// What the planner is shown of the cells it has not revealed (each learned rung's network has
+/// one: [`crate::rung::Rung::view`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum View {
@@ -57,15 +58,6 @@ pub enum View {
 impl View {
     /// Every view.
     pub const ALL: [View; 3] = [View::Cgm, View::Revealed, View::Full];
-
-    /// The policy's name in tables and on the command line.
-    pub fn policy_name(self) -> &'static str {
-        match self {
-            View::Cgm => "diffvas",
-            View::Revealed => "no-cgm",
-            View::Full => "fullview",
-        }
-    }
 }
 
 impl std::fmt::Display for View {

@@ -11,12 +11,12 @@ use diffvas_actor::{
     baselines::Baseline,
     eval::{EvalConfig, EvalError, EvalReport, evaluate},
 };
-use diffvas_common::{Category, scene::GriddedScene};
+use diffvas_common::{Category, rung::Rung, scene::GriddedScene};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{Context, Findings, ModelSet, Section};
 use crate::{
-    eval::{LearnedPolicies, Rung},
+    eval::{LearnedPolicies, RungDir},
     source::SourceArgs,
 };
 
@@ -45,10 +45,11 @@ pub enum Search {
 }
 
 impl Planner {
-    /// The shipped planner of `rung` in `models` (`<planners>/<rung>`), when there is one.
-    pub fn shipped(models: &ModelSet, rung: &str) -> Option<Planner> {
-        let dir = models.planners.join(rung);
-        dir.join("learner.json").exists().then(|| Planner::at(dir, rung, &models.cgm))
+    /// The shipped planner of `rung` in `models` (`<planners>/<its network>`), when there is one.
+    pub fn shipped(models: &ModelSet, rung: Rung) -> Option<Planner> {
+        let dir = models.planners.join(rung.network().name());
+        let search = if rung == Rung::Imagined { Search::Imagined } else { Search::AsTrained };
+        dir.join("learner.json").exists().then(|| Planner { search, ..Planner::at(dir, rung.name(), &models.cgm) })
     }
 
     /// The planner in `dir`, shown as `name`, planning with the CGM in `cgm`.
@@ -59,11 +60,6 @@ impl Planner {
     /// The same network searching with test-time adaptation, shown as `tta-<name>`.
     pub fn adapted(&self) -> Planner {
         Planner { name: format!("tta-{}", self.name), search: Search::Adapted, ..self.clone() }
-    }
-
-    /// The shipped full-view network on each CGM sample, shown as `imagined`.
-    pub fn imagined(models: &ModelSet) -> Option<Planner> {
-        Planner::shipped(models, "fullview").map(|p| Planner { name: "imagined".into(), search: Search::Imagined, ..p })
     }
 }
 
@@ -93,15 +89,15 @@ pub fn skip_absent(
     }
 }
 
-/// The learned rungs of the ladder, in its order.
-pub const RUNGS: [&str; 4] = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
+/// The learned rungs of the ladder that train a network of their own, in its order.
+pub const RUNGS: [Rung; 4] = [Rung::NoCgm, Rung::Diffvas, Rung::GreedyCgm, Rung::Fullview];
 
 impl Lineup {
     /// Every baseline and every rung of the ladder shipped in `models`.
     pub fn ladder(models: &ModelSet) -> Lineup {
         Lineup {
             baselines: Baseline::ALL.to_vec(),
-            planners: RUNGS.iter().filter_map(|r| Planner::shipped(models, r)).collect(),
+            planners: RUNGS.into_iter().filter_map(|r| Planner::shipped(models, r)).collect(),
         }
     }
 
@@ -169,7 +165,9 @@ impl Lineup {
             let learned = match p.search {
                 Search::AsTrained => LearnedPolicies::load(dirs, cgm)?,
                 Search::Adapted => LearnedPolicies::load_adaptive(dirs, cgm)?,
-                Search::Imagined => LearnedPolicies::load_rungs(&[Rung { dir: p.dir.clone(), imagine: true }], cgm)?,
+                Search::Imagined => {
+                    LearnedPolicies::load_rungs(&[RungDir { dir: p.dir.clone(), rung: Rung::Imagined }], cgm)?
+                }
             };
             let own;
             let text = match text {

@@ -246,7 +246,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let seconds = started.elapsed().as_secs_f64();
     let record = Record { experiment: args.name, quick: args.quick, episodes, command, seconds, findings: &findings };
-    crate::eval::write_json(&args.out.join(format!("{stem}.json")), &record)?;
+    crate::json::write_json(&args.out.join(format!("{stem}.json")), &record)?;
     write_findings(&findings, &args.out, &stem)?;
     println!("\n{:.1} min; JSON in {}", seconds / 60.0, args.out.join(format!("{stem}.json")).display());
     Ok(())

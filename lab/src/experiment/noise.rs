@@ -7,7 +7,10 @@ use diffvas_actor::{
     baselines::Baseline,
     eval::{EvalConfig, EvalReport},
 };
-use diffvas_common::env::{DetectorNoise, EnvOptions};
+use diffvas_common::{
+    env::{DetectorNoise, EnvOptions},
+    rung::Rung,
+};
 
 use super::{
     Context, Findings, Row, Section,
@@ -32,7 +35,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let mut lineup = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
     lineup.planners.push(trained(ctx, "diffvas", &clean, "diffvas")?);
     lineup.planners.push(trained(ctx, "diffvas-noisy", &noisy, "diffvas-noise-trained")?);
-    if let Some(greedy) = Planner::shipped(&ctx.models, "greedy-cgm") {
+    if let Some(greedy) = Planner::shipped(&ctx.models, Rung::GreedyCgm) {
         lineup.planners.push(greedy.adapted());
         lineup.planners.push(greedy);
     }

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use diffvas_actor::{baselines::Baseline, eval::EvalConfig};
-use diffvas_common::{GridSpec, env::CostModel};
+use diffvas_common::{GridSpec, env::CostModel, rung::Rung};
 use diffvas_learner::checkpoint::read_meta;
 
 use super::{
@@ -49,7 +49,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
             // The exact belief and the planner on imagined scenes at 5 × 5 (on 8 × 8 the bank
             // would triple the experiment's time; with --quick, its minutes).
             lineup.baselines.push(Baseline::Posterior);
-            lineup.planners.extend(Planner::imagined(models));
+            lineup.planners.extend(Planner::shipped(models, Rung::Imagined));
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
             for &name in categories {
