@@ -22,7 +22,7 @@ use diffvas_common::{
 use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{
     baselines::SearchPolicy,
@@ -51,7 +51,7 @@ pub struct EvalConfig {
 }
 
 /// Results of one policy at one budget.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct BudgetResult {
     /// Budget B.
     pub budget: u32,
@@ -70,7 +70,7 @@ pub struct BudgetResult {
 }
 
 /// Results of one policy over all budgets.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EvalReport {
     /// Policy name.
     pub policy: String,

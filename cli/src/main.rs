@@ -21,7 +21,7 @@ use std::process::ExitCode;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use clap::{Parser, Subcommand};
-use diffvas_lab::{bench, cgm, episode, eval, experiment, render, text, train};
+use diffvas_lab::{bench, cgm, docs_table, episode, eval, experiment, render, text, train};
 
 /// Target-conditioned visual active search (DiffVAS) on aerial scenes.
 #[derive(Parser)]
@@ -46,6 +46,9 @@ enum Command {
     Episode(episode::EpisodeArgs),
     /// Run a benchmark.
     Bench(bench::BenchArgs),
+    /// A markdown table picked from recorded results, printed or written into a block of a
+    /// document (how every table of docs/ is made).
+    Table(docs_table::TableArgs),
     /// Build or query the target text-embedding table.
     Text(text::TextArgs),
     /// Train the CGM (patch autoencoder, then latent denoiser) on the embedded world.
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Episode(a) => episode::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Table(a) => docs_table::run(a),
         Command::Text(a) => text::run(a),
         Command::TrainCgm(a) => cgm::train(a),
         Command::EvalCgm(a) => cgm::eval(a),

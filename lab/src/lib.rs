@@ -12,6 +12,7 @@
 //! - `bench`: throughput benchmarks (`bench_recon`, `bench_train`, `bench_system`; `cpu_time`).
 //! - `render`, `episode`: a scene, and one search step by step, as PNG (drawn by `diffvas_viz`).
 //! - `text`: the target text-embedding table.
+//! - `docs_table`: a table picked from recorded results, written into a block of a document.
 //! - `source`: where scenes come from (`--world-*` or `--dota`); `models`: the shipped models;
 //!   `json`: results written as JSON.
 
@@ -21,6 +22,7 @@ mod bench_system;
 mod bench_train;
 pub mod cgm;
 mod cpu_time;
+pub mod docs_table;
 pub mod episode;
 pub mod eval;
 pub mod experiment;

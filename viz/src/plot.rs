@@ -13,8 +13,12 @@ use crate::font;
 /// One panel's size in pixels, legend included.
 pub const W: u32 = 720;
 pub const H: u32 = 440;
-/// Width kept right of each plot area for its legend.
-const LEGEND_W: u32 = 170;
+/// Width kept right of a panel's plot area for its legend: a swatch and the longest name
+/// (about 7 px a character at 12 px), within bounds.
+fn legend_w(panel: &Panel) -> u32 {
+    let longest = panel.series.iter().map(|s| s.name.chars().count()).max().unwrap_or(0) as u32;
+    (36 + 7 * longest).clamp(100, 320)
+}
 /// Series colours, in order (matplotlib's tab10).
 pub const COLOURS: [[u8; 3]; 10] = [
     [31, 119, 180],
@@ -85,7 +89,7 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, panels: &[Panel], grid
     let failed = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing a chart: {e:?}");
     root.fill(&WHITE).map_err(failed)?;
     for (panel, area) in panels.iter().zip(root.split_evenly(grid)) {
-        let (plot_area, legend_area) = area.split_horizontally(W - LEGEND_W);
+        let (plot_area, legend_area) = area.split_horizontally(W - legend_w(panel));
         if panel.categories.is_empty() {
             lines(&plot_area, panel).map_err(failed)?;
         } else {
@@ -94,6 +98,12 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, panels: &[Panel], grid
         legend(&legend_area, panel).map_err(failed)?;
     }
     root.present().map_err(failed)
+}
+
+/// A tick's value without trailing zeros (`5`, `0.25`, `20000`).
+fn tick(v: &f64) -> String {
+    let s = format!("{v:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 fn colour(k: usize) -> RGBColor {
@@ -139,6 +149,8 @@ fn lines<DB: DrawingBackend>(
         .label_style((font::FAMILY, 12))
         .x_labels(6)
         .y_labels(8)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .light_line_style(WHITE.mix(0.0))
         .draw()?;
     for (k, s) in panel.series.iter().enumerate() {
@@ -182,6 +194,7 @@ fn bars<DB: DrawingBackend>(
         .label_style((font::FAMILY, 12))
         .x_labels(n + 1)
         .x_label_formatter(&name_at)
+        .y_label_formatter(&tick)
         .disable_x_mesh()
         .light_line_style(WHITE.mix(0.0))
         .draw()?;
@@ -245,10 +258,11 @@ mod tests {
     fn lines_span_the_plot_area_and_the_legend_stays_beside_it() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("f.png");
-        plot(&panel(vec![]), &path).unwrap();
+        let p = panel(vec![]);
+        plot(&p, &path).unwrap();
         let img = image::open(&path).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (W, H));
-        let plot_w = W - LEGEND_W;
+        let plot_w = W - legend_w(&p);
         // The first series' colour lies in the left and the right tenth of the plot area.
         assert!(pixels_of(&img, COLOURS[0], 60..60 + plot_w / 10) > 10, "the line starts at the left");
         assert!(pixels_of(&img, COLOURS[0], plot_w - plot_w / 10..plot_w) > 10, "and runs to the right");
@@ -266,12 +280,18 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("b.png");
         let p = panel(vec!["ship".into(), "boat".into()]);
+        let plot_w = W - legend_w(&p);
         plot_panels(&[p.clone(), p], 2, &path).unwrap();
         let img = image::open(&path).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (2 * W, H));
-        assert!(pixels_of(&img, COLOURS[0], 0..W - LEGEND_W) > 2000, "bars are filled");
+        assert!(pixels_of(&img, COLOURS[0], 0..plot_w) > 2000, "bars are filled");
         let svg = std::fs::read_to_string(path.with_extension("svg")).unwrap();
         assert!(svg.contains("boat"), "the categories name the groups");
+    }
+
+    #[test]
+    fn ticks_drop_trailing_zeros() {
+        assert_eq!([tick(&5.0), tick(&0.25), tick(&20000.0), tick(&0.1)], ["5", "0.25", "20000", "0.1"]);
     }
 
     #[test]

@@ -47,7 +47,7 @@ use crate::{
     cgm::SamplerArgs,
     source::{RealDataArgs, SourceArgs},
 };
-pub use table::{Row, Section};
+pub use table::{Row, Section, markdown_table};
 
 /// Flags of `diffvas experiment`.
 #[derive(Args, Debug)]

@@ -114,50 +114,54 @@ impl Row {
     }
 }
 
-/// Every section as a markdown table (ANT ± 95% CI, the best policy of a row in bold), then
-/// the notes.
+/// Every section as a markdown table under its title, then the notes.
 pub fn markdown(findings: &Findings) -> String {
     let mut out = String::new();
     for s in &findings.sections {
-        let policies = s.policies();
-        let ratios: Vec<&(String, String)> =
-            s.ratios.iter().filter(|(a, b)| policies.contains(a) && policies.contains(b)).collect();
         let unit = if s.show_path { "ANT ± 95% CI · path flown" } else { "ANT ± 95% CI" };
-        out.push_str(&format!("### {} ({unit})\n\n| {} |", s.title, s.x_label));
-        for p in &policies {
-            out.push_str(&format!(" {p} |"));
-        }
-        for (a, b) in &ratios {
-            out.push_str(&format!(" {a} / {b} |"));
-        }
-        out.push_str(&format!("\n|---|{}\n", "---|".repeat(policies.len() + ratios.len())));
-        for row in &s.rows {
-            let best = row.cells.iter().map(|c| c.ant).fold(f64::NEG_INFINITY, f64::max);
-            out.push_str(&format!("| {} |", row.label));
-            for p in &policies {
-                let text = match row.cells.iter().find(|c| &c.policy == p) {
-                    Some(c) => {
-                        let ant = format!("{:.2} ± {:.2}", c.ant, c.ant_ci95);
-                        let ant = if c.ant == best { format!("**{ant}**") } else { ant };
-                        if s.show_path { format!("{ant} · {:.1}", c.path) } else { ant }
-                    }
-                    None => "—".into(),
-                };
-                out.push_str(&format!(" {text} |"));
-            }
-            for (a, b) in &ratios {
-                let ratio = match (row.ant(a), row.ant(b)) {
-                    (Some(x), Some(y)) if y > 0.0 => format!("{:.2}×", x / y),
-                    _ => "—".into(),
-                };
-                out.push_str(&format!(" {ratio} |"));
-            }
-            out.push('\n');
-        }
-        out.push('\n');
+        out.push_str(&format!("### {} ({unit})\n\n{}\n", s.title, markdown_table(s)));
     }
     for n in &findings.notes {
         out.push_str(&format!("- {n}\n"));
+    }
+    out
+}
+
+/// One section's table (ANT ± 95% CI, the best policy of a row in bold, then the ratios).
+pub fn markdown_table(s: &Section) -> String {
+    let policies = s.policies();
+    let ratios: Vec<&(String, String)> =
+        s.ratios.iter().filter(|(a, b)| policies.contains(a) && policies.contains(b)).collect();
+    let mut out = format!("| {} |", s.x_label);
+    for p in &policies {
+        out.push_str(&format!(" {p} |"));
+    }
+    for (a, b) in &ratios {
+        out.push_str(&format!(" {a} / {b} |"));
+    }
+    out.push_str(&format!("\n|---|{}\n", "---|".repeat(policies.len() + ratios.len())));
+    for row in &s.rows {
+        let best = row.cells.iter().map(|c| c.ant).fold(f64::NEG_INFINITY, f64::max);
+        out.push_str(&format!("| {} |", row.label));
+        for p in &policies {
+            let text = match row.cells.iter().find(|c| &c.policy == p) {
+                Some(c) => {
+                    let ant = format!("{:.2} ± {:.2}", c.ant, c.ant_ci95);
+                    let ant = if c.ant == best { format!("**{ant}**") } else { ant };
+                    if s.show_path { format!("{ant} · {:.1}", c.path) } else { ant }
+                }
+                None => "—".into(),
+            };
+            out.push_str(&format!(" {text} |"));
+        }
+        for (a, b) in &ratios {
+            let ratio = match (row.ant(a), row.ant(b)) {
+                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}×", x / y),
+                _ => "—".into(),
+            };
+            out.push_str(&format!(" {ratio} |"));
+        }
+        out.push('\n');
     }
     out
 }
