@@ -12,7 +12,9 @@ use diffvas_common::{
     config::TrainConfig,
     msg::{Evaluation, validate::Validated},
     nn::tcpm::{Tcpm, TcpmConfig},
-    record::{CheckpointError, Checksums, load_module, module_bytes, read_json_meta, read_summed, write, write_summed},
+    record::{
+        CheckpointError, Checksums, load_module, module_bytes, read, read_json_meta, read_summed, write, write_summed,
+    },
     rung::Rung,
 };
 
@@ -165,13 +167,54 @@ pub fn meta_path(dir: &Path) -> PathBuf {
     dir.join("learner.json")
 }
 
-/// The version a resumed learner continues at, from its checkpoint's `saved` version. The
-/// stopped run checkpointed every `checkpoint_every` updates and published each version before
-/// checkpointing it, so it may have published up to `saved + checkpoint_every` (a crash during
-/// the next checkpoint's write); starting one past that keeps the versions actors see going
-/// forward, so none of them ignores the resumed learner's weights as stale.
-pub fn version_after_resume(saved: u64, checkpoint_every: u64) -> u64 {
-    saved + checkpoint_every + 1
+/// Path of `published.json` in `dir`: the newest version the learner ever let out.
+fn published_path(dir: &Path) -> PathBuf {
+    dir.join("published.json")
+}
+
+/// Records, atomically and before the weights go out, that `version` is published: whatever
+/// crashes follow, a resumed learner starts past it.
+pub fn record_published(dir: &Path, version: u64) -> Result<(), CheckpointError> {
+    write(&published_path(dir), format!("{{\"version\": {version}}}\n").as_bytes())
+}
+
+/// The newest version recorded as published in `dir`, if any (a checkpoint written before the
+/// record existed has none).
+pub fn published(dir: &Path) -> Result<Option<u64>, CheckpointError> {
+    let path = published_path(dir);
+    if !path.exists() {
+        return Ok(None);
+    }
+    #[derive(Deserialize)]
+    struct Published {
+        version: u64,
+    }
+    let p: Published = serde_json::from_slice(&read(&path)?)
+        .map_err(|e| CheckpointError::corrupt(&path, format!("not a published-version record: {e}")))?;
+    Ok(Some(p.version))
+}
+
+/// The version a resumed learner continues at: one past the newest it ever published (its
+/// record), so that every version actors hold is one it published, however many crashes came
+/// between checkpoints. Without a record (an older checkpoint) it falls back to one past
+/// `saved + checkpoint_every`, the most the stopped run published if it crashed once.
+pub fn version_after_resume(saved: u64, checkpoint_every: u64, published: Option<u64>) -> u64 {
+    published.map_or(saved + checkpoint_every, |p| p.max(saved)) + 1
+}
+
+/// Removes the temporary files a process killed mid-write left in `dir` (`.<name>.<pid>.tmp`,
+/// [`diffvas_common::record::write_atomic`]); returns how many. Only one learner writes a
+/// checkpoint directory, so none of them is being written now.
+pub fn remove_leftovers(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with('.') && name.ends_with(".tmp") && e.path().is_file()
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 #[cfg(test)]
@@ -225,11 +268,34 @@ mod tests {
 
     #[test]
     fn a_resumed_learner_starts_past_every_version_the_stopped_one_published() {
-        // Checkpoints at multiples of 5: the last complete one at 10; the run published up to
-        // 15 if it died writing the next one.
+        // Without a record: checkpoints at multiples of 5, the last complete one at 10; the run
+        // published up to 15 if it died writing the next one.
         for published in 10..=15 {
-            assert!(version_after_resume(10, 5) > published);
+            assert!(version_after_resume(10, 5, None) > published);
         }
-        assert_eq!(version_after_resume(0, 0), 1, "without periodic checkpoints, still newer");
+        assert_eq!(version_after_resume(0, 0, None), 1, "without periodic checkpoints, still newer");
+        // Two crashes inside one checkpoint interval: saved v2, published v3, died; resumed at v4,
+        // published v5, died. The record says 5, whatever `checkpoint_every` is now.
+        assert_eq!(version_after_resume(2, 1, Some(5)), 6);
+        assert_eq!(version_after_resume(247, 1, Some(249)), 250, "a smaller checkpoint_every on resume");
+    }
+
+    #[test]
+    fn the_published_record_survives_and_leftover_temporaries_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(published(dir.path()).unwrap(), None);
+        record_published(dir.path(), 7).unwrap();
+        record_published(dir.path(), 8).unwrap();
+        assert_eq!(published(dir.path()).unwrap(), Some(8));
+        std::fs::write(dir.path().join("published.json"), "{").unwrap();
+        let err = published(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("published.json"), "{err}");
+        std::fs::write(dir.path().join(".learner.json.4242.tmp"), "half").unwrap();
+        std::fs::write(dir.path().join(".policy-v3.bpk.17.tmp"), "half").unwrap();
+        std::fs::write(dir.path().join("keep.tmp.txt"), "mine").unwrap();
+        assert_eq!(remove_leftovers(dir.path()), 2);
+        let left: Vec<String> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        assert!(left.contains(&"keep.tmp.txt".to_string()) && left.len() == 2, "{left:?}");
     }
 }

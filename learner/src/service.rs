@@ -26,7 +26,7 @@ use diffvas_common::{
 use tokio::sync::watch;
 
 use crate::{
-    best::BestPolicy,
+    best::{self, BestPolicy},
     checkpoint::{self, EvalPoint, LearnerMeta},
     metrics_log::MetricsLog,
     ppo::Ppo,
@@ -80,18 +80,24 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
     let text_dim = TargetEncoder::table_only().dim();
     let cells = cfg.train.world().grid.cells();
     let has_checkpoint = checkpoint::meta_path(&cfg.dir).exists();
+    let leftovers = checkpoint::remove_leftovers(&cfg.dir) + checkpoint::remove_leftovers(&best::best_dir(&cfg.dir));
+    if leftovers > 0 {
+        tracing::info!(dir = %cfg.dir.display(), leftovers, "removed temporary files a killed process left");
+    }
     let (model_cfg, model, optimizer, meta) = if cfg.resume && has_checkpoint {
         let (model, mut meta) = checkpoint::load_policy(&cfg.dir, &dev)?;
         let optimizer = checkpoint::load_optimizer(&cfg.dir, &meta)?;
         let saved = meta.version;
-        meta.version = checkpoint::version_after_resume(saved, cfg.train.schedule.checkpoint_every);
+        let published = checkpoint::published(&cfg.dir)?;
+        meta.version = checkpoint::version_after_resume(saved, cfg.train.schedule.checkpoint_every, published);
         meta.train = cfg.train.clone();
         tracing::info!(
             dir = %cfg.dir.display(),
             saved_version = saved,
+            published = ?published,
             version = meta.version,
             episodes = meta.episodes,
-            "resuming; versions skip past any the stopped run may have published"
+            "resuming past every version the stopped run published"
         );
         (meta.model.clone(), model, Some(optimizer), meta)
     } else {
@@ -223,7 +229,7 @@ pub async fn run(
     });
     trainer.offer_for_evaluation(&shared, true, finished_already_at(&trainer, &cfg));
     let finished_already = finished_already_at(&trainer, &cfg);
-    let (weights_tx, weights_rx) = watch::channel(Arc::new(trainer.weights(finished_already)));
+    let (weights_tx, weights_rx) = watch::channel(Arc::new(trainer.release(finished_already)?));
     if trainer.meta.version == 0 && !cfg.resume {
         trainer.checkpoint(&shared)?;
     }
@@ -271,7 +277,7 @@ pub async fn run(
             done = &mut trainer_thread => break done??,
         }
     };
-    weights_tx.send_replace(Arc::new(trainer.weights(true)));
+    weights_tx.send_replace(Arc::new(trainer.release(true)?));
     // The last version gets its evaluation, when an evaluator is there to give it.
     let version = trainer.meta.version;
     let evaluated = |v: &Option<u64>| *v == Some(version);

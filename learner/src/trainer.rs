@@ -129,6 +129,13 @@ impl Trainer {
         encode(&PolicyWeights::from_model(m.version, m.episodes, last, &m.model, &self.ppo.model))
     }
 
+    /// [`Self::weights`] to publish: the version is recorded as published first
+    /// ([`checkpoint::record_published`]), so that no crash sequence resumes behind it.
+    pub fn release(&self, last: bool) -> Result<Vec<u8>, CheckpointError> {
+        checkpoint::record_published(&self.dir, self.meta.version)?;
+        Ok(self.weights(last))
+    }
+
     /// Hands the current weights to `best` when an evaluator will judge this version: every
     /// `eval_every`-th, the first (`start`) and the last.
     pub fn offer_for_evaluation(&self, shared: &Shared, start: bool, last: bool) {
@@ -264,7 +271,7 @@ impl Trainer {
             "PPO update"
         );
         let finished = self.meta.episodes >= self.meta.train.schedule.total_episodes;
-        weights.send_replace(Arc::new(self.weights(finished)));
+        weights.send_replace(Arc::new(self.release(finished)?));
         self.offer_for_evaluation(shared, false, finished);
         self.follow_schedule(shared);
         let m = &self.meta;
