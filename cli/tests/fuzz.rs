@@ -153,6 +153,11 @@ async fn stats_of(session: &Session, keys: &Keys, role: Role, id: &str) -> RoleS
 }
 
 /// What the learner counted against the rogue trajectory senders.
+/// Evaluations the learner refused from the rogue, and those its inbox dropped unread.
+fn examined_or_counted(learner: &RoleStats) -> f64 {
+    learner.get("intake/refused/rogue-eval") + learner.get("evaluations/unread")
+}
+
 fn counted_against_rogues(learner: &RoleStats) -> f64 {
     learner
         .metrics
@@ -277,7 +282,10 @@ async fn ten_thousand_hostile_messages_are_refused_and_counted_while_training_go
     let learner_stats = timeout(T, async {
         loop {
             let s = stats_of(&rogue, &keys, Role::Learner, "learner-0").await;
-            if counted_against_rogues(&s) >= TRAJECTORIES as f64 && s.version >= after + 2 {
+            if counted_against_rogues(&s) >= TRAJECTORIES as f64
+                && examined_or_counted(&s) >= EVALUATIONS as f64
+                && s.version >= after + 2
+            {
                 return s;
             }
             last = Some(s);
@@ -295,6 +303,8 @@ async fn ten_thousand_hostile_messages_are_refused_and_counted_while_training_go
     assert_eq!(counted_against_rogues(&learner_stats), TRAJECTORIES as f64, "{learner_stats:?}");
     assert_eq!(learner_stats.get("intake/dropped_full/actor-0"), 0.0, "the flood cannot starve the actor");
     assert!(learner_stats.get("intake/refused/rogue-eval") > 0.0, "{learner_stats:?}");
+    // Every hostile evaluation was examined and refused, or counted as dropped unread.
+    assert_eq!(examined_or_counted(&learner_stats), EVALUATIONS as f64, "{learner_stats:?}");
     assert!(learner_stats.get("eval/version") == 0.0, "no hostile evaluation was recorded: {learner_stats:?}");
     assert_eq!(learner_stats.get("learner/undone_updates"), 0.0, "the validators let nothing poisonous through");
     let worker_stats = stats_of(&rogue, &keys, Role::DiffusionWorker, "diffusion-worker-0").await;

@@ -153,29 +153,44 @@ async fn two_workers_share_the_load() {
     stop(b).await;
 }
 
+/// A worker "wa" that is there (token, queryable) and never answers.
+struct Silent {
+    session: Session,
+    _queryable: zenoh::query::Queryable<()>,
+    _token: diffvas_common::transport::LivelinessToken,
+}
+
+/// A [`Silent`] worker handing each query to `on_query`, beside a real worker "wb"; and a
+/// client session connected to both, with its client once it sees both workers.
+async fn silent_beside_real(
+    keys: &Keys,
+    attempt_timeout: Duration,
+    on_query: impl Fn(zenoh::query::Query) + Send + Sync + 'static,
+) -> (Silent, Worker, Session, Arc<ReconClient>) {
+    let silent = open(&Endpoints::loopback_listener()).await.unwrap();
+    let silent_locators = listening_locators(&silent).await;
+    let queryable = silent.declare_queryable(keys.recon("wa").unwrap()).callback(on_query).await.unwrap();
+    let token = announce(&silent, keys, Role::DiffusionWorker, "wa").await.unwrap();
+    let b = spawn_worker("wb", keys, 4, 5).await;
+    let locators: Vec<String> = silent_locators.into_iter().chain(b.locators.clone()).collect();
+    let session = open(&Endpoints::connecting_to(&locators)).await.unwrap();
+    let client = Arc::new(ReconClient::new(&session, keys, attempt_timeout).await.unwrap());
+    assert_eq!(client.wait_for_workers(2, T).await, 2);
+    (Silent { session: silent, _queryable: queryable, _token: token }, b, session, client)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_dead_workers_request_is_retried_on_another() {
     let keys = Keys::new("failover").unwrap();
     // "wa" accepts queries and then dies without answering; "wb" is a real worker.
-    let dying = open(&Endpoints::loopback_listener()).await.unwrap();
-    let dying_locators = listening_locators(&dying).await;
     let (got_query, query_arrived) = tokio::sync::mpsc::unbounded_channel::<()>();
     let held = Arc::new(std::sync::Mutex::new(Vec::new()));
     let h = held.clone();
-    let _black_hole = dying
-        .declare_queryable(keys.recon("wa").unwrap())
-        .callback(move |q| {
-            h.lock().unwrap().push(q);
-            let _ = got_query.send(());
-        })
-        .await
-        .unwrap();
-    let _token = announce(&dying, &keys, Role::DiffusionWorker, "wa").await.unwrap();
-    let b = spawn_worker("wb", &keys, 4, 5).await;
-    let locators: Vec<String> = dying_locators.into_iter().chain(b.locators.clone()).collect();
-    let session = open(&Endpoints::connecting_to(&locators)).await.unwrap();
-    let client = Arc::new(ReconClient::new(&session, &keys, Duration::from_millis(1500)).await.unwrap());
-    assert_eq!(client.wait_for_workers(2, T).await, 2);
+    let (dying, b, session, client) = silent_beside_real(&keys, Duration::from_millis(1500), move |q| {
+        h.lock().unwrap().push(q);
+        let _ = got_query.send(());
+    })
+    .await;
     assert_eq!(client.workers(), vec!["wa".to_string(), "wb".to_string()]);
     // The first attempt goes to "wa" (round robin starts at the first worker).
     let c = client.clone();
@@ -183,11 +198,36 @@ async fn a_dead_workers_request_is_retried_on_another() {
     let mut query_arrived = query_arrived;
     timeout(T, query_arrived.recv()).await.unwrap().unwrap();
     held.lock().unwrap().clear();
-    dying.close().await.unwrap();
+    dying.session.close().await.unwrap();
     let (rec, checkpoint) = timeout(T, pending).await.unwrap().unwrap().unwrap();
     assert_eq!(checkpoint, "test-wb", "answered by the surviving worker");
     assert_eq!(rec.uncertainty.len(), 9);
     session.close().await.unwrap();
+    stop(b).await;
+}
+
+/// A phantom worker: its liveliness token and queryable are there, it never answers. After
+/// its first silence the client passes it over (probing it again only after a while), so
+/// requests go to the worker that answers instead of every other one waiting out a timeout.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_worker_that_never_answers_is_passed_over() {
+    let keys = Keys::new("phantom").unwrap();
+    let held = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let h = held.clone();
+    let (phantom, b, session, client) =
+        silent_beside_real(&keys, Duration::from_millis(500), move |q| h.lock().unwrap().push(q)).await;
+    for id in 0..20 {
+        let (_, checkpoint) = timeout(T, client.reconstruct(&request(id, &[1]))).await.unwrap().unwrap();
+        assert_eq!(checkpoint, "test-wb");
+    }
+    // Round robin alone would have sent it 10 of the 20; the breaker sends it its first and
+    // at most the probes of its backoff (5 s, then 10 s, ...).
+    let asked = held.lock().unwrap().len();
+    assert!((1..=3).contains(&asked), "the phantom was asked {asked} times");
+    assert!(client.suspected.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+    held.lock().unwrap().clear();
+    session.close().await.unwrap();
+    phantom.session.close().await.unwrap();
     stop(b).await;
 }
 

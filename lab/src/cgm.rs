@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, ensure};
 use clap::{Args, ValueEnum};
 use diffvas_common::{
+    GridSpec,
     data::RealData,
     nn::device,
     world::{Split, World, WorldConfig},
@@ -17,7 +18,7 @@ use diffvas_diffusion_worker::{
     training::{CgmTrainingConfig, train_cgm},
 };
 
-use crate::source::RealDataArgs;
+use crate::{models::ModelSet, source::RealDataArgs};
 
 /// Which sampler reconstructs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -69,6 +70,25 @@ impl SamplerArgs {
     pub fn to_args(&self) -> Vec<String> {
         let name = self.sampler.to_possible_value().expect("no skipped variants").get_name().to_string();
         vec!["--sampler".into(), name, "--steps".into(), self.steps.to_string()]
+    }
+}
+
+/// The CGM a command's planners plan with: the flags of `eval`, `episode` and `render`.
+#[derive(Args, Clone, Debug)]
+pub struct PlanningCgmArgs {
+    /// CGM checkpoint the learned policies plan with, run in this process (default: the shipped
+    /// one of the --grid: models/cgm, on 8x8 models/8x8/cgm).
+    #[arg(long)]
+    pub cgm: Option<PathBuf>,
+    #[command(flatten)]
+    pub sampler: SamplerArgs,
+}
+
+impl PlanningCgmArgs {
+    /// The CGM asked for, or the shipped one of `grid`, sampling as asked.
+    pub fn load(&self, grid: GridSpec) -> Result<Cgm> {
+        let dir = self.cgm.clone().unwrap_or_else(|| ModelSet::shipped(grid).cgm);
+        Ok(self.sampler.load(&dir)?.0)
     }
 }
 

@@ -11,7 +11,7 @@ use image::{Delay, Frame, codecs::gif::GifEncoder};
 
 use diffvas_viz::scene::{draw_episode_strip, episode_frames};
 
-use crate::{cgm::SamplerArgs, eval::LearnedPolicies, models::ModelSet, source::SourceArgs};
+use crate::{cgm::PlanningCgmArgs, eval::LearnedPolicies, models::ModelSet, source::SourceArgs};
 
 /// Flags of `diffvas episode`.
 #[derive(Args, Debug)]
@@ -38,11 +38,8 @@ pub struct EpisodeArgs {
     /// Write an animated GIF, one frame per query.
     #[arg(long)]
     gif: bool,
-    /// CGM checkpoint the planner plans with (default: the shipped one of the --grid).
-    #[arg(long)]
-    cgm: Option<PathBuf>,
     #[command(flatten)]
-    sampler: SamplerArgs,
+    cgm: PlanningCgmArgs,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -55,8 +52,7 @@ pub fn run(args: EpisodeArgs) -> Result<()> {
     }
     let shipped = ModelSet::shipped(args.source.grid);
     let checkpoint = args.checkpoint.clone().unwrap_or_else(|| shipped.planners.join(Rung::Diffvas.name()));
-    let cgm = args.cgm.clone().unwrap_or(shipped.cgm);
-    let planner = LearnedPolicies::load(&[checkpoint], args.sampler.load(&cgm)?.0)?;
+    let planner = LearnedPolicies::load(&[checkpoint], args.cgm.load(args.source.grid)?)?;
     let episode = planner.episode(&scene, &targets, args.budget, args.seed as u64)?;
     let zoom = args.zoom.max(1);
     if args.gif {

@@ -42,7 +42,7 @@ use diffvas_diffusion_worker::{cgm::Cgm, local::LocalCgm};
 use diffvas_learner::checkpoint::{load_policy, read_meta};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::{cgm::SamplerArgs, json::write_json, models::ModelSet, source::SourceArgs};
+use crate::{cgm::PlanningCgmArgs, json::write_json, models::ModelSet, source::SourceArgs};
 
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
@@ -87,12 +87,8 @@ pub struct EvalArgs {
     /// shipped model of that rung.
     #[arg(long = "checkpoint")]
     checkpoints: Vec<PathBuf>,
-    /// CGM checkpoint whose reconstructions the learned policies use, run in this process
-    /// (default: models/cgm, on an 8x8 --grid models/8x8/cgm).
-    #[arg(long)]
-    cgm: Option<PathBuf>,
     #[command(flatten)]
-    sampler: SamplerArgs,
+    cgm: PlanningCgmArgs,
     /// Episodes a learned policy runs at once (one reconstruction batch).
     #[arg(long, default_value_t = 32)]
     batch: usize,
@@ -110,7 +106,6 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<()> {
     let shipped = ModelSet::shipped(args.source.grid);
     let models = args.models.clone().unwrap_or(shipped.planners);
-    let cgm = args.cgm.clone().unwrap_or(shipped.cgm);
     let (mut baselines, checkpoints) = rungs(&args.policy, &models, &args.checkpoints)?;
     if args.source.real.data().is_some() && baselines.contains(&Baseline::Terrain) {
         // Real labels carry no terrain map: the terrain baseline exists only in the world.
@@ -153,7 +148,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
     if !checkpoints.is_empty() {
-        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.sampler.load(&cgm)?.0)?;
+        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.cgm.load(args.source.grid)?)?;
         if let Some(n) = args.samples {
             learned.set_samples(n);
         }
@@ -379,6 +374,7 @@ mod tests {
     use diffvas_common::world::{Split, World, WorldConfig};
 
     use super::*;
+    use crate::cgm::SamplerArgs;
 
     /// The shipped planners load with the shipped CGM and search: a change of the policy's
     /// inputs without retraining them fails here, and fullview (the strongest rung) must beat

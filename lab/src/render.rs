@@ -9,7 +9,7 @@ use diffvas_common::{Category, category::WORLD_CATEGORIES, scene::GriddedScene};
 
 use diffvas_viz::scene::{draw_episode, draw_scene};
 
-use crate::{cgm::SamplerArgs, eval::LearnedPolicies, models::ModelSet, source::SourceArgs};
+use crate::{cgm::PlanningCgmArgs, eval::LearnedPolicies, source::SourceArgs};
 
 /// Flags of `diffvas render`.
 #[derive(Args, Debug)]
@@ -32,11 +32,8 @@ pub struct RenderArgs {
     /// The episode's budget.
     #[arg(long, default_value_t = 7)]
     budget: u32,
-    /// CGM checkpoint the policy plans with (default: the shipped one of the --grid).
-    #[arg(long)]
-    cgm: Option<PathBuf>,
     #[command(flatten)]
-    sampler: SamplerArgs,
+    cgm: PlanningCgmArgs,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -61,23 +58,19 @@ pub fn run(args: RenderArgs) -> Result<()> {
         args.targets
     };
     let targets: Vec<Category> = names.iter().map(|t| Category::new(t)).collect();
-    let picture = match &args.checkpoint {
-        None => draw_scene(&scene, &targets, args.zoom.max(1)),
-        Some(dir) => {
-            let cgm = args.cgm.clone().unwrap_or(ModelSet::shipped(args.source.grid).cgm);
-            let episode = LearnedPolicies::load(std::slice::from_ref(dir), args.sampler.load(&cgm)?.0)?.episode(
-                &scene,
-                &targets[..1],
-                args.budget,
-                args.seed as u64,
-            )?;
-            let queries: Vec<(usize, bool)> = episode.trace.iter().map(|t| (t.query, t.hit)).collect();
-            println!("queries (cell, hit): {queries:?}");
-            let mut revealed = vec![false; scene.grid.cells()];
-            queries.iter().for_each(|&(c, _)| revealed[c] = true);
-            draw_episode(&scene, &targets[..1], &revealed, &queries, args.zoom.max(1))
-        }
-    };
+    let picture =
+        match &args.checkpoint {
+            None => draw_scene(&scene, &targets, args.zoom.max(1)),
+            Some(dir) => {
+                let episode = LearnedPolicies::load(std::slice::from_ref(dir), args.cgm.load(args.source.grid)?)?
+                    .episode(&scene, &targets[..1], args.budget, args.seed as u64)?;
+                let queries: Vec<(usize, bool)> = episode.trace.iter().map(|t| (t.query, t.hit)).collect();
+                println!("queries (cell, hit): {queries:?}");
+                let mut revealed = vec![false; scene.grid.cells()];
+                queries.iter().for_each(|&(c, _)| revealed[c] = true);
+                draw_episode(&scene, &targets[..1], &revealed, &queries, args.zoom.max(1))
+            }
+        };
     picture.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}: {}", args.out.display(), scene.name);
     for t in &targets {

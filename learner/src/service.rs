@@ -140,6 +140,8 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
         .metric("intake/refused", shared.refusals.total() as f64)
         .metric("intake/gaps", shared.sequences.gaps() as f64)
         .metric("intake/restarts", shared.sequences.restarts() as f64)
+        .metric("intake/resyncs", shared.sequences.resyncs() as f64)
+        .metric("evaluations/unread", shared.evaluations_unread.load(Ordering::Relaxed) as f64)
         .metric("intake/queued", st.queued as f64)
         .metric("losses/policy_loss", u.policy_loss)
         .metric("losses/value_loss", u.value_loss)
@@ -175,7 +177,8 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
 /// Records evaluations as they come, refusing those of versions never published.
 async fn record_evaluations(inbox: Inbox<Evaluation>, shared: Arc<Shared>, recorded: watch::Sender<Option<u64>>) {
     let published = || 0..=shared.status.lock().expect("status lock").version;
-    while let Some((peer, e)) = inbox.recv(|e| validate::evaluation(e, published())).await {
+    loop {
+        let (peer, e) = inbox.recv(|e| validate::evaluation(e, published())).await;
         let e = match e {
             Ok(e) => e,
             Err(why) => {
@@ -211,6 +214,7 @@ pub async fn run(
 ) -> Result<RoleStats, LearnerError> {
     let started = Instant::now();
     let mut trainer = build_trainer(&cfg)?;
+    let evaluations_in = Inbox::subscribe(&session, cfg.keys.evaluations_any(), 64).await?;
     let shared = Arc::new(Shared {
         status: Mutex::new(LearnerStatus {
             version: trainer.meta.version,
@@ -226,6 +230,7 @@ pub async fn run(
         stop: Default::default(),
         metrics: MetricsLog::open(&cfg.dir),
         best: Mutex::new(BestPolicy::new(&cfg.dir, &trainer.meta.history)),
+        evaluations_unread: evaluations_in.dropped(),
     });
     trainer.offer_for_evaluation(&shared, true, finished_already_at(&trainer, &cfg));
     let finished_already = finished_already_at(&trainer, &cfg);
@@ -253,11 +258,7 @@ pub async fn run(
         .await?
     };
     let (recorded_tx, mut recorded) = watch::channel(None::<u64>);
-    let evaluations = tokio::spawn(record_evaluations(
-        Inbox::subscribe(&session, cfg.keys.evaluations_any(), 64).await?,
-        shared.clone(),
-        recorded_tx,
-    ));
+    let evaluations = tokio::spawn(record_evaluations(evaluations_in, shared.clone(), recorded_tx));
     let _token = announce(&session, &cfg.keys, Role::Learner, &cfg.id).await?;
     tracing::info!(id = %cfg.id, version = trainer.meta.version, total = cfg.train.schedule.total_episodes, "learner ready");
 

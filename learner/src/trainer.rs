@@ -120,6 +120,8 @@ pub struct Shared {
     pub metrics: MetricsLog,
     /// The best validated version and the weights of versions awaiting evaluation.
     pub best: Mutex<BestPolicy>,
+    /// Evaluations overwritten in the inbox's ring before they were examined.
+    pub evaluations_unread: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl Trainer {
@@ -353,6 +355,7 @@ mod tests {
             stop: AtomicBool::new(false),
             metrics: MetricsLog::open(dir),
             best: Mutex::new(BestPolicy::new(dir, &[])),
+            evaluations_unread: Arc::default(),
         })
     }
 

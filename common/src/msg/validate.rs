@@ -165,6 +165,11 @@ fn check_reconstruction(req: &ReconRequest, rec: &Reconstruction) -> Result<(), 
     if !plausible(&rec.latents) || !plausible(&rec.uncertainty) || rec.uncertainty.iter().any(|u| *u < 0.0) {
         return Err(refuse(what, "non-finite or absurd latents or uncertainties"));
     }
+    // A CGM's latents are whitened codes of patches: a grid of exact zeros is no model's
+    // reconstruction but a worker that answers without reconstructing.
+    if rec.latents.iter().all(|v| *v == 0.0) {
+        return Err(refuse(what, "every latent 0: not a reconstruction"));
+    }
     let sample_floats = if req.return_samples { req.samples as usize * n * d } else { 0 };
     if rec.samples.len() != sample_floats {
         return Err(refuse(what, format!("{} sample latents, expected {sample_floats}", rec.samples.len())));

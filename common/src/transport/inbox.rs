@@ -1,13 +1,14 @@
-//! A typed subscription: Zenoh's ring handler keeps the newest `capacity` samples (the
-//! callback only stores them), and [`Inbox::recv`] checks each one's stamp, size-checks,
+//! A typed subscription: the callback keeps the newest `capacity` samples in a [`Ring`] that
+//! counts what it drops ([`Inbox::dropped`]), and [`Inbox::recv`] checks each one's stamp, size-checks,
 //! decodes it and checks it against what the receiver expects on the receiving task.
 
 use std::{marker::PhantomData, sync::Arc};
 
-use zenoh::{Session, handlers::RingChannel, handlers::RingChannelHandler, pubsub::Subscriber, sample::Sample};
+use zenoh::{Session, pubsub::Subscriber, sample::Sample};
 
 use super::{
     error::{TransportError, ctx},
+    ring::Ring,
     sequence::Sequences,
 };
 use crate::{
@@ -31,7 +32,8 @@ pub enum Refusal {
 
 /// Messages of type `M` arriving on one key expression, newest kept when the reader lags.
 pub struct Inbox<M> {
-    sub: Subscriber<RingChannelHandler<Sample>>,
+    _sub: Subscriber<()>,
+    ring: Arc<Ring<Sample>>,
     /// The senders' sequences (gaps, restarts).
     pub sequences: Arc<Sequences>,
     _m: PhantomData<fn() -> M>,
@@ -40,28 +42,33 @@ pub struct Inbox<M> {
 impl<M: Message> Inbox<M> {
     /// Subscribes to `key`, keeping at most `capacity` unread samples.
     pub async fn subscribe(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
+        let ring = Arc::new(Ring::new(capacity));
+        let into = ring.clone();
         let sub = session
             .declare_subscriber(key)
-            .with(RingChannel::new(capacity.max(1)))
+            .callback(move |s: Sample| into.push(s))
             .await
             .map_err(ctx("declaring a subscriber"))?;
-        Ok(Inbox { sub, sequences: Arc::default(), _m: PhantomData })
+        Ok(Inbox { _sub: sub, ring, sequences: Arc::default(), _m: PhantomData })
+    }
+
+    /// Arrivals dropped unread because the reader lagged (the oldest make room), a count that
+    /// stays readable after the inbox has moved into its reader.
+    pub fn dropped(&self) -> Arc<std::sync::atomic::AtomicU64> {
+        self.ring.dropped_counter()
     }
 
     /// The next message as `check` makes it when it arrives (a [`validate`] check against
     /// what the receiver expects: a [`validate::Validated`] message), and the last chunk of its key (its
-    /// sender's id); `None` once the subscription has closed.
-    pub async fn recv<T>(
-        &self,
-        check: impl FnOnce(M) -> Result<T, validate::Refusal>,
-    ) -> Option<(String, Result<T, Refusal>)> {
-        let s = self.sub.recv_async().await.ok()?;
+    /// sender's id). It waits for as long as the subscription lives.
+    pub async fn recv<T>(&self, check: impl FnOnce(M) -> Result<T, validate::Refusal>) -> (String, Result<T, Refusal>) {
+        let s = self.ring.pop().await;
         let sender = last_chunk(s.key_expr().as_str()).to_string();
         let m = match self.sequences.observe(&sender, s.attachment()) {
             Ok(()) => decode_payload(s.payload()).map_err(Refusal::from).and_then(|m| Ok(check(m)?)),
             Err(why) => Err(Refusal::Sequence(why)),
         };
-        Some((sender, m))
+        (sender, m)
     }
 }
 

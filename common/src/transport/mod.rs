@@ -8,7 +8,8 @@
 //! # Layout
 //! - `session`: [`Endpoints`] and [`open`], the one way every process joins the network.
 //! - `error`: [`TransportError`], zenoh's error with what was being done.
-//! - `inbox`: [`Inbox`], a typed, bounded subscription (weights, evaluations).
+//! - `inbox`: [`Inbox`], a typed, bounded subscription (weights, evaluations); `ring`: the
+//!   bounded queue between its callback and its reader, counting what it drops.
 //! - `recon`: [`ReconClient`] (actors: timeout, retry, replies checked) and [`serve_recon`]
 //!   (workers: queries handed to the batcher).
 //! - `weights`: [`WeightsOut`] (learner: publish and serve the newest) and [`WeightsIn`]
@@ -29,6 +30,7 @@ mod outbox;
 mod presence;
 mod recon;
 mod refusals;
+mod ring;
 mod sequence;
 mod session;
 mod stats;

@@ -6,10 +6,10 @@
 //! [`serve_recon`] (workers) hands each query to the batcher through a bounded queue.
 
 use std::{
-    collections::BTreeSet,
+    collections::{BTreeMap, BTreeSet},
     sync::{
-        Arc,
-        atomic::{AtomicUsize, Ordering},
+        Arc, Mutex,
+        atomic::{AtomicU64, AtomicUsize, Ordering},
         mpsc::{Receiver, TrySendError, sync_channel},
     },
     time::{Duration, Instant},
@@ -47,8 +47,25 @@ pub struct ReconClient {
     attempt_timeout: Duration,
     /// Replies that did not fit their request, and refusals by workers, per worker.
     pub refusals: Refusals,
+    /// Workers that let an attempt go unanswered, and until when they are passed over.
+    suspects: Mutex<BTreeMap<String, Suspect>>,
+    /// Times a worker was passed over for not answering.
+    pub suspected: AtomicU64,
     _watch: Subscriber<()>,
 }
+
+/// A worker whose liveliness token says it is there but that did not answer: liveliness is
+/// presence, not health. It is passed over until `until` (a circuit breaker), then probed with
+/// one request; each further silence doubles the wait, up to [`MAX_SUSPECT`].
+#[derive(Clone, Copy, Debug)]
+struct Suspect {
+    until: Instant,
+    wait: Duration,
+}
+
+/// First wait before a silent worker is probed again, and the longest.
+const FIRST_SUSPECT: Duration = Duration::from_secs(5);
+const MAX_SUSPECT: Duration = Duration::from_secs(80);
 
 impl ReconClient {
     /// Starts watching the run's workers. Each attempt waits at most `attempt_timeout` before
@@ -78,6 +95,8 @@ impl ReconClient {
             next: AtomicUsize::new(0),
             attempt_timeout,
             refusals: Refusals::default(),
+            suspects: Mutex::default(),
+            suspected: AtomicU64::new(0),
             _watch: watch,
         })
     }
@@ -94,9 +113,30 @@ impl ReconClient {
         rx.borrow().len()
     }
 
+    /// The workers to try next: those not passed over for silence, or, when every one is, all
+    /// of them (a probe).
+    fn candidates(&self, refused_by: &BTreeSet<String>) -> Vec<String> {
+        let live: Vec<String> = self.workers().into_iter().filter(|w| !refused_by.contains(w)).collect();
+        let now = Instant::now();
+        let suspects = self.suspects.lock().expect("suspects lock");
+        let healthy: Vec<String> =
+            live.iter().filter(|w| suspects.get(*w).is_none_or(|s| s.until <= now)).cloned().collect();
+        if healthy.is_empty() { live } else { healthy }
+    }
+
+    /// Passes `worker` over for a while: it let an attempt go unanswered.
+    fn suspect(&self, worker: &str) {
+        let mut suspects = self.suspects.lock().expect("suspects lock");
+        let wait = suspects.get(worker).map_or(FIRST_SUSPECT, |s| (s.wait * 2).min(MAX_SUSPECT));
+        suspects.insert(worker.to_string(), Suspect { until: Instant::now() + wait, wait });
+        self.suspected.fetch_add(1, Ordering::Relaxed);
+        tracing::info!(%worker, ?wait, "a worker did not answer: passed over until it is probed again");
+    }
+
     /// Reconstructs `req` on some live worker, moving on to the next after a timeout, a
     /// vanished worker or a reply that does not fit; each live worker is tried at most twice,
-    /// and one that refused the request (or answered it wrongly) not again.
+    /// one that refused the request (or answered it wrongly) not again, and one that let an
+    /// attempt go unanswered is passed over by later requests while others answer.
     pub async fn reconstruct(&self, req: &ReconRequest) -> Result<(Validated<Reconstruction>, String), ReconError> {
         let payload = encode(req);
         let mut tried = Vec::new();
@@ -104,16 +144,22 @@ impl ReconClient {
         let mut last = String::new();
         let max_attempts = 2 * self.workers().len().max(1);
         for _ in 0..max_attempts {
-            let workers: Vec<String> = self.workers().into_iter().filter(|w| !refused_by.contains(w)).collect();
+            let workers = self.candidates(&refused_by);
             if workers.is_empty() {
                 break;
             }
             let worker = workers[self.next.fetch_add(1, Ordering::Relaxed) % workers.len()].clone();
             tried.push(worker.clone());
             match self.attempt(&worker, &payload, req).await {
-                Attempt::Done(r) => return r,
+                Attempt::Done(r) => {
+                    if r.is_ok() {
+                        self.suspects.lock().expect("suspects lock").remove(&worker);
+                    }
+                    return r;
+                }
                 Attempt::Retry(why) => {
                     tracing::debug!(%worker, %why, "reconstruction attempt failed, trying another worker");
+                    self.suspect(&worker);
                     last = why;
                 }
                 Attempt::Refused(why) => {

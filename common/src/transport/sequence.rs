@@ -2,6 +2,11 @@
 //! attachment ([`Stamper`]); every subscription checks it ([`Sequences`]). A gap (what Zenoh
 //! lost, e.g. a `Block` put that gave up) is counted, a restarted sender is noticed, and a
 //! replayed or unstamped message is refused: nothing is trusted just because it arrived.
+//!
+//! A stamp proves nothing by itself (anyone on the network can write one), so no single stamp
+//! may stall a sender: one that jumps absurdly far ahead is refused without touching the
+//! sender's state, and a sender whose next [`RESYNC_AFTER`] stamps in a row come in order but
+//! below what a forged stamp made the receiver expect is taken back at its own numbers.
 
 use std::{
     collections::BTreeMap,
@@ -41,9 +46,21 @@ pub struct SenderSequence {
     pub gaps: u64,
     /// Times the sender came back as a new incarnation.
     pub restarts: u64,
+    /// Times its stream was taken back after stamps in order were refused as replays.
+    pub resyncs: u64,
     incarnation: u64,
     next: u64,
+    /// Stamps in a row refused as replays that followed each other (`seq` of the last one).
+    behind: Option<(u64, u32)>,
 }
+
+/// Furthest a sequence number may jump past the next expected: a million publications lost in
+/// a row is not loss on the way but a forged stamp.
+pub const MAX_SEQ_JUMP: u64 = 1 << 20;
+
+/// Consecutive in-order stamps refused as replays after which the sender's own numbering is
+/// taken back (what a forged stamp far ahead costs it at most).
+pub const RESYNC_AFTER: u32 = 3;
 
 /// Senders tracked at most: a flood of invented sender names cannot grow the table without
 /// bound (a real run has a few hundred actors at most).
@@ -80,7 +97,25 @@ impl Sequences {
             return Ok(());
         }
         if stamp.seq < s.next {
-            return Err(format!("sequence number {} replayed (next expected {})", stamp.seq, s.next));
+            let run = match s.behind {
+                Some((last, n)) if stamp.seq == last.wrapping_add(1) => n + 1,
+                _ => 1,
+            };
+            if run < RESYNC_AFTER {
+                s.behind = Some((stamp.seq, run));
+                return Err(format!("sequence number {} replayed (next expected {})", stamp.seq, s.next));
+            }
+            s.resyncs += 1;
+            tracing::warn!(%sender, resyncs = s.resyncs, "stamps in order refused as replays: the sender's numbering taken back");
+            (s.next, s.behind) = (stamp.seq.saturating_add(1), None);
+            return Ok(());
+        }
+        s.behind = None;
+        if stamp.seq - s.next > MAX_SEQ_JUMP {
+            return Err(format!(
+                "sequence number {} jumps past {} (next expected {})",
+                stamp.seq, MAX_SEQ_JUMP, s.next
+            ));
         }
         let missed = stamp.seq - s.next;
         if missed > 0 {
@@ -99,6 +134,11 @@ impl Sequences {
     /// Restarts noticed, all senders.
     pub fn restarts(&self) -> u64 {
         self.per_sender.lock().expect("sequences lock").values().map(|s| s.restarts).sum()
+    }
+
+    /// Streams taken back after a forged stamp, all senders.
+    pub fn resyncs(&self) -> u64 {
+        self.per_sender.lock().expect("sequences lock").values().map(|s| s.resyncs).sum()
     }
 
     /// Per sender.
@@ -133,6 +173,28 @@ mod tests {
         assert_eq!((s.gaps(), s.restarts()), (3, 1));
         assert_eq!(s.per_sender()["actor-0"].gaps, 3);
         assert_eq!(s.per_sender()["actor-1"], SenderSequence { incarnation: 3, next: 1, ..Default::default() });
+    }
+
+    /// A forged stamp of a real sender's incarnation: 2^64 − 1 is refused outright (the state
+    /// untouched, no absurd gap counted); one just inside the jump bound is taken, and then
+    /// costs the real sender its next [`RESYNC_AFTER`] − 1 publications, not all of them.
+    #[test]
+    fn a_forged_sequence_number_cannot_stall_the_real_sender() {
+        let s = Sequences::default();
+        let ok = |seq| s.observe("actor-0", Some(&stamp(7, seq)));
+        assert!(ok(10).is_ok());
+        assert!(ok(u64::MAX).unwrap_err().contains("jumps past"));
+        assert!(ok(11).is_ok(), "the real sender goes on");
+        assert_eq!(s.gaps(), 0);
+        assert!(ok(11 + MAX_SEQ_JUMP).is_ok(), "a forgery inside the bound looks like loss");
+        let refused = (12..22).filter(|&q| ok(q).is_err()).count();
+        assert_eq!(refused, RESYNC_AFTER as usize - 1, "the real sender is taken back");
+        assert_eq!(s.per_sender()["actor-0"].resyncs, 1);
+        // Replays out of order are still refused: a resync needs consecutive numbers.
+        let s = Sequences::default();
+        let ok = |seq| s.observe("actor-0", Some(&stamp(7, seq)));
+        assert!(ok(50).is_ok());
+        assert!([40, 45, 41, 47, 42, 49].iter().all(|&q| ok(q).is_err()));
     }
 
     #[test]

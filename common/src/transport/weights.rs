@@ -91,6 +91,8 @@ pub struct WeightsIn {
     pub skipped: Arc<AtomicU64>,
     /// The publications' sequence: gaps are weights Zenoh lost on the way.
     pub sequences: Arc<Sequences>,
+    /// Arrivals overwritten in the subscription's ring before they were read.
+    pub unread: Arc<AtomicU64>,
     _task: AbortOnDrop,
 }
 
@@ -104,7 +106,7 @@ impl WeightsIn {
         retry: Duration,
     ) -> Result<(Self, WeightsFeed), TransportError> {
         let inbox = Inbox::<PolicyWeights>::subscribe(session, keys.weights(), FEED_CAPACITY).await?;
-        let sequences = inbox.sequences.clone();
+        let (sequences, unread) = (inbox.sequences.clone(), inbox.dropped());
         let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
         let skipped = Arc::new(AtomicU64::new(0));
@@ -129,10 +131,7 @@ impl WeightsIn {
                 tokio::pin!(ask);
                 let replies = loop {
                     tokio::select! {
-                        got = inbox.recv(Ok) => match got {
-                            Some((peer, w)) => offer(&peer, w),
-                            None => return,
-                        },
+                        (peer, w) = inbox.recv(Ok) => offer(&peer, w),
                         replies = &mut ask => break replies,
                     }
                 };
@@ -142,11 +141,12 @@ impl WeightsIn {
                     tokio::time::sleep(retry).await;
                 }
             }
-            while let Some((peer, w)) = inbox.recv(Ok).await {
+            loop {
+                let (peer, w) = inbox.recv(Ok).await;
                 offer(&peer, w);
             }
         });
-        Ok((WeightsIn { refusals, skipped, sequences, _task: AbortOnDrop(vec![task]) }, feed))
+        Ok((WeightsIn { refusals, skipped, sequences, unread, _task: AbortOnDrop(vec![task]) }, feed))
     }
 }
 

@@ -129,7 +129,7 @@ fn replies_must_fit_their_request() {
     let req = request();
     let good = Reconstruction {
         latent_dim: 3,
-        latents: vec![0.0; 12],
+        latents: vec![0.25; 12],
         uncertainty: vec![0.1; 4],
         rgb: None,
         samples: Vec::new(),
@@ -139,6 +139,8 @@ fn replies_must_fit_their_request() {
     assert!(check_reconstruction(&req, &wider).unwrap_err().why.contains("latent width 8"));
     let short = Reconstruction { latents: vec![0.0; 11], ..good.clone() };
     assert!(check_reconstruction(&req, &short).unwrap_err().why.contains("11 latents"));
+    let zeros = Reconstruction { latents: vec![0.0; 12], ..good.clone() };
+    assert!(check_reconstruction(&req, &zeros).unwrap_err().why.contains("every latent 0"));
     let nan = Reconstruction { uncertainty: vec![0.1, f32::NAN, 0.1, 0.1], ..good.clone() };
     assert!(check_reconstruction(&req, &nan).unwrap_err().why.contains("non-finite"));
     let decode = ReconRequest { decode: true, ..req.clone() };
