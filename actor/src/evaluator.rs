@@ -64,7 +64,7 @@ pub async fn run(
         })
         .await?
     };
-    let out = Outbox::<Evaluation>::declare(&session, cfg.keys.evaluations(&cfg.id)?).await?;
+    let out = Outbox::<Evaluation>::declare(&session, &cfg.keys, cfg.keys.evaluations(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Evaluator, &cfg.id).await?;
     tokio::pin!(shutdown);
     let mut policy = tokio::select! {

@@ -172,7 +172,7 @@ pub async fn run(
         let key = cfg.keys.stats(Role::Actor, &cfg.id)?;
         serve_stats(&session, key, move || stats_now(&counters, &follower, &id, started)).await?
     };
-    let publisher = Outbox::<Trajectory>::declare(&session, cfg.keys.trajectories(&cfg.id)?).await?;
+    let publisher = Outbox::<Trajectory>::declare(&session, &cfg.keys, cfg.keys.trajectories(&cfg.id)?).await?;
     let _token = announce(&session, &cfg.keys, Role::Actor, &cfg.id).await?;
     // What the actor depends on: one log line per change (e.g. the learner away and back).
     let _members = watch_members(&session, &cfg.keys, &[Role::Learner, Role::DiffusionWorker]).await?;

@@ -14,8 +14,8 @@ use diffvas_actor::{
     evaluator,
     service::{ActorConfig, run as run_actor},
 };
+use diffvas_common::config::TrainConfig;
 use diffvas_common::transport::Session;
-use diffvas_common::{config::TrainConfig, keys::Keys};
 use diffvas_diffusion_worker::{
     batch_size,
     cgm::read_meta,
@@ -95,7 +95,7 @@ where
 fn actor_config(args: &ActorArgs, default_id: &str) -> Result<ActorConfig> {
     Ok(ActorConfig {
         id: args.id.clone().unwrap_or_else(|| default_id.to_string()),
-        keys: Keys::new(&args.zenoh.run)?,
+        keys: args.zenoh.keys()?,
         train: load_config(args.config.as_deref())?,
         seed: args.seed,
     })
@@ -115,7 +115,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     let meta = read_meta(&args.cgm).with_context(|| "the learner needs the CGM's cgm.json (--cgm)".to_string())?;
     let cfg = LearnerConfig {
         id: args.id.clone(),
-        keys: Keys::new(&args.zenoh.run)?,
+        keys: args.zenoh.keys()?,
         train: load_config(args.config.as_deref())?,
         dir: args.out.clone(),
         resume: args.resume,
@@ -172,7 +172,7 @@ pub struct WorkerArgs {
 
 pub fn worker(args: WorkerArgs) -> Result<()> {
     let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
-    let keys = Keys::new(&args.zenoh.run)?;
+    let keys = args.zenoh.keys()?;
     let max_batch = match args.max_batch {
         MaxBatch::Auto => batch_size::calibrate(&cgm),
         MaxBatch::Fixed(n) => n,

@@ -1,9 +1,13 @@
 //! Network flags shared by every role command.
 
-use std::path::PathBuf;
+use std::{path::PathBuf, sync::Arc};
 
 use clap::{Args, ValueEnum};
-use diffvas_common::transport::{Endpoints, Mode};
+use diffvas_common::{
+    auth::RunSecret,
+    keys::Keys,
+    transport::{Endpoints, Mode},
+};
 
 /// How a process joins the Zenoh network.
 #[derive(Args, Debug, Clone)]
@@ -27,6 +31,22 @@ pub struct ZenohArgs {
     /// Discover peers by UDP multicast instead of explicit endpoints.
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// The run's secret: a file of 64 hex digits readable by its owner only (`diffvas train`
+    /// makes one per run). What this process publishes is signed with it, and what it receives
+    /// must verify; without one nothing is signed or checked (docs/faults.md).
+    #[arg(long, value_name = "FILE", env = "DIFFVAS_RUN_SECRET_FILE")]
+    pub run_secret: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    /// The run's keys, with its secret when one is given.
+    pub fn keys(&self) -> anyhow::Result<Keys> {
+        let keys = Keys::new(&self.run)?;
+        Ok(match &self.run_secret {
+            Some(path) => keys.with_secret(Arc::new(RunSecret::read(path)?)),
+            None => keys,
+        })
+    }
 }
 
 /// Zenoh node kinds.

@@ -135,7 +135,7 @@ fn forged_weights(config: &Path, version: u64) -> Vec<u8> {
 async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64, round: u64) {
     let publisher = support::matched_publisher(session, Keys::new(RUN).unwrap().weights()).await;
     for seq in round * 5..round * 5 + 5 {
-        publisher.put(payload.clone()).attachment(encode(&Stamp { incarnation, seq })).await.unwrap();
+        publisher.put(payload.clone()).attachment(encode(&Stamp { incarnation, seq, tag: None })).await.unwrap();
     }
 }
 

@@ -16,9 +16,10 @@ use std::time::Duration;
 use diffvas_actor::evaluator;
 use diffvas_common::{
     GridSpec,
+    auth::RunSecret,
     config::TrainConfig,
     keys::{Keys, Role},
-    msg::{PolicyWeights, Trajectory, TrajectoryStep, encode},
+    msg::{PolicyWeights, Stamp, Trajectory, TrajectoryStep, encode},
     nn::device,
     transport::{Session, alive, query_stats},
 };
@@ -218,5 +219,69 @@ async fn an_actor_served_by_a_foreign_cgm_keeps_running_and_reports_refusals() {
     assert!(worker.stop().await.get("recon/rejected") >= 2.0);
     learner.stop().await;
     drop(rogue);
+    watcher.close().await.unwrap();
+}
+
+/// The peer mesh `diffvas train` runs, with its run secret: weights of the real network at a
+/// plausible newer version, validly stamped but not signed, never reach the actor (without
+/// the secret it would adopt them, and the learner would then refuse its every trajectory as
+/// "never published"); the same message signed with the run's secret is adopted — the check
+/// can fail.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn in_a_run_with_a_secret_unsigned_weights_never_reach_the_actor() {
+    let dir = tempfile::tempdir().unwrap();
+    let secret = std::sync::Arc::new(RunSecret::generate());
+    let keys = Keys::new("signed").unwrap().with_secret(secret.clone());
+    let train = tiny_train(1_000_000);
+    let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
+    let worker = start_worker(&keys, &hub, GridSpec::new(5, 5), 8).await;
+    let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
+    let watcher = peer(&hub).await;
+    let (actor_key, learner_key) =
+        (keys.stats(Role::Actor, "actor-0").unwrap(), keys.stats(Role::Learner, "learner-0").unwrap());
+    let net = train.tcpm(25, 8, 384);
+    let forged = encode(&PolicyWeights::from_model(1000, 0, false, &net, &net.init(&device::cpu())));
+    let rogue = matched_publisher(&watcher, keys.weights()).await;
+    let one = |key: String| {
+        let watcher = watcher.clone();
+        async move { query_stats(&watcher, &key, Duration::from_secs(2)).await.unwrap().into_iter().next() }
+    };
+    let mut seq = 0;
+    let (a, l) = timeout(T, async {
+        loop {
+            seq += 1;
+            rogue.put(forged.clone()).attachment(stamp(seq)).await.unwrap();
+            if let (Some(a), Some(l)) = (one(actor_key.clone()).await, one(learner_key.clone()).await)
+                && a.get("weights/refused") >= 5.0
+                && l.version >= 2
+                && l.get("intake/episodes/actor-0") > 0.0
+            {
+                return (a, l);
+            }
+        }
+    })
+    .await
+    .expect("the actor refuses the unsigned weights while training goes on");
+    assert!(a.version < 1000 && a.version <= l.version, "the actor holds the learner's version: {a:?}");
+    assert_eq!(l.get("intake/refused"), 0.0, "the learner accepts the actor's trajectories: {l:?}");
+
+    // Signed with the run's secret, the same weights are adopted.
+    timeout(T, async {
+        loop {
+            seq += 1;
+            let unsigned = Stamp { incarnation: 0xbad, seq, tag: None };
+            let signed = Stamp { tag: Some(secret.tag(&keys.weights(), &unsigned, &forged)), ..unsigned };
+            rogue.put(forged.clone()).attachment(encode(&signed)).await.unwrap();
+            if one(actor_key.clone()).await.is_some_and(|a| a.version == 1000) {
+                return;
+            }
+        }
+    })
+    .await
+    .expect("signed weights are adopted");
+    drop(rogue);
+    actor.stop().await;
+    worker.stop().await;
+    learner.stop().await;
     watcher.close().await.unwrap();
 }

@@ -10,7 +10,9 @@
 //! | `diffvas/<run>/stats/<role>/<id>` | a process's JSON stats queryable |
 //! | `diffvas/<run>/alive/<role>/<id>` | a process's liveliness token |
 
-use std::fmt;
+use std::{fmt, sync::Arc};
+
+use crate::auth::RunSecret;
 
 /// The roles of the system.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -60,16 +62,29 @@ fn chunk(what: &'static str, value: &str) -> Result<String, KeyError> {
     if ok { Ok(value.to_string()) } else { Err(KeyError { what, value: value.to_string() }) }
 }
 
-/// Key builder for one run.
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// Key builder for one run, and the run's secret when it has one: every endpoint is declared
+/// with the run's `Keys`, so each one signs and verifies with the same secret.
+#[derive(Clone, Debug)]
 pub struct Keys {
     prefix: String,
+    secret: Option<Arc<RunSecret>>,
 }
 
 impl Keys {
-    /// Keys of run `run`.
+    /// Keys of run `run`, without a secret (nothing published is signed or verified).
     pub fn new(run: &str) -> Result<Self, KeyError> {
-        Ok(Keys { prefix: format!("diffvas/{}", chunk("run name", run)?) })
+        Ok(Keys { prefix: format!("diffvas/{}", chunk("run name", run)?), secret: None })
+    }
+
+    /// The same keys for a run with `secret`: what its endpoints publish is signed with it, and
+    /// what they receive must verify ([`crate::auth`]).
+    pub fn with_secret(self, secret: Arc<RunSecret>) -> Self {
+        Keys { secret: Some(secret), ..self }
+    }
+
+    /// The run's secret, if it has one.
+    pub fn secret(&self) -> Option<&Arc<RunSecret>> {
+        self.secret.as_ref()
     }
 
     /// The reconstruction queryable of worker `id`.

@@ -10,6 +10,7 @@
 //! - [`record`], [`config`]: checkpoint-file helpers; the one run configuration (TOML).
 #![deny(missing_docs)]
 
+pub mod auth;
 pub mod category;
 pub mod config;
 pub mod data;

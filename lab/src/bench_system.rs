@@ -198,7 +198,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     let mut tasks = Vec::new();
     for i in 0..n {
         let (session, client) = (sessions[i % CLIENT_SESSIONS].clone(), clients[i % CLIENT_SESSIONS].clone());
-        let out = Outbox::<Trajectory>::declare(&session, keys.trajectories(&format!("sim-{i}"))?).await?;
+        let out = Outbox::<Trajectory>::declare(&session, &keys, keys.trajectories(&format!("sim-{i}"))?).await?;
         let (scenes, tally, stop) = (scenes.clone(), tally.clone(), actors_stop.clone());
         tasks.push(tokio::spawn(simulated_actor(i, decode, client, out, scenes, tally, stop)));
     }

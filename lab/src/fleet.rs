@@ -12,6 +12,7 @@ use std::{
 };
 
 use anyhow::{Context, Result, bail};
+use diffvas_common::auth::RunSecret;
 
 use crate::cgm::SamplerArgs;
 
@@ -108,8 +109,14 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
     let port = free_port()?;
     let hub = format!("tcp/127.0.0.1:{port}");
     let (config, cgm) = (spec.config.display().to_string(), spec.cgm.display().to_string());
+    // A new secret for each start of the run (all its processes start together): only they
+    // can publish into it, whoever else shares the network.
+    let secret = spec.logs.join("run.secret");
+    let _ = std::fs::remove_file(&secret);
+    RunSecret::create(&secret)?;
+    let secret = secret.display().to_string();
     let common = |role: &str, id: &str| -> Vec<String> {
-        [role, "--id", id, "--run", &run_name].iter().map(|s| s.to_string()).collect()
+        [role, "--id", id, "--run", &run_name, "--run-secret", &secret].iter().map(|s| s.to_string()).collect()
     };
     let mut fleet = Fleet { children: Vec::new() };
     let mut learner = common("learner", "learner-0");

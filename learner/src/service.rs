@@ -214,7 +214,7 @@ pub async fn run(
 ) -> Result<RoleStats, LearnerError> {
     let started = Instant::now();
     let mut trainer = build_trainer(&cfg)?;
-    let evaluations_in = Inbox::subscribe(&session, cfg.keys.evaluations_any(), 64).await?;
+    let evaluations_in = Inbox::subscribe(&session, &cfg.keys, cfg.keys.evaluations_any(), 64).await?;
     let shared = Arc::new(Shared {
         status: Mutex::new(LearnerStatus {
             version: trainer.meta.version,

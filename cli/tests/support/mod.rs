@@ -137,7 +137,7 @@ pub fn actor_config(keys: &Keys, train: &TrainConfig, id: &str, seed: u64) -> Ac
 /// A rogue's stamp (the attachment every publication carries): well formed, so that what it
 /// sends is judged on its content.
 pub fn stamp(seq: u64) -> Vec<u8> {
-    encode(&Stamp { incarnation: 0xbad, seq })
+    encode(&Stamp { incarnation: 0xbad, seq, tag: None })
 }
 
 /// A `Block` publisher on `key`, returned once a subscriber matches it (puts before that

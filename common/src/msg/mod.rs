@@ -213,12 +213,15 @@ pub struct Stamp {
     pub incarnation: u64,
     /// 0, 1, 2, … per publisher of that incarnation.
     pub seq: u64,
+    /// The run secret's tag over key, stamp and payload ([`crate::auth`]); `None` in a run
+    /// without a secret.
+    pub tag: Option<[u8; crate::auth::BYTES]>,
 }
 
 impl Message for Stamp {
     const KIND: u8 = 6;
-    const VERSION: u16 = 1;
-    const MAX_BYTES: usize = 64;
+    const VERSION: u16 = 2;
+    const MAX_BYTES: usize = 128;
     const NAME: &'static str = "Stamp";
 }
 

@@ -198,7 +198,7 @@ fn every_decoder_and_validator_survives_mangled_input() {
         }
     }
     for _ in 0..N {
-        let _ = decode::<Stamp>(&mangled(&encode(&Stamp { incarnation: 7, seq: 9 }), &mut rng));
+        let _ = decode::<Stamp>(&mangled(&encode(&Stamp { incarnation: 7, seq: 9, tag: None }), &mut rng));
     }
     let stats = serde_json::to_vec(&RoleStats::default().metric("losses/entropy", 1.5)).unwrap();
     for _ in 0..N {

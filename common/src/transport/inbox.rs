@@ -12,7 +12,8 @@ use super::{
     sequence::Sequences,
 };
 use crate::{
-    keys::last_chunk,
+    auth::RunSecret,
+    keys::{Keys, last_chunk},
     msg::{Message, MsgError, decode, validate},
 };
 
@@ -22,7 +23,7 @@ pub enum Refusal {
     /// Not a valid message of the expected type.
     #[error(transparent)]
     Msg(#[from] MsgError),
-    /// Its stamp is missing, undecodable or replayed.
+    /// Its stamp is missing, undecodable, not signed with the run's secret, or replayed.
     #[error("{0}")]
     Sequence(String),
     /// It does not fit what the receiver expects.
@@ -36,12 +37,19 @@ pub struct Inbox<M> {
     ring: Arc<Ring<Sample>>,
     /// The senders' sequences (gaps, restarts).
     pub sequences: Arc<Sequences>,
+    secret: Option<Arc<RunSecret>>,
     _m: PhantomData<fn() -> M>,
 }
 
 impl<M: Message> Inbox<M> {
-    /// Subscribes to `key`, keeping at most `capacity` unread samples.
-    pub async fn subscribe(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
+    /// Subscribes to `key`, keeping at most `capacity` unread samples; arrivals must verify
+    /// with `keys`' secret, where the run has one.
+    pub async fn subscribe(
+        session: &Session,
+        keys: &Keys,
+        key: String,
+        capacity: usize,
+    ) -> Result<Self, TransportError> {
         let ring = Arc::new(Ring::new(capacity));
         let into = ring.clone();
         let sub = session
@@ -49,7 +57,7 @@ impl<M: Message> Inbox<M> {
             .callback(move |s: Sample| into.push(s))
             .await
             .map_err(ctx("declaring a subscriber"))?;
-        Ok(Inbox { _sub: sub, ring, sequences: Arc::default(), _m: PhantomData })
+        Ok(Inbox { _sub: sub, ring, sequences: Arc::default(), secret: keys.secret().cloned(), _m: PhantomData })
     }
 
     /// Arrivals dropped unread because the reader lagged (the oldest make room), a count that
@@ -64,7 +72,14 @@ impl<M: Message> Inbox<M> {
     pub async fn recv<T>(&self, check: impl FnOnce(M) -> Result<T, validate::Refusal>) -> (String, Result<T, Refusal>) {
         let s = self.ring.pop().await;
         let sender = last_chunk(s.key_expr().as_str()).to_string();
-        let m = match self.sequences.observe(&sender, s.attachment()) {
+        let payload = s.payload().to_bytes();
+        let m = match self.sequences.observe(
+            self.secret.as_deref(),
+            &sender,
+            s.key_expr().as_str(),
+            &payload,
+            s.attachment(),
+        ) {
             Ok(()) => decode_payload(s.payload()).map_err(Refusal::from).and_then(|m| Ok(check(m)?)),
             Err(why) => Err(Refusal::Sequence(why)),
         };

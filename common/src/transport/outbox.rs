@@ -13,7 +13,10 @@ use super::{
     error::{TransportError, ctx},
     sequence::Stamper,
 };
-use crate::msg::{Message, encode};
+use crate::{
+    keys::Keys,
+    msg::{Message, encode},
+};
 
 /// Publishes messages of type `M` on one key.
 pub struct Outbox<M> {
@@ -24,14 +27,15 @@ pub struct Outbox<M> {
 }
 
 impl<M: Message> Outbox<M> {
-    /// Declares the publisher on `key` (e.g. `Keys::trajectories(id)`).
-    pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
+    /// Declares the publisher on `key` (e.g. `Keys::trajectories(id)`), signing with `keys`'
+    /// secret where the run has one.
+    pub async fn declare(session: &Session, keys: &Keys, key: String) -> Result<Self, TransportError> {
         let publisher = session
             .declare_publisher(key)
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(ctx("declaring a publisher"))?;
-        Ok(Outbox { publisher, stamper: Stamper::new(), unmatched: AtomicU64::new(0), _m: PhantomData })
+        Ok(Outbox { publisher, stamper: Stamper::new(keys), unmatched: AtomicU64::new(0), _m: PhantomData })
     }
 
     /// Publishes `m`. With nobody subscribed (e.g. the learner restarting) Zenoh drops it at
@@ -40,9 +44,11 @@ impl<M: Message> Outbox<M> {
         if !self.publisher.matching_status().await.map_err(ctx("asking for subscribers"))?.matching() {
             self.unmatched.fetch_add(1, Ordering::Relaxed);
         }
+        let payload = encode(m);
+        let stamp = self.stamper.next(self.publisher.key_expr().as_str(), &payload);
         self.publisher
-            .put(encode(m))
-            .attachment(self.stamper.next())
+            .put(payload)
+            .attachment(stamp)
             .await
             .map_err(|e| TransportError::new(format!("publishing a {}", M::NAME), e))
     }

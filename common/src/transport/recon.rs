@@ -27,11 +27,13 @@ use super::{
     error::{TransportError, ctx},
     inbox::{Refusal, decode_payload},
     refusals::Refusals,
+    sequence::{open_stamp, seal},
 };
 use crate::{
+    auth::RunSecret,
     keys::{Keys, Role, last_chunk},
     msg::{
-        Message, MsgError, ReconReply, ReconRequest, Reconstruction, encode,
+        Message, MsgError, ReconReply, ReconRequest, Reconstruction, Stamp, encode,
         validate::{self, ReconShape, Validated},
     },
     reconstruct::{ReconError, Reconstruct},
@@ -210,18 +212,24 @@ impl ReconClient {
             self.refusals.refuse(worker, ReconReply::NAME, &why);
             Attempt::Refused(format!("{worker}: {why}"))
         };
-        match reply.result() {
-            Err(e) => refused(format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
-            Ok(sample) => match decode_payload::<ReconReply>(sample.payload()) {
-                Err(e) => refused(format!("undecodable reply: {e}")),
-                Ok(r) if r.request_id != req.request_id => {
-                    refused(format!("reply to request {} instead", r.request_id))
-                }
-                Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
-                Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, rec) {
-                    Ok(rec) => Attempt::Done(Ok((rec, checkpoint))),
-                    Err(e) => refused(e.to_string()),
-                },
+        let sample = match reply.result() {
+            Err(e) => return refused(format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
+            Ok(sample) => sample,
+        };
+        if let Some(secret) = self.keys.secret() {
+            let signed =
+                open_stamp(Some(secret), sample.key_expr().as_str(), &sample.payload().to_bytes(), sample.attachment());
+            if let Err(why) = signed {
+                return refused(format!("reply {why}"));
+            }
+        }
+        match decode_payload::<ReconReply>(sample.payload()) {
+            Err(e) => refused(format!("undecodable reply: {e}")),
+            Ok(r) if r.request_id != req.request_id => refused(format!("reply to request {} instead", r.request_id)),
+            Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
+            Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, rec) {
+                Ok(rec) => Attempt::Done(Ok((rec, checkpoint))),
+                Err(e) => refused(e.to_string()),
             },
         }
     }
@@ -258,6 +266,8 @@ pub struct PendingRecon {
     /// When it arrived (for latency statistics).
     pub arrived: Instant,
     query: Query,
+    /// The run's secret, to sign the reply with.
+    secret: Option<Arc<RunSecret>>,
 }
 
 impl PendingRecon {
@@ -271,9 +281,17 @@ impl PendingRecon {
         Ok(validate::recon_request(r, shape)?)
     }
 
-    /// Answers with `reply` (from the batcher thread: blocking is fine there).
+    /// Answers with `reply` (from the batcher thread: blocking is fine there), signed with the
+    /// run's secret where it has one (the stamp's sequence number is the request's id).
     pub fn answer(self, reply: &ReconReply) -> Result<(), TransportError> {
-        self.query.reply(self.query.key_expr().clone(), encode(reply)).wait().map_err(ctx("replying"))
+        let (key, payload) = (self.query.key_expr().clone(), encode(reply));
+        let stamp = seal(
+            self.secret.as_deref(),
+            key.as_str(),
+            Stamp { incarnation: 0, seq: reply.request_id, tag: None },
+            &payload,
+        );
+        self.query.reply(key, payload).attachment(stamp).wait().map_err(ctx("replying"))
     }
 
     /// Answers with an error saying `why`.
@@ -295,11 +313,14 @@ pub async fn serve_recon(
 ) -> Result<(Queryable<()>, Receiver<PendingRecon>), TransportError> {
     let key = keys.recon(id).map_err(|e| TransportError::new("reconstruction key", e.into()))?;
     let (tx, rx) = sync_channel(capacity.max(1));
+    let secret = keys.secret().cloned();
     let queryable = session
         .declare_queryable(key)
-        .callback(move |query: Query| match tx.try_send(PendingRecon { arrived: Instant::now(), query }) {
-            Ok(()) => on_queued(),
-            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => on_drop(),
+        .callback(move |query: Query| {
+            match tx.try_send(PendingRecon { arrived: Instant::now(), query, secret: secret.clone() }) {
+                Ok(()) => on_queued(),
+                Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => on_drop(),
+            }
         })
         .await
         .map_err(ctx("declaring the reconstruction queryable"))?;

@@ -11,31 +11,64 @@
 use std::{
     collections::BTreeMap,
     sync::{
-        Mutex,
+        Arc, Mutex,
         atomic::{AtomicU64, Ordering},
     },
 };
 
 use zenoh::bytes::ZBytes;
 
-use crate::msg::{Stamp, decode, encode};
+use crate::{
+    auth::RunSecret,
+    keys::Keys,
+    msg::{Stamp, decode, encode},
+};
 
-/// The sender's side: one incarnation per process start, one counter per publisher.
+/// The sender's side: one incarnation per process start, one counter per publisher, and the
+/// run's secret to sign with, if it has one.
 #[derive(Debug)]
 pub(crate) struct Stamper {
     incarnation: u64,
     next: AtomicU64,
+    secret: Option<Arc<RunSecret>>,
 }
 
 impl Stamper {
-    /// A new incarnation (random, so a restarted sender is told apart from its old self).
-    pub(crate) fn new() -> Self {
-        Stamper { incarnation: rand::random(), next: AtomicU64::new(0) }
+    /// A new incarnation (random, so a restarted sender is told apart from its old self),
+    /// signing with `keys`' secret.
+    pub(crate) fn new(keys: &Keys) -> Self {
+        Stamper { incarnation: rand::random(), next: AtomicU64::new(0), secret: keys.secret().cloned() }
     }
 
-    /// The encoded stamp of the next publication.
-    pub(crate) fn next(&self) -> Vec<u8> {
-        encode(&Stamp { incarnation: self.incarnation, seq: self.next.fetch_add(1, Ordering::Relaxed) })
+    /// The encoded stamp of the next publication: `payload` on `key`.
+    pub(crate) fn next(&self, key: &str, payload: &[u8]) -> Vec<u8> {
+        seal(
+            self.secret.as_deref(),
+            key,
+            Stamp { incarnation: self.incarnation, seq: self.next.fetch_add(1, Ordering::Relaxed), tag: None },
+            payload,
+        )
+    }
+}
+
+/// `stamp`, tagged with `secret` (if any) for `payload` on `key`, encoded.
+pub(crate) fn seal(secret: Option<&RunSecret>, key: &str, stamp: Stamp, payload: &[u8]) -> Vec<u8> {
+    encode(&Stamp { tag: secret.map(|s| s.tag(key, &stamp, payload)), ..stamp })
+}
+
+/// The stamp of an arrival of `payload` on `key`: decoded and, where the receiver holds the
+/// run's secret, verified; `Err` says why it is refused.
+pub(crate) fn open_stamp(
+    secret: Option<&RunSecret>,
+    key: &str,
+    payload: &[u8],
+    attachment: Option<&ZBytes>,
+) -> Result<Stamp, String> {
+    let Some(bytes) = attachment else { return Err("no sequence stamp".into()) };
+    let stamp: Stamp = decode(&bytes.to_bytes()).map_err(|e| e.to_string())?;
+    match secret {
+        Some(s) if !s.verify(key, &stamp, payload) => Err("not signed with the run's secret".into()),
+        _ => Ok(stamp),
     }
 }
 
@@ -73,11 +106,19 @@ pub struct Sequences {
 }
 
 impl Sequences {
-    /// Checks the stamp (`attachment`) of an arrival from `sender`: `Err` says why it is
-    /// refused (no stamp, an undecodable one, or a sequence number already seen).
-    pub fn observe(&self, sender: &str, attachment: Option<&ZBytes>) -> Result<(), String> {
-        let Some(bytes) = attachment else { return Err("no sequence stamp".into()) };
-        let stamp: Stamp = decode(&bytes.to_bytes()).map_err(|e| e.to_string())?;
+    /// Checks the stamp (`attachment`) of an arrival of `payload` on `key` from `sender`:
+    /// `Err` says why it is refused (no stamp, an undecodable one, one the run's secret does
+    /// not verify, or a sequence number already seen). Only a verified stamp touches the
+    /// sender's state.
+    pub fn observe(
+        &self,
+        secret: Option<&RunSecret>,
+        sender: &str,
+        key: &str,
+        payload: &[u8],
+        attachment: Option<&ZBytes>,
+    ) -> Result<(), String> {
+        let stamp = open_stamp(secret, key, payload, attachment)?;
         let mut all = self.per_sender.lock().expect("sequences lock");
         let Some(s) = all.get_mut(sender) else {
             if all.len() >= MAX_SENDERS {
@@ -152,13 +193,13 @@ mod tests {
     use super::*;
 
     fn stamp(incarnation: u64, seq: u64) -> ZBytes {
-        encode(&Stamp { incarnation, seq }).into()
+        encode(&Stamp { incarnation, seq, tag: None }).into()
     }
 
     #[test]
     fn gaps_restarts_and_replays_per_sender() {
         let s = Sequences::default();
-        let ok = |who: &str, inc, seq| s.observe(who, Some(&stamp(inc, seq)));
+        let ok = |who: &str, inc, seq| s.observe(None, who, "k", b"", Some(&stamp(inc, seq)));
         // A late subscriber starts anywhere in the stream.
         assert!(ok("actor-0", 7, 40).is_ok());
         assert!(ok("actor-0", 7, 41).is_ok());
@@ -168,8 +209,8 @@ mod tests {
         assert!(ok("actor-1", 3, 0).is_ok(), "other senders are their own streams");
         assert!(ok("actor-0", 8, 0).is_ok(), "a restart starts over");
         assert!(ok("actor-0", 8, 1).is_ok());
-        assert!(s.observe("actor-0", None).unwrap_err().contains("no sequence stamp"));
-        assert!(s.observe("actor-0", Some(&ZBytes::from(vec![1u8, 2, 3]))).is_err());
+        assert!(s.observe(None, "actor-0", "k", b"", None).unwrap_err().contains("no sequence stamp"));
+        assert!(s.observe(None, "actor-0", "k", b"", Some(&ZBytes::from(vec![1u8, 2, 3]))).is_err());
         assert_eq!((s.gaps(), s.restarts()), (3, 1));
         assert_eq!(s.per_sender()["actor-0"].gaps, 3);
         assert_eq!(s.per_sender()["actor-1"], SenderSequence { incarnation: 3, next: 1, ..Default::default() });
@@ -181,7 +222,7 @@ mod tests {
     #[test]
     fn a_forged_sequence_number_cannot_stall_the_real_sender() {
         let s = Sequences::default();
-        let ok = |seq| s.observe("actor-0", Some(&stamp(7, seq)));
+        let ok = |seq| s.observe(None, "actor-0", "k", b"", Some(&stamp(7, seq)));
         assert!(ok(10).is_ok());
         assert!(ok(u64::MAX).unwrap_err().contains("jumps past"));
         assert!(ok(11).is_ok(), "the real sender goes on");
@@ -192,16 +233,44 @@ mod tests {
         assert_eq!(s.per_sender()["actor-0"].resyncs, 1);
         // Replays out of order are still refused: a resync needs consecutive numbers.
         let s = Sequences::default();
-        let ok = |seq| s.observe("actor-0", Some(&stamp(7, seq)));
+        let ok = |seq| s.observe(None, "actor-0", "k", b"", Some(&stamp(7, seq)));
         assert!(ok(50).is_ok());
         assert!([40, 45, 41, 47, 42, 49].iter().all(|&q| ok(q).is_err()));
     }
 
+    /// With the run's secret, an unsigned or foreign-signed arrival is refused before it
+    /// touches the sender's state: the forger's sequence number does not count.
+    #[test]
+    fn only_signed_stamps_touch_the_state() {
+        let secret = Arc::new(RunSecret::generate());
+        let keys = Keys::new("r").unwrap().with_secret(secret.clone());
+        let real = Stamper::new(&keys);
+        let s = Sequences::default();
+        let arrive =
+            |att: Vec<u8>, payload: &[u8]| s.observe(Some(&secret), "actor-0", "k", payload, Some(&ZBytes::from(att)));
+        assert!(arrive(real.next("k", b"t0"), b"t0").is_ok());
+        let forged = encode(&Stamp {
+            incarnation: decode::<Stamp>(&real.next("k", b"x")).unwrap().incarnation,
+            seq: u64::MAX - 1,
+            tag: None,
+        });
+        assert_eq!(arrive(forged, b"t1").unwrap_err(), "not signed with the run's secret");
+        let other = Stamper::new(&Keys::new("r").unwrap().with_secret(Arc::new(RunSecret::generate())));
+        assert!(arrive(other.next("k", b"t1"), b"t1").is_err(), "another run's secret");
+        assert!(arrive(real.next("k", b"t2"), b"tampered").is_err(), "the payload is covered");
+        assert!(
+            arrive(real.next("k", b"t3"), b"t3").is_ok(),
+            "the real sender goes on: no replay, no gap from the forgery"
+        );
+        assert_eq!(s.per_sender()["actor-0"].gaps, 2, "the two real stamps it never verified (the tampered and the x)");
+    }
+
     #[test]
     fn a_stamper_counts_from_zero_in_one_incarnation() {
-        let (a, b) = (Stamper::new(), Stamper::new());
+        let keys = Keys::new("r").unwrap();
+        let (a, b) = (Stamper::new(&keys), Stamper::new(&keys));
         let read = |v: Vec<u8>| decode::<Stamp>(&v).unwrap();
-        let (a0, a1, b0) = (read(a.next()), read(a.next()), read(b.next()));
+        let (a0, a1, b0) = (read(a.next("k", b"")), read(a.next("k", b"")), read(b.next("k", b"")));
         assert_eq!((a0.seq, a1.seq, b0.seq), (0, 1, 0));
         assert_eq!(a0.incarnation, a1.incarnation);
         assert_ne!(a0.incarnation, b0.incarnation);

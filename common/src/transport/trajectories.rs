@@ -71,6 +71,7 @@ pub async fn trajectory_intake(
     on_full: impl Fn(&str) + Send + Sync + 'static,
 ) -> Result<TrajectoryIntake, TransportError> {
     let (tx, queue) = fair_queue::<Arrival>(capacity);
+    let secret = keys.secret().cloned();
     let sub = session
         .declare_subscriber(keys.trajectories_any())
         .callback(move |s: Sample| {
@@ -80,7 +81,10 @@ pub async fn trajectory_intake(
                 refusals.refuse(&sender, Trajectory::NAME, &format!("{len} bytes, over the limit"));
                 return;
             }
-            if let Err(why) = sequences.observe(&sender, s.attachment()) {
+            let payload = s.payload().to_bytes();
+            if let Err(why) =
+                sequences.observe(secret.as_deref(), &sender, s.key_expr().as_str(), &payload, s.attachment())
+            {
                 refusals.refuse(&sender, Trajectory::NAME, &why);
                 return;
             }

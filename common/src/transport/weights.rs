@@ -21,12 +21,13 @@ use super::{
     error::{TransportError, ctx},
     inbox::{Inbox, Refusal, decode_payload},
     refusals::Refusals,
-    sequence::{Sequences, Stamper},
+    sequence::{Sequences, Stamper, open_stamp},
     tasks::AbortOnDrop,
 };
 use crate::{
+    auth::RunSecret,
     keys::Keys,
-    msg::{Message, MsgError, PolicyWeights},
+    msg::{Message, PolicyWeights},
 };
 
 /// Learner side: the encoded newest version, published and served.
@@ -50,11 +51,12 @@ impl WeightsOut {
         let queryable =
             session.declare_queryable(keys.weights()).await.map_err(ctx("declaring the weights queryable"))?;
         let mut rx = newest.clone();
-        let stamper = Stamper::new();
+        let stamper = Stamper::new(keys);
         let publishing = tokio::spawn(async move {
             loop {
                 let bytes = rx.borrow_and_update().clone();
-                if let Err(e) = publisher.put(bytes.as_ref().clone()).attachment(stamper.next()).await {
+                let stamp = stamper.next(publisher.key_expr().as_str(), &bytes);
+                if let Err(e) = publisher.put(bytes.as_ref().clone()).attachment(stamp).await {
                     tracing::warn!(error = %e, "publishing weights failed");
                 }
                 if rx.changed().await.is_err() {
@@ -63,10 +65,13 @@ impl WeightsOut {
             }
         });
         let key = keys.weights();
+        // Replies are stamped (and signed) too, on a sequence of their own.
+        let replies = Stamper::new(keys);
         let serving = tokio::spawn(async move {
             while let Ok(q) = queryable.recv_async().await {
                 let bytes = newest.borrow().as_ref().clone();
-                if let Err(e) = q.reply(key.clone(), bytes).await {
+                let stamp = replies.next(&key, &bytes);
+                if let Err(e) = q.reply(key.clone(), bytes).attachment(stamp).await {
                     tracing::debug!(error = %e, "weights reply failed");
                 }
             }
@@ -105,12 +110,13 @@ impl WeightsIn {
         keys: &Keys,
         retry: Duration,
     ) -> Result<(Self, WeightsFeed), TransportError> {
-        let inbox = Inbox::<PolicyWeights>::subscribe(session, keys.weights(), FEED_CAPACITY).await?;
+        let inbox = Inbox::<PolicyWeights>::subscribe(session, keys, keys.weights(), FEED_CAPACITY).await?;
         let (sequences, unread) = (inbox.sequences.clone(), inbox.dropped());
         let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
         let skipped = Arc::new(AtomicU64::new(0));
         let (session, key, r, skips) = (session.clone(), keys.weights(), refusals.clone(), skipped.clone());
+        let secret = keys.secret().cloned();
         let task = tokio::spawn(async move {
             let offer = |peer: &str, w: Result<PolicyWeights, Refusal>| match w {
                 Ok(w) => {
@@ -127,7 +133,7 @@ impl WeightsIn {
             // passed on meanwhile, but do not end the asking: they may not be the learner's.
             let mut answered = false;
             while !answered {
-                let ask = ask_learner(&session, &key, retry);
+                let ask = ask_learner(&session, secret.as_deref(), &key, retry);
                 tokio::pin!(ask);
                 let replies = loop {
                     tokio::select! {
@@ -136,7 +142,7 @@ impl WeightsIn {
                     }
                 };
                 answered = !replies.is_empty();
-                replies.into_iter().for_each(|w| offer("learner", w.map_err(Refusal::from)));
+                replies.into_iter().for_each(|w| offer("learner", w));
                 if !answered {
                     tokio::time::sleep(retry).await;
                 }
@@ -150,15 +156,25 @@ impl WeightsIn {
     }
 }
 
-/// One query of the learner's weights queryable: its decoded replies (none when it is not up).
-async fn ask_learner(session: &Session, key: &str, timeout: Duration) -> Vec<Result<PolicyWeights, MsgError>> {
+/// One query of the learner's weights queryable: its replies, verified with the run's secret
+/// and decoded (none when it is not up).
+async fn ask_learner(
+    session: &Session,
+    secret: Option<&RunSecret>,
+    key: &str,
+    timeout: Duration,
+) -> Vec<Result<PolicyWeights, Refusal>> {
     let Ok(replies) = session.get(key).consolidation(ConsolidationMode::None).timeout(timeout).await else {
         return Vec::new();
     };
     let mut got = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(s) = reply.result() {
-            got.push(decode_payload::<PolicyWeights>(s.payload()));
+            let signed = open_stamp(secret, s.key_expr().as_str(), &s.payload().to_bytes(), s.attachment());
+            got.push(match signed {
+                Ok(_) => decode_payload::<PolicyWeights>(s.payload()).map_err(Refusal::from),
+                Err(why) => Err(Refusal::Sequence(why)),
+            });
         }
     }
     got
