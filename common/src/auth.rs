@@ -15,10 +15,10 @@ use hmac::{Hmac, Mac};
 use rand::RngCore;
 use sha2::Sha256;
 
-use crate::msg::Stamp;
+use crate::msg::{Stamp, TAG_BYTES};
 
-/// Length of a secret, and of a tag.
-pub const BYTES: usize = 32;
+/// Length of a secret (that of a tag).
+pub const BYTES: usize = TAG_BYTES;
 
 /// The secret of one run.
 pub struct RunSecret([u8; BYTES]);

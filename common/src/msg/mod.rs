@@ -215,8 +215,11 @@ pub struct Stamp {
     pub seq: u64,
     /// The run secret's tag over key, stamp and payload ([`crate::auth`]); `None` in a run
     /// without a secret.
-    pub tag: Option<[u8; crate::auth::BYTES]>,
+    pub tag: Option<[u8; TAG_BYTES]>,
 }
+
+/// Length of a [`Stamp`]'s tag (an HMAC-SHA256).
+pub const TAG_BYTES: usize = 32;
 
 impl Message for Stamp {
     const KIND: u8 = 6;
