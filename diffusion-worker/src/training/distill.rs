@@ -7,13 +7,13 @@
 
 use std::path::Path;
 
-use burn::{optim::GradientsParams, prelude::*, tensor::Distribution};
+use burn::{prelude::*, tensor::Distribution};
 use diffvas_common::nn::device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{
-    CgmTrainingConfig, LossLog, TrainingError, adam, checkpoint_id,
+    CgmTrainingConfig, LossLog, TrainingError, adam, checkpoint_id, descend,
     pool::{Observed, PoolLatents, ScenePool},
     unobserved_mse,
 };
@@ -65,11 +65,7 @@ impl Distillation<'_> {
             let move_to = |t: Tensor<3>| Tensor::<3>::from_data(t.into_data(), &dev);
             let (x, obs, mask, target) = (move_to(x), move_to(obs), move_to(mask), move_to(target));
             let pred = ddim(&student, x, obs.clone(), mask.clone(), || unreachable!("one step"), 1);
-            let loss = unobserved_mse(pred, target, mask);
-            let value = loss.clone().into_scalar();
-            let grads = GradientsParams::from_grads(loss.backward(), &student);
-            student = optim.step(cfg.distill_lr, student, grads);
-            log.record(value);
+            student = descend(&mut optim, cfg.distill_lr, student, unobserved_mse(pred, target, mask), &mut log);
             meta.student_steps += 1;
             if meta.student_steps.is_multiple_of(cfg.checkpoint_every) {
                 meta.id = checkpoint_id(meta);

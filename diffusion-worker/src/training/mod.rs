@@ -390,6 +390,20 @@ pub(super) fn unobserved_mse(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<3>
     err.sum() / (unobserved.sum().mul_scalar(d as f32) + 1e-6)
 }
 
+/// One optimiser step of `model` down `loss` at `lr`, the loss recorded in `log` (every phase
+/// trains by it).
+pub(super) fn descend<M: Module>(
+    optim: &mut ModuleOptimizer,
+    lr: f64,
+    model: M,
+    loss: Tensor<1>,
+    log: &mut LossLog,
+) -> M {
+    log.record(loss.clone().into_scalar());
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    optim.step(lr, model, grads)
+}
+
 /// A fresh Adam optimiser, or the one saved in a checkpoint when resuming.
 pub(super) fn adam(saved: Option<Vec<u8>>, dir: &Path) -> Result<ModuleOptimizer, TrainingError> {
     let optim = AdamConfig::new().init();
@@ -424,10 +438,7 @@ fn train_autoencoder(
             (0..cfg.ae_batch).map(|_| (rng.random_range(0..pool.scenes.len()), rng.random_range(0..cells))).collect();
         let x = pool.batch(&picks, &dev);
         let loss = (ae.decode(ae.encode(x.clone())) - x).powi_scalar(2).mean();
-        let value = loss.clone().into_scalar();
-        let grads = GradientsParams::from_grads(loss.backward(), &ae);
-        ae = optim.step(cfg.ae_lr, ae, grads);
-        log.record(value);
+        ae = descend(&mut optim, cfg.ae_lr, ae, loss, &mut log);
         meta.autoencoder_steps += 1;
         if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
             meta.id = checkpoint_id(meta);
@@ -475,11 +486,7 @@ impl DenoiserTraining<'_> {
                 (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
             let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
             let pred = dn.forward(noisy, observed, mask.clone(), time);
-            let loss = unobserved_mse(pred, target, mask);
-            let value = loss.clone().into_scalar();
-            let grads = GradientsParams::from_grads(loss.backward(), &dn);
-            dn = optim.step(cfg.dn_lr, dn, grads);
-            log.record(value);
+            dn = descend(&mut optim, cfg.dn_lr, dn, unobserved_mse(pred, target, mask), &mut log);
             meta.denoiser_steps += 1;
             if meta.denoiser_steps.is_multiple_of(cfg.checkpoint_every) {
                 meta.id = checkpoint_id(meta);
