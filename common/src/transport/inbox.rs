@@ -9,12 +9,12 @@ use zenoh::{Session, pubsub::Subscriber, sample::Sample};
 use super::{
     error::{TransportError, ctx},
     ring::Ring,
-    sequence::Sequences,
+    sequence::{Sequences, open_stamp},
 };
 use crate::{
     auth::RunSecret,
     keys::{Keys, last_chunk},
-    msg::{Message, MsgError, decode, validate},
+    msg::{Message, MsgError, Stamp, decode, validate},
 };
 
 /// Why an arrival was refused before anything could use it.
@@ -72,19 +72,29 @@ impl<M: Message> Inbox<M> {
     pub async fn recv<T>(&self, check: impl FnOnce(M) -> Result<T, validate::Refusal>) -> (String, Result<T, Refusal>) {
         let s = self.ring.pop().await;
         let sender = last_chunk(s.key_expr().as_str()).to_string();
-        let payload = s.payload().to_bytes();
-        let m = match self.sequences.observe(
-            self.secret.as_deref(),
-            &sender,
-            s.key_expr().as_str(),
-            &payload,
-            s.attachment(),
-        ) {
-            Ok(()) => decode_payload(s.payload()).map_err(Refusal::from).and_then(|m| Ok(check(m)?)),
-            Err(why) => Err(Refusal::Sequence(why)),
-        };
+        let m = open::<M>(self.secret.as_deref(), &s).and_then(|(stamp, payload)| {
+            self.sequences.observe(&sender, &stamp).map_err(Refusal::Sequence)?;
+            Ok(check(decode(&payload)?)?)
+        });
         (sender, m)
     }
+}
+
+/// An arrival's payload, refused if it is over `M::MAX_BYTES` before it is copied or hashed,
+/// and its stamp, opened and (where the run has a secret) verified: what every stamped
+/// arrival goes through before its sender's sequence or the decoder sees it.
+pub(crate) fn open<'a, M: Message>(
+    secret: Option<&RunSecret>,
+    sample: &'a Sample,
+) -> Result<(Stamp, std::borrow::Cow<'a, [u8]>), Refusal> {
+    let len = sample.payload().len();
+    if len > M::MAX_BYTES {
+        return Err(MsgError::TooLarge { name: M::NAME, len, max: M::MAX_BYTES }.into());
+    }
+    let payload = sample.payload().to_bytes();
+    let stamp =
+        open_stamp(secret, sample.key_expr().as_str(), &payload, sample.attachment()).map_err(Refusal::Sequence)?;
+    Ok((stamp, payload))
 }
 
 /// Decodes `payload`, refusing an oversized one before copying it.

@@ -25,15 +25,15 @@ use zenoh::{
 
 use super::{
     error::{TransportError, ctx},
-    inbox::{Refusal, decode_payload},
+    inbox::{Refusal, decode_payload, open},
     refusals::Refusals,
-    sequence::{open_stamp, seal},
+    sequence::seal,
 };
 use crate::{
     auth::RunSecret,
     keys::{Keys, Role, last_chunk},
     msg::{
-        Message, MsgError, ReconReply, ReconRequest, Reconstruction, Stamp, encode,
+        Message, MsgError, ReconReply, ReconRequest, Reconstruction, Stamp, decode, encode,
         validate::{self, ReconShape, Validated},
     },
     reconstruct::{ReconError, Reconstruct},
@@ -216,15 +216,10 @@ impl ReconClient {
             Err(e) => return refused(format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
             Ok(sample) => sample,
         };
-        if let Some(secret) = self.keys.secret() {
-            let signed =
-                open_stamp(Some(secret), sample.key_expr().as_str(), &sample.payload().to_bytes(), sample.attachment());
-            if let Err(why) = signed {
-                return refused(format!("reply {why}"));
-            }
-        }
-        match decode_payload::<ReconReply>(sample.payload()) {
-            Err(e) => refused(format!("undecodable reply: {e}")),
+        let reply = open::<ReconReply>(self.keys.secret().map(|s| s.as_ref()), sample)
+            .and_then(|(_, payload)| Ok(decode::<ReconReply>(&payload)?));
+        match reply {
+            Err(e) => refused(format!("unusable reply: {e}")),
             Ok(r) if r.request_id != req.request_id => refused(format!("reply to request {} instead", r.request_id)),
             Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
             Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, rec) {

@@ -57,7 +57,7 @@ pub(crate) fn seal(secret: Option<&RunSecret>, key: &str, stamp: Stamp, payload:
 }
 
 /// The stamp of an arrival of `payload` on `key`: decoded and, where the receiver holds the
-/// run's secret, verified; `Err` says why it is refused.
+/// run's secret, verified, before anything else looks at it; `Err` says why it is refused.
 pub(crate) fn open_stamp(
     secret: Option<&RunSecret>,
     key: &str,
@@ -106,19 +106,10 @@ pub struct Sequences {
 }
 
 impl Sequences {
-    /// Checks the stamp (`attachment`) of an arrival of `payload` on `key` from `sender`:
-    /// `Err` says why it is refused (no stamp, an undecodable one, one the run's secret does
-    /// not verify, or a sequence number already seen). Only a verified stamp touches the
-    /// sender's state.
-    pub fn observe(
-        &self,
-        secret: Option<&RunSecret>,
-        sender: &str,
-        key: &str,
-        payload: &[u8],
-        attachment: Option<&ZBytes>,
-    ) -> Result<(), String> {
-        let stamp = open_stamp(secret, key, payload, attachment)?;
+    /// Checks the stamp of an arrival from `sender` (opened, and verified where the run has a
+    /// secret, by [`open_stamp`]): `Err` says why it is refused (a sequence number already
+    /// seen, or one jumping absurdly far).
+    pub fn observe(&self, sender: &str, stamp: &Stamp) -> Result<(), String> {
         let mut all = self.per_sender.lock().expect("sequences lock");
         let Some(s) = all.get_mut(sender) else {
             if all.len() >= MAX_SENDERS {
@@ -192,14 +183,14 @@ impl Sequences {
 mod tests {
     use super::*;
 
-    fn stamp(incarnation: u64, seq: u64) -> ZBytes {
-        encode(&Stamp { incarnation, seq, tag: None }).into()
+    fn stamp(incarnation: u64, seq: u64) -> Stamp {
+        Stamp { incarnation, seq, tag: None }
     }
 
     #[test]
     fn gaps_restarts_and_replays_per_sender() {
         let s = Sequences::default();
-        let ok = |who: &str, inc, seq| s.observe(None, who, "k", b"", Some(&stamp(inc, seq)));
+        let ok = |who: &str, inc, seq| s.observe(who, &stamp(inc, seq));
         // A late subscriber starts anywhere in the stream.
         assert!(ok("actor-0", 7, 40).is_ok());
         assert!(ok("actor-0", 7, 41).is_ok());
@@ -209,8 +200,8 @@ mod tests {
         assert!(ok("actor-1", 3, 0).is_ok(), "other senders are their own streams");
         assert!(ok("actor-0", 8, 0).is_ok(), "a restart starts over");
         assert!(ok("actor-0", 8, 1).is_ok());
-        assert!(s.observe(None, "actor-0", "k", b"", None).unwrap_err().contains("no sequence stamp"));
-        assert!(s.observe(None, "actor-0", "k", b"", Some(&ZBytes::from(vec![1u8, 2, 3]))).is_err());
+        assert!(open_stamp(None, "k", b"", None).unwrap_err().contains("no sequence stamp"));
+        assert!(open_stamp(None, "k", b"", Some(&ZBytes::from(vec![1u8, 2, 3]))).is_err());
         assert_eq!((s.gaps(), s.restarts()), (3, 1));
         assert_eq!(s.per_sender()["actor-0"].gaps, 3);
         assert_eq!(s.per_sender()["actor-1"], SenderSequence { incarnation: 3, next: 1, ..Default::default() });
@@ -222,7 +213,7 @@ mod tests {
     #[test]
     fn a_forged_sequence_number_cannot_stall_the_real_sender() {
         let s = Sequences::default();
-        let ok = |seq| s.observe(None, "actor-0", "k", b"", Some(&stamp(7, seq)));
+        let ok = |seq| s.observe("actor-0", &stamp(7, seq));
         assert!(ok(10).is_ok());
         assert!(ok(u64::MAX).unwrap_err().contains("jumps past"));
         assert!(ok(11).is_ok(), "the real sender goes on");
@@ -233,7 +224,7 @@ mod tests {
         assert_eq!(s.per_sender()["actor-0"].resyncs, 1);
         // Replays out of order are still refused: a resync needs consecutive numbers.
         let s = Sequences::default();
-        let ok = |seq| s.observe(None, "actor-0", "k", b"", Some(&stamp(7, seq)));
+        let ok = |seq| s.observe("actor-0", &stamp(7, seq));
         assert!(ok(50).is_ok());
         assert!([40, 45, 41, 47, 42, 49].iter().all(|&q| ok(q).is_err()));
     }
@@ -246,12 +237,15 @@ mod tests {
         let keys = Keys::new("r").unwrap().with_secret(secret.clone());
         let real = Stamper::new(&keys);
         let s = Sequences::default();
-        let arrive =
-            |att: Vec<u8>, payload: &[u8]| s.observe(Some(&secret), "actor-0", "k", payload, Some(&ZBytes::from(att)));
+        let arrive = |att: Vec<u8>, payload: &[u8]| {
+            let stamp = open_stamp(Some(&secret), "k", payload, Some(&ZBytes::from(att)))?;
+            s.observe("actor-0", &stamp)
+        };
         assert!(arrive(real.next("k", b"t0"), b"t0").is_ok());
         let forged = encode(&Stamp {
             incarnation: decode::<Stamp>(&real.next("k", b"x")).unwrap().incarnation,
-            seq: u64::MAX - 1,
+            // Far enough ahead to make every real stamp a replay, were it let near the state.
+            seq: 1000,
             tag: None,
         });
         assert_eq!(arrive(forged, b"t1").unwrap_err(), "not signed with the run's secret");

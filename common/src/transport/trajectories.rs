@@ -12,7 +12,7 @@ use zenoh::{Session, bytes::ZBytes, pubsub::Subscriber, sample::Sample};
 use super::{
     error::{TransportError, ctx},
     fair_queue::{FairReceiver, fair_queue},
-    inbox::decode_payload,
+    inbox::{decode_payload, open},
     refusals::Refusals,
     sequence::Sequences,
 };
@@ -76,15 +76,9 @@ pub async fn trajectory_intake(
         .declare_subscriber(keys.trajectories_any())
         .callback(move |s: Sample| {
             let sender = last_chunk(s.key_expr().as_str()).to_string();
-            let len = s.payload().len();
-            if len > Trajectory::MAX_BYTES {
-                refusals.refuse(&sender, Trajectory::NAME, &format!("{len} bytes, over the limit"));
-                return;
-            }
-            let payload = s.payload().to_bytes();
-            if let Err(why) =
-                sequences.observe(secret.as_deref(), &sender, s.key_expr().as_str(), &payload, s.attachment())
-            {
+            let opened = open::<Trajectory>(secret.as_deref(), &s)
+                .and_then(|(stamp, _)| sequences.observe(&sender, &stamp).map_err(Refusal::Sequence));
+            if let Err(why) = opened {
                 refusals.refuse(&sender, Trajectory::NAME, &why);
                 return;
             }

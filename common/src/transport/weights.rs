@@ -19,15 +19,15 @@ use zenoh::{Session, qos::CongestionControl, query::ConsolidationMode};
 
 use super::{
     error::{TransportError, ctx},
-    inbox::{Inbox, Refusal, decode_payload},
+    inbox::{Inbox, Refusal, open},
     refusals::Refusals,
-    sequence::{Sequences, Stamper, open_stamp},
+    sequence::{Sequences, Stamper},
     tasks::AbortOnDrop,
 };
 use crate::{
     auth::RunSecret,
     keys::Keys,
-    msg::{Message, PolicyWeights},
+    msg::{Message, PolicyWeights, decode},
 };
 
 /// Learner side: the encoded newest version, published and served.
@@ -170,11 +170,7 @@ async fn ask_learner(
     let mut got = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(s) = reply.result() {
-            let signed = open_stamp(secret, s.key_expr().as_str(), &s.payload().to_bytes(), s.attachment());
-            got.push(match signed {
-                Ok(_) => decode_payload::<PolicyWeights>(s.payload()).map_err(Refusal::from),
-                Err(why) => Err(Refusal::Sequence(why)),
-            });
+            got.push(open::<PolicyWeights>(secret, s).and_then(|(_, payload)| Ok(decode(&payload)?)));
         }
     }
     got
