@@ -285,8 +285,7 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
 fn tested_version(policy_dir: &Path, last: &LearnerMeta) -> Result<(PathBuf, String)> {
     let val = |version: u64| {
         last.history.iter().find(|p| p.version == version).map_or(String::from("not evaluated"), |p| {
-            let ci = (p.ant_ci95.iter().map(|c| c * c).sum::<f64>()).sqrt() / p.ant_ci95.len().max(1) as f64;
-            format!("mean val ANT {:.3} ± {ci:.3}", best::score(p))
+            format!("mean val ANT {:.3} ± {:.3}", best::score(p), best::score_ci95(p))
         })
     };
     let dir = best::best_dir(policy_dir);

@@ -25,6 +25,11 @@ pub fn score(point: &EvalPoint) -> f64 {
     point.ant.iter().sum::<f64>() / point.ant.len().max(1) as f64
 }
 
+/// Half-width of the 95% interval of [`score`], the categories' evaluations being independent.
+pub fn score_ci95(point: &EvalPoint) -> f64 {
+    point.ant_ci95.iter().map(|c| c * c).sum::<f64>().sqrt() / point.ant_ci95.len().max(1) as f64
+}
+
 /// The best version so far and the weights of versions awaiting their evaluation.
 pub struct BestPolicy {
     dir: PathBuf,
@@ -91,6 +96,13 @@ mod tests {
 
     fn point(version: u64, ant: [f64; 2]) -> EvalPoint {
         EvalPoint { episodes: 10 * version, version, ant: ant.to_vec(), ant_ci95: vec![0.1, 0.1] }
+    }
+
+    #[test]
+    fn the_score_is_the_mean_over_categories_with_its_interval() {
+        let p = point(1, [0.5, 1.0]);
+        assert_eq!(score(&p), 0.75);
+        assert!((score_ci95(&p) - 0.02f64.sqrt() / 2.0).abs() < 1e-12, "{}", score_ci95(&p));
     }
 
     #[test]
