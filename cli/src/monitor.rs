@@ -48,19 +48,37 @@ pub struct MonitorArgs {
     zenoh: ZenohArgs,
 }
 
-/// One process as the monitor sees it.
-#[derive(Clone, Debug, Serialize)]
+/// One process as the monitor sees it (in JSON also `alive`, what scripts read: not dead).
+#[derive(Clone, Debug)]
 pub struct Process {
     /// `<role>/<id>`.
     pub name: String,
-    /// Alive now: it answered, or holds its liveliness token, or the learner sees it.
-    pub alive: bool,
     /// Answering, alive without an answer in time, or dead.
     pub state: State,
     /// Its stats, when it answered (absent for one that died).
     pub stats: Option<RoleStats>,
     /// Rates since the previous snapshot (or since it started), per second.
     pub rates: BTreeMap<String, f64>,
+}
+
+impl Process {
+    /// Alive now: it answered, or holds its liveliness token, or the learner sees it.
+    pub fn alive(&self) -> bool {
+        self.state != State::Dead
+    }
+}
+
+impl Serialize for Process {
+    fn serialize<S: serde::Serializer>(&self, out: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut p = out.serialize_struct("Process", 5)?;
+        p.serialize_field("name", &self.name)?;
+        p.serialize_field("alive", &self.alive())?;
+        p.serialize_field("state", &self.state)?;
+        p.serialize_field("stats", &self.stats)?;
+        p.serialize_field("rates", &self.rates)?;
+        p.end()
+    }
 }
 
 /// Counters shown as rates.
@@ -148,11 +166,11 @@ async fn snapshot(
                 (rate.to_string(), per_s)
             })
             .collect();
-        by_name.insert(name.clone(), Process { name, alive: true, state: State::Answering, stats: Some(s), rates });
+        by_name.insert(name.clone(), Process { name, state: State::Answering, stats: Some(s), rates });
     }
     for p in by_name.values_mut().filter(|p| p.stats.is_none()) {
-        p.alive = roll.alive.contains(&p.name) && !roll.left.contains(&p.name);
-        p.state = if p.alive { State::NoAnswer } else { State::Dead };
+        let alive = roll.alive.contains(&p.name) && !roll.left.contains(&p.name);
+        p.state = if alive { State::NoAnswer } else { State::Dead };
     }
     Ok(by_name.into_values().collect())
 }
@@ -163,7 +181,7 @@ const QUERY: Duration = Duration::from_secs(1);
 const RETRY: Duration = Duration::from_millis(100);
 
 fn dead(name: &str) -> Process {
-    Process { name: name.to_string(), alive: false, state: State::Dead, stats: None, rates: BTreeMap::new() }
+    Process { name: name.to_string(), state: State::Dead, stats: None, rates: BTreeMap::new() }
 }
 
 /// Sum of every metric named `…/refused` or `…/rejected`.
@@ -192,7 +210,7 @@ pub fn table(processes: &[Process]) -> String {
     );
     for p in processes {
         let Some(s) = &p.stats else {
-            let why = if p.alive { "yes    (no answer in time)" } else { "DEAD" };
+            let why = if p.alive() { "yes    (no answer in time)" } else { "DEAD" };
             out.push_str(&format!("{:<32} {why:>5}\n", p.name));
             continue;
         };
@@ -202,7 +220,7 @@ pub fn table(processes: &[Process]) -> String {
         out.push_str(&format!(
             "{:<32} {:>5} {:<12} {:>7} {:>7} {:>9.1} {:>9.1} {:>6} {:>8.1} {:>8.1} {:>8.3} {:>8.4} {:>7}  {}\n",
             p.name,
-            if p.alive { "yes" } else { "DEAD" },
+            if p.alive() { "yes" } else { "DEAD" },
             s.host.chars().take(12).collect::<String>(),
             s.labels.get("pid").map_or("-", String::as_str),
             s.version,
