@@ -22,7 +22,10 @@ use std::{
     os::unix::fs::symlink,
     path::{Path, PathBuf},
     process::Command,
-    sync::atomic::{AtomicU64, Ordering},
+    sync::{
+        Arc,
+        atomic::{AtomicU64, Ordering},
+    },
 };
 
 use diffvas_common::{
@@ -39,42 +42,58 @@ use tokio::time::timeout;
 
 const RUN: &str = "deploy";
 
-/// A test CA and its identities, made by `deploy/make-certs.sh`.
+/// A test CA, its instances' certificates and the router config naming them, made by
+/// `deploy/make-certs.sh`.
 struct Pki {
     dir: PathBuf,
 }
 
 impl Pki {
-    /// Certificates whose router names include `hosts`.
-    fn make(dir: &Path, hosts: &[&str]) -> Pki {
-        let out = Command::new(repo("deploy/make-certs.sh")).arg(dir).args(hosts).output().unwrap();
+    /// Certificates for `instances`, whose router names include `hosts`.
+    fn make(dir: &Path, hosts: &[&str], instances: &[&str]) -> Pki {
+        let mut command = Command::new(repo("deploy/make-certs.sh"));
+        command.arg(dir);
+        for host in hosts {
+            command.args(["--router-host", host]);
+        }
+        let out = command.args(instances).output().unwrap();
         assert!(out.status.success(), "make-certs.sh: {}", String::from_utf8_lossy(&out.stderr));
         Pki { dir: dir.to_path_buf() }
     }
 
-    /// A working directory for a process of `identity`: the shipped configs read `certs/`.
-    fn workdir(&self, identity: &str) -> PathBuf {
-        let dir = self.dir.join(format!("as-{identity}"));
+    /// The router's config with the access-control policy for these instances.
+    fn router_config(&self) -> String {
+        self.dir.join("router.json5").display().to_string()
+    }
+
+    /// A working directory for `instance`'s process: the shipped configs read `certs/`.
+    fn workdir(&self, instance: &str) -> PathBuf {
+        let dir = self.dir.join(format!("as-{instance}"));
         if !dir.exists() {
             std::fs::create_dir(&dir).unwrap();
-            symlink(self.dir.join(identity), dir.join("certs")).unwrap();
+            symlink(self.dir.join(instance), dir.join("certs")).unwrap();
         }
         dir
     }
 
-    /// The shipped client config as `identity`, dialling `router`, for a session of this test
-    /// process (whose one working directory cannot be every identity's).
-    fn client(&self, identity: &str, router: &str) -> zenoh::Config {
+    /// The shipped client config as `instance`, dialling `router`, for a session of this test
+    /// process (whose one working directory cannot be every instance's).
+    fn client(&self, instance: &str, router: &str) -> zenoh::Config {
         let mut ep = Endpoints::connecting_to(&[router.to_string()]);
         ep.config_file = Some(repo("deploy/zenoh/secure/client.json5").into());
         let mut c = zenoh_config(&ep).unwrap();
         for (key, file) in
             [("root_ca_certificate", "ca.pem"), ("connect_certificate", "cert.pem"), ("connect_private_key", "key.pem")]
         {
-            let path = self.dir.join(identity).join(file).display().to_string();
+            let path = self.dir.join(instance).join(file).display().to_string();
             c.insert_json5(&format!("transport/link/tls/{key}"), &format!("{path:?}")).unwrap();
         }
         c
+    }
+
+    /// A session of this test process as `instance`.
+    async fn open(&self, instance: &str, router: &str) -> Session {
+        timeout(T, zenoh::open(self.client(instance, router))).await.unwrap().unwrap()
     }
 }
 
@@ -99,25 +118,17 @@ fn on_host(netns: Option<&str>, program: impl AsRef<std::ffi::OsStr>) -> Command
     }
 }
 
-/// A `diffvas` role as `identity` with the secure configs, in network namespace `netns`.
-fn secure_role(
-    pki: &Pki,
-    dir: &Path,
-    netns: Option<&str>,
-    identity: &str,
-    id: &str,
-    link: Link,
-    args: Vec<String>,
-) -> Role {
-    let (file, flag, router) = match link {
-        Link::Hosts(at) => ("router", "--listen", at),
-        Link::Dials(at) => ("client", "--connect", at),
+/// A `diffvas` role as `instance` (its id and its certificate) with the secure configs, in
+/// network namespace `netns`.
+fn secure_role(pki: &Pki, dir: &Path, netns: Option<&str>, instance: &str, link: Link, args: Vec<String>) -> Role {
+    let (config, flag, router) = match link {
+        Link::Hosts(at) => (pki.router_config(), "--listen", at),
+        Link::Dials(at) => (repo("deploy/zenoh/secure/client.json5"), "--connect", at),
     };
     let mut command = on_host(netns, env!("CARGO_BIN_EXE_diffvas"));
-    command.args(args).args(["--run", RUN, flag, router]);
-    command.args(["--zenoh-config".to_string(), repo(&format!("deploy/zenoh/secure/{file}.json5"))]);
-    command.current_dir(pki.workdir(identity));
-    Role::spawn(dir, id, command)
+    command.args(args).args(["--run", RUN, flag, router, "--zenoh-config", &config]);
+    command.current_dir(pki.workdir(instance));
+    Role::spawn(dir, instance, command)
 }
 
 /// Weights the actor would adopt if they reached it: the network the learner builds (its grid,
@@ -139,41 +150,80 @@ async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64, 
     }
 }
 
+/// The instances of the access-control tests: those a run starts, and spares whose
+/// certificates a test process uses.
+const INSTANCES: &[&str] =
+    &["learner-0", "diffusion-worker-0", "diffusion-worker-1", "actor-0", "actor-1", "evaluator-0", "monitor"];
+
+/// A learner hosting the TLS router, a worker and an actor (each as its own instance), once
+/// the actor trains the policy through the router; the test watches as `monitor`.
+struct SecureRun {
+    router: String,
+    config: PathBuf,
+    watcher: Session,
+    roles: Vec<Role>,
+}
+
+impl SecureRun {
+    async fn start(pki: &Pki, dir: &Path) -> SecureRun {
+        let config = roles::tiny_config(dir);
+        let router = format!("tls/127.0.0.1:{}", free_port());
+        let policy = roles::learner_args(&config, &dir.join("policy"));
+        let roles = vec![
+            secure_role(pki, dir, None, "learner-0", Link::Hosts(&router), policy),
+            secure_role(
+                pki,
+                dir,
+                None,
+                "diffusion-worker-0",
+                Link::Dials(&router),
+                roles::worker_args("diffusion-worker-0"),
+            ),
+            secure_role(pki, dir, None, "actor-0", Link::Dials(&router), roles::actor_args("actor-0", 0, &config)),
+        ];
+        let watcher = pki.open("monitor", &router).await;
+        until(&watcher, "the actor trains the policy through the TLS router", |s| {
+            version(s, "learner-0") >= 2
+                && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+                && version(s, "actor-0") >= 1
+        })
+        .await;
+        SecureRun { router, config, watcher, roles }
+    }
+
+    async fn stop(self, sessions: Vec<Session>) {
+        for s in sessions.into_iter().chain([self.watcher]) {
+            timeout(T, s.close()).await.unwrap().unwrap();
+        }
+        for r in self.roles.into_iter().rev() {
+            r.stop();
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certificates_in() {
     let dir = tempfile::tempdir().unwrap();
     let dir = dir.path();
-    let pki = Pki::make(&dir.join("certs"), &[]);
-    let config = roles::tiny_config(dir);
-    let router = format!("tls/127.0.0.1:{}", free_port());
-    let role = |identity, id, args| secure_role(&pki, dir, None, identity, id, Link::Dials(&router), args);
-    let policy = roles::learner_args(&config, &dir.join("policy"));
-    let learner = secure_role(&pki, dir, None, "learner", "learner-0", Link::Hosts(&router), policy);
-    let worker = role("diffusion-worker", "diffusion-worker-0", roles::worker_args("diffusion-worker-0"));
-    let actor = role("actor", "actor-0", roles::actor_args("actor-0", 0, &config));
-    let watcher = timeout(T, zenoh::open(pki.client("monitor", &router))).await.unwrap().unwrap();
-    until(&watcher, "the actor trains the policy through the TLS router", |s| {
-        version(s, "learner-0") >= 2
-            && metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
-            && version(s, "actor-0") >= 1
-    })
-    .await;
+    let pki = Pki::make(&dir.join("certs"), &[], INSTANCES);
+    let run = SecureRun::start(&pki, dir).await;
+    let (router, config, watcher) = (&run.router, &run.config, &run.watcher);
 
     // An actor's certificate, stolen or misused: the router lets its holder in as an actor
     // (its liveliness reaches the learner) but drops its weights.
-    let rogue = timeout(T, zenoh::open(pki.client("actor", &router))).await.unwrap().unwrap();
-    let alive = Keys::new(RUN).unwrap().alive(Kind::Actor, "rogue").unwrap();
+    let rogue = pki.open("actor-1", router).await;
+    let alive = Keys::new(RUN).unwrap().alive(Kind::Actor, "actor-1").unwrap();
     let _token = rogue.liveliness().declare_token(alive).await.unwrap();
-    until(&watcher, "the learner sees the rogue join", |s| metric(s, "learner-0", "members/actor/rogue") == 1.0).await;
+    until(watcher, "the learner sees the rogue join", |s| metric(s, "learner-0", "members/actor/actor-1") == 1.0).await;
     // Far newer, yet within the jump an actor accepts (`MAX_VERSION_JUMP`): only the router
     // stands in the way.
     let forged = MAX_VERSION_JUMP / 2;
-    let before = roles::stats(&watcher).await;
+    let before = roles::stats(watcher).await;
     // Each publication is repeated on every poll, so that neither the refusal below nor the
     // adoption after it hangs on one delivery (a loaded machine once lost the race).
-    let (rounds, watching) = (AtomicU64::new(0), &watcher);
+    let (rounds, watching) = (AtomicU64::new(0), watcher);
     let republish = |session: &Session, version: u64, incarnation: u64| {
-        let (payload, round) = (forged_weights(&config, version), rounds.fetch_add(1, Ordering::Relaxed));
+        let (payload, round) = (forged_weights(config, version), rounds.fetch_add(1, Ordering::Relaxed));
         let session = session.clone();
         async move {
             timeout(T, publish_weights(&session, payload, incarnation, round)).await.unwrap();
@@ -184,7 +234,7 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     forge().await;
     // Had the forgery reached the actor, it would hold its version and skip every real one
     // after it: it follows the learner past the forgery instead.
-    let published = version(&roles::stats(&watcher).await, "learner-0");
+    let published = version(&roles::stats(watcher).await, "learner-0");
     let (after, _) = until_with(forge, "the actor adopts a version the learner published after the forgery", |s| {
         version(s, "actor-0") > published
     })
@@ -194,7 +244,7 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     assert_eq!(refused(&after), refused(&before), "the forgery never reached the actor to be refused there");
 
     // The same message from the learner's identity is adopted: the check can fail.
-    let stolen_learner = timeout(T, zenoh::open(pki.client("learner", &router))).await.unwrap().unwrap();
+    let stolen_learner = pki.open("learner-0", router).await;
     let control = forged + 1000;
     until_with(
         || republish(&stolen_learner, control, 0x600d),
@@ -204,18 +254,129 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     .await;
 
     // A certificate from another CA does not get a session at all.
-    let other = Pki::make(&dir.join("other-ca"), &[]);
-    let mut stranger = other.client("actor", &router);
+    let other = Pki::make(&dir.join("other-ca"), &[], &["actor-0"]);
+    let mut stranger = other.client("actor-0", router);
     stranger.insert_json5("connect/timeout_ms", "3000").unwrap();
     stranger.insert_json5("connect/exit_on_failure", "true").unwrap();
     assert!(timeout(T, zenoh::open(stranger)).await.unwrap().is_err(), "a stranger's certificate opens no session");
 
-    for s in [rogue, stolen_learner, watcher] {
-        timeout(T, s.close()).await.unwrap().unwrap();
-    }
-    for r in [actor, worker, learner] {
-        r.stop();
-    }
+    run.stop(vec![rogue, stolen_learner]).await;
+}
+
+/// A queryable of `session` on `key` that counts the queries it gets and answers none.
+async fn counting_queryable(session: &Session, key: String) -> (zenoh::query::Queryable<()>, Arc<AtomicU64>) {
+    let asked = Arc::new(AtomicU64::new(0));
+    let count = asked.clone();
+    let q = session.declare_queryable(key).callback(move |_| _ = count.fetch_add(1, Ordering::Relaxed)).await.unwrap();
+    (q, asked)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn each_instance_may_send_only_on_its_own_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let pki = Pki::make(&dir.join("certs"), &[], INSTANCES);
+    let run = SecureRun::start(&pki, dir).await;
+    let (router, watcher, keys) = (&run.router, &run.watcher, Keys::new(RUN).unwrap());
+    let learner = |s: &[RoleStats], name: &str| metric(s, "learner-0", name);
+    // An actor's certificate used against the others' keys, and a worker's and an evaluator's
+    // on their own keys for the control: whatever reaches the learner is counted there.
+    let actor = pki.open("actor-1", router).await;
+    let worker = pki.open("diffusion-worker-1", router).await;
+    let worker_elsewhere = pki.open("diffusion-worker-1", router).await;
+    let evaluator = pki.open("evaluator-0", router).await;
+    let before = roles::stats(watcher).await;
+
+    // Trajectories and evaluations: each round puts the forgeries first and the controls after
+    // them, so once two rounds of controls are counted the first forgeries had their chance.
+    let publishers = [
+        support::matched_publisher(&actor, keys.trajectories("actor-0").unwrap()).await,
+        support::matched_publisher(&actor, keys.trajectories("actor-9").unwrap()).await,
+        support::matched_publisher(&actor, keys.evaluations("evaluator-9").unwrap()).await,
+    ];
+    let own = support::matched_publisher(&actor, keys.trajectories("actor-1").unwrap()).await;
+    let evaluation = support::matched_publisher(&evaluator, keys.evaluations("evaluator-0").unwrap()).await;
+    let round = || async {
+        for p in &publishers {
+            p.put(b"forged".to_vec()).await.unwrap();
+        }
+        own.put(b"own key".to_vec()).await.unwrap();
+        evaluation.put(b"own key".to_vec()).await.unwrap();
+        roles::stats(watcher).await
+    };
+    // What reached the learner from `peer`'s key since `before` (each arrival is refused there:
+    // none is a stamped message).
+    let n = |s: &[RoleStats], peer: &str| {
+        let refused = |s: &[RoleStats]| learner(s, &format!("intake/refused/{peer}"));
+        refused(s) - refused(&before)
+    };
+    let (after, _) = until_with(round, "two rounds of the controls reach the learner", |s| {
+        n(s, "actor-1") >= 2.0 && n(s, "evaluator-0") >= 2.0
+    })
+    .await;
+    assert_eq!(n(&after, "actor-0"), 0.0, "actor-1 put on actor-0's trajectory key");
+    assert_eq!(n(&after, "actor-9"), 0.0, "actor-1 put on another actor's trajectory key");
+    assert_eq!(n(&after, "evaluator-9"), 0.0, "an actor put an evaluation");
+
+    // A worker's presence and queryable: only a worker, and only under its own id. The controls
+    // are declared last; the actor, seeing the worker's token, asks its queryable.
+    let worker_token = |id: &str| keys.alive(Kind::DiffusionWorker, id).unwrap();
+    let _tokens = [
+        actor.liveliness().declare_token(worker_token("phantom-a")).await.unwrap(),
+        worker_elsewhere.liveliness().declare_token(worker_token("phantom-b")).await.unwrap(),
+    ];
+    let (_q1, intercepted_by_actor) = counting_queryable(&actor, keys.recon("diffusion-worker-0").unwrap()).await;
+    let (_q2, intercepted_by_worker) = counting_queryable(&worker_elsewhere, keys.recon_any()).await;
+    let (_q3, asked) = counting_queryable(&worker, keys.recon("diffusion-worker-1").unwrap()).await;
+    let _control = worker.liveliness().declare_token(worker_token("diffusion-worker-1")).await.unwrap();
+    let (seen, _) = until(watcher, "the learner sees the worker's own token and the actor asks its queryable", |s| {
+        learner(s, "members/diffusion-worker/diffusion-worker-1") == 1.0 && asked.load(Ordering::Relaxed) > 0
+    })
+    .await;
+    assert_eq!(learner(&seen, "members/diffusion-worker/phantom-a"), 0.0, "an actor holds a worker's token");
+    assert_eq!(learner(&seen, "members/diffusion-worker/phantom-b"), 0.0, "a worker holds another worker's token");
+    assert_eq!(intercepted_by_actor.load(Ordering::Relaxed), 0, "an actor serves a worker's reconstructions");
+    assert_eq!(intercepted_by_worker.load(Ordering::Relaxed), 0, "a worker serves every worker's reconstructions");
+    // Training goes on through the real worker.
+    let episodes = learner(&seen, "intake/episodes/actor-0");
+    until(watcher, "the actor goes on delivering episodes", |s| learner(s, "intake/episodes/actor-0") > episodes).await;
+
+    run.stop(vec![actor, worker, worker_elsewhere, evaluator]).await;
+}
+
+/// The instances of deploy/README.md's three-machine example, whose policy the shipped
+/// `secure/router.json5` holds.
+const EXAMPLE: &[&str] = &[
+    "router",
+    "learner-0",
+    "diffusion-worker-b0",
+    "actor-c0",
+    "actor-c1",
+    "actor-c2",
+    "actor-c3",
+    "evaluator-0",
+    "monitor",
+];
+
+/// `deploy/access-policy.sh` on the shipped router config for `instances`.
+fn access_policy(instances: &[&str]) -> std::process::Output {
+    Command::new(repo("deploy/access-policy.sh"))
+        .arg(repo("deploy/zenoh/secure/router.json5"))
+        .args(instances)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn the_shipped_router_config_is_what_access_policy_writes_for_the_example() {
+    let out = access_policy(EXAMPLE);
+    assert!(out.status.success(), "access-policy.sh: {}", String::from_utf8_lossy(&out.stderr));
+    let shipped = std::fs::read_to_string(repo("deploy/zenoh/secure/router.json5")).unwrap();
+    assert_eq!(String::from_utf8(out.stdout).unwrap(), shipped, "rerun deploy/access-policy.sh for the example");
+    // An id that would widen a key expression is refused by name.
+    let out = access_policy(&["actor-c0", "actor-*"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("'actor-*' is not an instance id"));
 }
 
 /// Network namespaces joined to a hub namespace by veth links, deleted (with their links) on drop.
@@ -313,34 +474,29 @@ async fn three_hosts_train_through_the_router_and_actors_reconnect_after_their_l
     let dir = dir.path();
     // The router answers at 10.213.1.1 (the worker's side) and 10.213.2.1 (the actors').
     let (to_worker, to_actors) = ("tls/10.213.1.1:7447", "tls/10.213.2.1:7447");
-    let pki = Pki::make(&dir.join("certs"), &["10.213.1.1", "10.213.2.1"]);
+    let instances = ["router", "learner-0", "diffusion-worker-0", "actor-0", "actor-1", "monitor"];
+    let pki = Pki::make(&dir.join("certs"), &["10.213.1.1", "10.213.2.1"], &instances);
     let config = roles::tiny_config(dir);
     let (hub, workers, actors) = (hosts.hub(), hosts.spoke(1), hosts.spoke(2));
-    let role = |ns: &str, identity, id, link, args| secure_role(&pki, dir, Some(ns), identity, id, link, args);
+    let role = |ns: &str, instance, link, args| secure_role(&pki, dir, Some(ns), instance, link, args);
 
     let policy = roles::learner_args(&config, &dir.join("policy"));
     let (router, learner) = match zenohd() {
         Some(zenohd) => {
             let mut command = on_host(Some(hub), &zenohd);
-            command.args(["-c", &repo("deploy/zenoh/secure/router.json5")]).current_dir(pki.workdir("router"));
+            command.args(["-c", &pki.router_config()]).current_dir(pki.workdir("router"));
             println!("router: {}", zenohd.display());
             let router = Role::spawn(dir, "zenohd", command);
-            (Some(router), role(hub, "learner", "learner-0", Link::Dials("tls/127.0.0.1:7447"), policy))
+            (Some(router), role(hub, "learner-0", Link::Dials("tls/127.0.0.1:7447"), policy))
         }
         None => {
             println!("router: the learner (no zenohd installed)");
-            (None, role(hub, "learner", "learner-0", Link::Hosts("tls/0.0.0.0:7447"), policy))
+            (None, role(hub, "learner-0", Link::Hosts("tls/0.0.0.0:7447"), policy))
         }
     };
-    let worker = role(
-        workers,
-        "diffusion-worker",
-        "diffusion-worker-0",
-        Link::Dials(to_worker),
-        roles::worker_args("diffusion-worker-0"),
-    );
-    let a0 = role(actors, "actor", "actor-0", Link::Dials(to_actors), roles::actor_args("actor-0", 0, &config));
-    let a1 = role(actors, "actor", "actor-1", Link::Dials(to_actors), roles::actor_args("actor-1", 1, &config));
+    let worker = role(workers, "diffusion-worker-0", Link::Dials(to_worker), roles::worker_args("diffusion-worker-0"));
+    let a0 = role(actors, "actor-0", Link::Dials(to_actors), roles::actor_args("actor-0", 0, &config));
+    let a1 = role(actors, "actor-1", Link::Dials(to_actors), roles::actor_args("actor-1", 1, &config));
 
     // What the test sees, it sees through `diffvas monitor` on the hub host.
     let monitor = || {
