@@ -200,6 +200,102 @@ async fn a_run_survives_kill_9_of_a_worker_an_actor_and_the_learner() {
     timeout(T, watcher.close()).await.unwrap().unwrap();
 }
 
+/// Two crashes inside one checkpoint interval (issue 27): the learner checkpoints at version
+/// `saved` on SIGTERM, then is killed twice without a checkpoint in between (it checkpoints
+/// every 1,000 updates), each time after publishing past `saved`; and, first, killed before
+/// any checkpoint when it was started with `--resume` from the beginning (as the systemd unit
+/// starts it). Each restarted learner publishes past every version an actor holds, so the
+/// actors follow it and its intake refuses none of their episodes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_learner_crashes_inside_one_checkpoint_interval_never_take_versions_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let cluster = Cluster::new(dir.path(), false);
+    let config = std::fs::read_to_string(&cluster.config).unwrap();
+    std::fs::write(&cluster.config, config.replace("checkpoint_every = 1\n", "checkpoint_every = 1000\n")).unwrap();
+    let mut learner = cluster.learner(true);
+    let worker = cluster.worker("diffusion-worker-0");
+    let actor = cluster.actor("actor-0", 0);
+    let watcher =
+        timeout(T, open(&Endpoints::loopback_peer_of(std::slice::from_ref(&cluster.hub)))).await.unwrap().unwrap();
+    let policy = cluster.dir.join("policy");
+
+    // Killed before any checkpoint: the fresh weights of the restarted learner start past what
+    // the first one published.
+    let (all, _) = until(&watcher, "the actor holds version 2", |s| version(s, "actor-0") >= 2).await;
+    learner.kill_9();
+    assert!(read_meta(&policy).is_err(), "no checkpoint yet");
+    let held = version(&all, "actor-0").max(version(&stats(&watcher).await, "actor-0"));
+    learner = cluster.learner(true);
+    let (all, took) =
+        until(&watcher, "the actor follows the learner that had no checkpoint", |s| version(s, "actor-0") > held).await;
+    println!("kill -9 before the first checkpoint: actor held {held}, on {} after {took:?}", version(&all, "actor-0"));
+
+    learner.stop();
+    let saved = read_meta(&policy).unwrap().version;
+    learner = cluster.learner(true);
+    for crash in 0..2 {
+        let v = version(&stats(&watcher).await, "actor-0").max(saved);
+        let (all, _) = until(&watcher, "the actor holds two versions more", |s| version(s, "actor-0") >= v + 2).await;
+        learner.kill_9();
+        assert_eq!(read_meta(&policy).unwrap().version, saved, "no checkpoint since version {saved}");
+        let held = version(&all, "actor-0").max(version(&stats(&watcher).await, "actor-0"));
+        learner = cluster.learner(true);
+        let (all, took) =
+            until(&watcher, "the actor follows the resumed learner", |s| version(s, "actor-0") > held).await;
+        println!(
+            "kill -9 #{crash} after the checkpoint at {saved}: actor held {held}, on {} after {took:?}",
+            version(&all, "actor-0")
+        );
+        assert!(version(&all, "learner-0") >= version(&all, "actor-0"), "versions went backwards: {all:?}");
+    }
+    let (all, _) = until(&watcher, "the resumed learner counts the actor's episodes", |s| {
+        metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
+    })
+    .await;
+    assert_eq!(metric(&all, "learner-0", "intake/refused"), 0.0, "{}", learner.log());
+    learner.stop();
+    for r in [actor, worker] {
+        r.stop();
+    }
+    timeout(T, watcher.close()).await.unwrap().unwrap();
+}
+
+/// The soak (issue 27): `diffvas bench soak` runs the training system undisturbed and then
+/// under every attack at once (forged weights, evaluations and sequence numbers, a silent and
+/// an all-zero phantom worker, a flood, noise) plus a `kill -9` of a random actor or worker
+/// every 6 s; it fails by itself if training stops, a version goes backwards or a checkpoint is
+/// not finite. Here its JSON is checked for those and for the attacks having been made and
+/// refused; its episodes/s ratio is a measurement for `docs/faults.md`, not asserted.
+#[test]
+fn a_soak_under_every_attack_and_random_kill_9s_keeps_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("soak.json");
+    let out = diffvas()
+        .args(["bench", "soak", "--seconds", "30", "--json"])
+        .arg(&json)
+        .current_dir(repo(""))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "bench soak failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    println!("{stdout}");
+    let soak: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(soak["holds"], true);
+    let attacked = &soak["attacked"];
+    assert!(attacked["kills"].as_array().unwrap().len() >= 3, "{attacked}");
+    assert_eq!(attacked["backwards"].as_array().unwrap().len(), 0);
+    assert_eq!(attacked["checkpoint_finite"], true);
+    let (v0, v1) =
+        (attacked["learner_versions"][0].as_u64().unwrap(), attacked["learner_versions"][1].as_u64().unwrap());
+    assert!(v1 > v0 + 1, "the learner trained under attack: {v0}..{v1}");
+    for attack in ["forged weights", "forged evaluations", "sequence 2^64-1", "phantom workers", "malformed"] {
+        assert!(attacked["sent"]["counts"][attack].as_u64().unwrap() > 0, "{attack} was not sent");
+    }
+    let refused = |what: &str| attacked["refused"][what].as_f64().unwrap();
+    assert!(refused("learner intake/refused") > 0.0 && refused("actors weights/refused") > 0.0, "{attacked}");
+    assert!(refused("actors recon/suspected") > 0.0, "the phantom workers were passed over: {attacked}");
+}
+
 /// Any Zenoh client reads the same keys: `deploy/stats.py` (Python, eclipse-zenoh) lists every
 /// process of a routed run with its stats.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -239,7 +335,7 @@ fn listed<'a>(all: &'a [serde_json::Value], name: &str) -> &'a serde_json::Value
 async fn clients_train_through_the_learners_router_and_the_monitor_lists_every_process() {
     let dir = tempfile::tempdir().unwrap();
     let cluster = Cluster::new(dir.path(), true);
-    let mut learner = cluster.learner(false);
+    let mut learner = cluster.learner(true);
     let worker = cluster.worker("diffusion-worker-0");
     let a0 = cluster.actor("actor-0", 0);
     let a1 = cluster.actor("actor-1", 1);

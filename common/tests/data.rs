@@ -7,8 +7,11 @@ use std::path::PathBuf;
 
 use diffvas_common::{
     Category, GridSpec,
-    data::{DataError, DecodedData, Gridding, RealData, decode, load_dota_dir, parse_dota_labels, tile},
-    scene::GriddedScene,
+    data::{
+        DataError, DecodedData, DecodedImage, Gridding, RealData, decode, load_dota_dir, parse_dota_labels,
+        source_image, tile,
+    },
+    scene::{GriddedScene, Scene},
     world::Split,
 };
 
@@ -126,6 +129,62 @@ fn malformed_dota_lines_are_errors_naming_file_and_line() {
     assert!(objs[0].truncated && !objs[0].difficult && objs[1].difficult && !objs[1].truncated);
     let flag = "1 1 5 1 5 3 1 3 ship 3\n";
     assert!(parse_dota_labels(flag, &path).unwrap_err().to_string().contains("difficult flag is \"3\""));
+    // A file saved with a UTF-8 byte-order mark reads as without one.
+    let bom = "\u{feff}798.0 1 805 1 805 9 798 9 ship 0\n";
+    assert_eq!(parse_dota_labels(bom, &path).unwrap().len(), 1);
+}
+
+/// The devkit's `ImgSplit` names its pieces `NAME__RATE__LEFT___UP`: every piece of one source
+/// image lands in the same split, whatever the pieces' count.
+#[test]
+fn the_pieces_of_one_image_never_straddle_splits() {
+    assert_eq!(source_image("P0004__1__0___824"), "P0004");
+    assert_eq!(source_image("P0004__0.5__1648___0"), "P0004");
+    for plain in ["P0004", "my__image", "a__b__c___d", "__1__0___0"] {
+        assert_eq!(source_image(plain), plain);
+    }
+    // Six source images, the first cut into five pieces, the others into one or two.
+    let grid = GridSpec::new(2, 2);
+    let piece = |name: String| {
+        let scene =
+            Scene { name: name.clone(), image: image::RgbImage::new(16, 16), objects: Vec::new(), terrain: None };
+        DecodedImage { name, scenes: vec![GriddedScene::new(&scene, grid, 8)] }
+    };
+    let mut images = Vec::new();
+    for (k, pieces) in [5, 1, 2, 1, 2, 1].into_iter().enumerate() {
+        images.extend((0..pieces).map(|p| piece(format!("P{k:04}__1__{}___0", p * 824))));
+    }
+    let data = DecodedData { dir: "pieces".into(), images, skipped: Vec::new(), from_cache: false };
+    let sources = |split| {
+        let mut s: Vec<String> = data.split(split).unwrap().iter().map(|g| source_image(&g.name).to_string()).collect();
+        s.dedup();
+        s
+    };
+    // By source image, 50/17/33 of six: three, one, two; by piece it would have cut P0000's
+    // five pieces from the rest of its image's.
+    assert_eq!(sources(Split::Train), ["P0000", "P0001", "P0002"]);
+    assert_eq!(sources(Split::Val), ["P0003"]);
+    assert_eq!(sources(Split::Test), ["P0004", "P0005"]);
+    assert_eq!(data.split(Split::Train).unwrap().len(), 8, "every piece of the train images");
+}
+
+#[test]
+fn a_truncated_jpeg_is_skipped_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    let img = image::RgbImage::from_fn(128, 128, |x, y| image::Rgb([(x * 2) as u8, (y * 2) as u8, 40]));
+    for name in ["full", "half"] {
+        img.save(dir.path().join(format!("images/{name}.jpg"))).unwrap();
+        std::fs::write(dir.path().join(format!("labelTxt/{name}.txt")), "1 1 5 1 5 3 1 3 ship 0\n").unwrap();
+    }
+    let half = dir.path().join("images/half.jpg");
+    let bytes = std::fs::read(&half).unwrap();
+    std::fs::write(&half, &bytes[..bytes.len() / 2]).unwrap();
+    let loaded = load_dota_dir(dir.path()).unwrap();
+    assert_eq!(loaded.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["full"]);
+    let why = loaded.skipped[0].to_string();
+    assert!(why.contains("half.jpg") && why.contains("truncated JPEG"), "{why}");
 }
 
 #[test]

@@ -7,7 +7,7 @@ use std::{sync::Arc, time::Duration};
 use diffvas_common::{
     GridSpec,
     keys::{Keys, Role},
-    msg::{ObservedPatch, ReconRequest, RoleStats},
+    msg::{ObservedPatch, ReconReply, ReconRequest, Reconstruction, RoleStats, Stamp, decode, encode},
     nn::device,
     reconstruct::ReconError,
     transport::{Endpoints, ReconClient, announce, listening_locators, open, query_stats},
@@ -228,6 +228,47 @@ async fn a_worker_that_never_answers_is_passed_over() {
     held.lock().unwrap().clear();
     session.close().await.unwrap();
     phantom.session.close().await.unwrap();
+    stop(b).await;
+}
+
+/// A worker that answers every request at once, with an all-zero reconstruction of the right
+/// shape (what a forger or a broken decoder sends): each reply is refused, and the worker is
+/// passed over as a silent one is, not asked again by every other request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_worker_that_answers_with_zeros_is_passed_over() {
+    let keys = Keys::new("zeros").unwrap();
+    let (queries, mut to_answer) = tokio::sync::mpsc::unbounded_channel::<zenoh::query::Query>();
+    let (forger, b, session, client) =
+        silent_beside_real(&keys, Duration::from_millis(500), move |q| _ = queries.send(q)).await;
+    let answering = tokio::spawn(async move {
+        let mut answered = 0;
+        while let Some(q) = to_answer.recv().await {
+            let req: ReconRequest = decode(&q.payload().unwrap().to_bytes()).unwrap();
+            let cells = req.grid.cells();
+            let rec = Reconstruction {
+                latent_dim: req.latent_dim,
+                latents: vec![0.0; cells * usize::from(req.latent_dim)],
+                uncertainty: vec![0.0; cells],
+                rgb: None,
+                samples: Vec::new(),
+            };
+            let reply = ReconReply { request_id: req.request_id, result: Ok(rec), checkpoint: "forged".into() };
+            let stamp = Stamp { incarnation: 9, seq: answered, tag: None };
+            q.reply(q.key_expr().clone(), encode(&reply)).attachment(encode(&stamp)).await.unwrap();
+            answered += 1;
+        }
+        answered
+    });
+    for id in 0..20 {
+        let (_, checkpoint) = timeout(T, client.reconstruct(&request(id, &[1]))).await.unwrap().unwrap();
+        assert_eq!(checkpoint, "test-wb");
+    }
+    let refused = client.refusals.per_peer().get("wa").copied().unwrap_or(0);
+    assert!((1..=3).contains(&refused), "the forger was asked {refused} times");
+    assert!(client.suspected.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+    session.close().await.unwrap();
+    forger.session.close().await.unwrap();
+    answering.abort();
     stop(b).await;
 }
 

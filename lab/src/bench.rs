@@ -18,11 +18,11 @@ pub struct BenchArgs {
     /// Scenes per measurement.
     #[arg(long, default_value_t = 2000)]
     scenes: usize,
-    /// Also write the figures as JSON here (recon, train).
+    /// Also write the figures as JSON here (recon, train, soak).
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Seconds each phase (train) or row (system) is counted for [default: 120 for train, 20
-    /// for system].
+    /// Seconds each phase (train, soak) or row (system) is counted for [default: 120 for train,
+    /// 60 for soak, 20 for system].
     #[arg(long)]
     seconds: Option<u64>,
     /// Simulated actors per row (system).
@@ -50,6 +50,10 @@ enum BenchKind {
     Train,
     /// Simulated actors (random policy, real messages, real Zenoh) against in-process workers.
     System,
+    /// Episodes/s of the training system undisturbed and under every known attack plus random
+    /// `kill -9`s of actors and workers; fails if training stops, a version goes backwards or a
+    /// checkpoint is not finite.
+    Soak,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -59,6 +63,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchKind::Train => {
             return crate::bench_train::run_bench(args.seconds.unwrap_or(120), args.before, args.json.as_deref());
         }
+        BenchKind::Soak => return crate::bench_soak::run_bench(args.seconds.unwrap_or(60), args.json.as_deref()),
         BenchKind::System => {
             let seconds = args.seconds.unwrap_or(20);
             return crate::bench_system::run_bench(

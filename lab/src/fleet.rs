@@ -1,12 +1,13 @@
 //! The whole system on this machine as child processes of this binary over loopback Zenoh:
 //! the learner listens on a free port (the hub), workers, the evaluator and actors connect to
 //! it and listen on their own ports, which Zenoh's gossip passes around so that every pair
-//! meshes directly. Used by `diffvas train` and `diffvas bench train`.
+//! meshes directly. Used by `diffvas train`, `diffvas bench train` and `diffvas bench soak`.
 
 use std::{
-    fs::File,
+    collections::BTreeMap,
+    fs::{File, OpenOptions},
     net::{TcpListener, TcpStream},
-    path::Path,
+    path::{Path, PathBuf},
     process::{Child, Command, Stdio},
     time::{Duration, Instant},
 };
@@ -54,20 +55,31 @@ pub struct System {
 pub struct Fleet {
     /// Process id (learner-0, diffusion-worker-0, …) and handle, the learner first.
     pub children: Vec<(String, Child)>,
+    /// Each child's command line, to start it again.
+    args: BTreeMap<String, Vec<String>>,
+    logs: PathBuf,
 }
 
 impl Fleet {
-    fn spawn(&mut self, id: &str, args: &[String], logs: &Path) -> Result<()> {
-        let log = logs.join(format!("{id}.log"));
+    fn spawn(&mut self, id: &str, args: &[String]) -> Result<()> {
+        let log = self.logs.join(format!("{id}.log"));
         let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(std::env::current_exe()?)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(out.try_clone()?)
-            .stderr(out)
-            .spawn()
-            .with_context(|| format!("starting {id}"))?;
+        let child = launch(id, args, out)?;
         self.children.push((id.to_string(), child));
+        self.args.insert(id.to_string(), args.to_vec());
+        Ok(())
+    }
+
+    /// `kill -9` of child `id`, then the same command again, as its supervisor would restart
+    /// it (its log goes on in the same file).
+    pub fn crash_and_restart(&mut self, id: &str) -> Result<()> {
+        let args = self.args.get(id).with_context(|| format!("no process {id} in the fleet"))?;
+        let (_, child) = self.children.iter_mut().find(|(c, _)| c == id).expect("every child has its args");
+        child.kill().with_context(|| format!("killing {id}"))?;
+        child.wait()?;
+        let log = self.logs.join(format!("{id}.log"));
+        let out = OpenOptions::new().append(true).open(&log).with_context(|| format!("opening {}", log.display()))?;
+        *child = launch(id, args, out)?;
         Ok(())
     }
 
@@ -98,6 +110,17 @@ impl Drop for Fleet {
     }
 }
 
+/// This binary with `args`, its output into `log`.
+fn launch(id: &str, args: &[String], log: File) -> Result<Child> {
+    Command::new(std::env::current_exe()?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("starting {id}"))
+}
+
 fn free_port() -> Result<u16> {
     Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
@@ -118,14 +141,14 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
     let common = |role: &str, id: &str| -> Vec<String> {
         [role, "--id", id, "--run", &run_name, "--run-secret", &secret].iter().map(|s| s.to_string()).collect()
     };
-    let mut fleet = Fleet { children: Vec::new() };
+    let mut fleet = Fleet { children: Vec::new(), args: BTreeMap::new(), logs: spec.logs.to_path_buf() };
     let mut learner = common("learner", "learner-0");
     learner.extend(["--config", &config, "--out", &spec.policy_dir.display().to_string()].map(String::from));
     learner.extend(["--cgm", &cgm, "--listen", &hub].map(String::from));
     if spec.resume {
         learner.push("--resume".into());
     }
-    fleet.spawn("learner-0", &learner, spec.logs)?;
+    fleet.spawn("learner-0", &learner)?;
     // The hub is up when its port accepts connections.
     let deadline = Instant::now() + Duration::from_secs(120);
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
@@ -152,21 +175,21 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
             a.extend(["--max-batch".to_string(), n.to_string()]);
         }
         a.extend(peer.clone());
-        fleet.spawn(&id, &a, spec.logs)?;
+        fleet.spawn(&id, &a)?;
     }
     // The evaluator before the actors, so that it is there when a short run finishes.
     if spec.evaluator {
         let mut a = common("evaluator", "evaluator-0");
         a.extend(["--config".to_string(), config.clone()]);
         a.extend(peer.clone());
-        fleet.spawn("evaluator-0", &a, spec.logs)?;
+        fleet.spawn("evaluator-0", &a)?;
     }
     for i in 0..spec.actors {
         let id = format!("actor-{i}");
         let mut a = common("actor", &id);
         a.extend(["--config", &config, "--seed", &(1000 + i).to_string()].map(String::from));
         a.extend(peer.clone());
-        fleet.spawn(&id, &a, spec.logs)?;
+        fleet.spawn(&id, &a)?;
     }
     Ok(Some(System { fleet, run: run_name, hub }))
 }

@@ -18,6 +18,7 @@
 
 pub mod bench;
 mod bench_recon;
+mod bench_soak;
 mod bench_system;
 mod bench_train;
 pub mod cgm;

@@ -106,7 +106,13 @@ fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
         }
         dev.seed(cfg.train.ppo.seed);
         let model_cfg = cfg.train.tcpm(cells, cfg.latent_dim, text_dim);
-        let meta = LearnerMeta::fresh(model_cfg.clone(), cfg.train.clone());
+        let mut meta = LearnerMeta::fresh(model_cfg.clone(), cfg.train.clone());
+        // A learner killed before its first checkpoint has published all the same: its actors
+        // hold those versions, so the fresh weights start past them.
+        if let Some(published) = checkpoint::published(&cfg.dir)? {
+            meta.version = published + 1;
+            tracing::info!(dir = %cfg.dir.display(), published, "no checkpoint to resume: fresh weights, past every version published");
+        }
         let model = match &cfg.train.model.init_from {
             Some(dir) => checkpoint::load_initial_weights(dir, &model_cfg, &dev)?,
             None => model_cfg.init(&dev),

@@ -188,18 +188,37 @@ pub struct DecodedData {
 }
 
 impl DecodedData {
-    /// Split `split` of the images in name order (50/17/33 by image, as the paper splits: the
-    /// tiles of one image never straddle splits), every tile of each.
+    /// Split `split` of the source images in name order (50/17/33 by image, as the paper
+    /// splits: the tiles of one image never straddle splits), every tile of each. The pieces
+    /// the DOTA devkit's `ImgSplit` cut from one image ([`source_image`]) count as that image.
     pub fn split(&self, split: Split) -> Result<Vec<GriddedScene>, DataError> {
-        let images = &self.images[split.of(self.images.len())];
-        if images.is_empty() {
+        let mut seen = std::collections::BTreeSet::new();
+        let sources: Vec<&str> =
+            self.images.iter().map(|i| source_image(&i.name)).filter(|s| seen.insert(*s)).collect();
+        let chosen = &sources[split.of(sources.len())];
+        if chosen.is_empty() {
             return Err(DataError::Empty {
                 path: self.dir.clone(),
-                hint: format!("its {} readable images leave none for the {split:?} split", self.images.len()),
+                hint: format!("its {} readable source images leave none for the {split:?} split", sources.len()),
             });
         }
-        Ok(images.iter().flat_map(|i| i.scenes.iter().cloned()).collect())
+        let images = self.images.iter().filter(|i| chosen.contains(&source_image(&i.name)));
+        Ok(images.flat_map(|i| i.scenes.iter().cloned()).collect())
     }
+}
+
+/// The image an image of this name was cut from: `P0004` for `P0004__1__0___824`, the name the
+/// DOTA devkit's `ImgSplit` gives a piece (`NAME__RATE__LEFT___UP`); the name itself otherwise.
+pub fn source_image(name: &str) -> &str {
+    let piece = || {
+        let (rest, up) = name.rsplit_once("___")?;
+        let (rest, left) = rest.rsplit_once("__")?;
+        let (source, rate) = rest.rsplit_once("__")?;
+        let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+        let rate_ok = !rate.is_empty() && rate.bytes().all(|b| b.is_ascii_digit() || b == b'.');
+        (digits(up) && digits(left) && rate_ok && !source.is_empty()).then_some(source)
+    };
+    piece().unwrap_or(name)
 }
 
 /// Decodes `data` as `gridding` says, or reads it from the cache (`cache`, else

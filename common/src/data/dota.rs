@@ -17,6 +17,8 @@ const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
 
 /// Parses a DOTA label file's text; `path` only names the file in errors.
 pub fn parse_dota_labels(text: &str, path: &Path) -> Result<Vec<LabeledObject>, DataError> {
+    // Editors on Windows start a UTF-8 file with a byte-order mark: not part of the first line.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut objects = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let line = raw.trim();

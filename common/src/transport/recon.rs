@@ -49,16 +49,20 @@ pub struct ReconClient {
     attempt_timeout: Duration,
     /// Replies that did not fit their request, and refusals by workers, per worker.
     pub refusals: Refusals,
-    /// Workers that let an attempt go unanswered, and until when they are passed over.
+    /// Workers that let an attempt go unanswered or answered it wrongly, and until when they
+    /// are passed over.
     suspects: Mutex<BTreeMap<String, Suspect>>,
-    /// Times a worker was passed over for not answering.
+    /// Times a worker was passed over for not answering or answering wrongly.
     pub suspected: AtomicU64,
     _watch: Subscriber<()>,
 }
 
-/// A worker whose liveliness token says it is there but that did not answer: liveliness is
-/// presence, not health. It is passed over until `until` (a circuit breaker), then probed with
-/// one request; each further silence doubles the wait, up to [`MAX_SUSPECT`].
+/// A worker whose liveliness token says it is there but that did not answer, or answered with
+/// what no real worker sends (a reply that fails its stamp, does not decode, answers another
+/// request or is implausible): liveliness is presence, not health. It is passed over until
+/// `until` (a circuit breaker), then probed with one request; each further failure doubles the
+/// wait, up to [`MAX_SUSPECT`]. A worker that refuses a request (another CGM, say) is not
+/// suspected: it is only not asked again for that request.
 #[derive(Clone, Copy, Debug)]
 struct Suspect {
     until: Instant,
@@ -212,6 +216,11 @@ impl ReconClient {
             self.refusals.refuse(worker, ReconReply::NAME, &why);
             Attempt::Refused(format!("{worker}: {why}"))
         };
+        // What no real worker sends: passed over by later requests too.
+        let wrong = |why: String| {
+            self.suspect(worker);
+            refused(why)
+        };
         let sample = match reply.result() {
             Err(e) => return refused(format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
             Ok(sample) => sample,
@@ -219,12 +228,12 @@ impl ReconClient {
         let reply = open::<ReconReply>(self.keys.secret().map(|s| s.as_ref()), sample)
             .and_then(|(_, payload)| Ok(decode::<ReconReply>(&payload)?));
         match reply {
-            Err(e) => refused(format!("unusable reply: {e}")),
-            Ok(r) if r.request_id != req.request_id => refused(format!("reply to request {} instead", r.request_id)),
+            Err(e) => wrong(format!("unusable reply: {e}")),
+            Ok(r) if r.request_id != req.request_id => wrong(format!("reply to request {} instead", r.request_id)),
             Ok(ReconReply { result: Err(reason), .. }) => refused(format!("refused the request: {reason}")),
             Ok(ReconReply { result: Ok(rec), checkpoint, .. }) => match validate::reconstruction(req, rec) {
                 Ok(rec) => Attempt::Done(Ok((rec, checkpoint))),
-                Err(e) => refused(e.to_string()),
+                Err(e) => wrong(e.to_string()),
             },
         }
     }
