@@ -285,6 +285,7 @@ fn a_soak_under_every_attack_and_random_kill_9s_keeps_training() {
     assert!(attacked["kills"].as_array().unwrap().len() >= 3, "{attacked}");
     assert_eq!(attacked["backwards"].as_array().unwrap().len(), 0);
     assert_eq!(attacked["checkpoint_finite"], true);
+    assert_eq!(attacked["evaluations_recorded"], false, "a forged evaluation entered the val history");
     let (v0, v1) =
         (attacked["learner_versions"][0].as_u64().unwrap(), attacked["learner_versions"][1].as_u64().unwrap());
     assert!(v1 > v0 + 1, "the learner trained under attack: {v0}..{v1}");

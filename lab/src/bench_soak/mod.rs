@@ -2,8 +2,8 @@
 //! the default configuration) undisturbed, then under every attack of issue 27's table at once
 //! plus a `kill -9` of a random actor or worker every few seconds (started again at once, as a
 //! supervisor would), side by side in one run. It checks what must hold whatever happens — the
-//! learner trains through it, no process's policy version goes backwards, the final
-//! checkpoint is finite — and fails when any does not; the episodes/s ratio is measured and
+//! learner trains through it, no process's policy version goes backwards, no forged
+//! evaluation is recorded, the final checkpoint is finite — and fails when any does not; the episodes/s ratio is measured and
 //! reported, not judged (machines are noisy).
 
 mod attacks;
@@ -55,6 +55,8 @@ struct Phase {
     /// Refusal counters at the end (`intake/refused` of the learner; the rest summed over the
     /// actors living then).
     refused: BTreeMap<&'static str, f64>,
+    /// Evaluations the learner recorded: none, since no evaluator runs (a forged one would be).
+    evaluations_recorded: bool,
     /// What the attacker sent.
     sent: Sent,
     /// Requests the all-zero phantom worker answered.
@@ -110,6 +112,9 @@ pub fn run_bench(seconds: u64, json: Option<&Path>) -> Result<()> {
             broken.push(format!("{}: the learner made no version while counting", p.label));
         }
         broken.extend(p.backwards.iter().map(|b| format!("{}: {b}", p.label)));
+        if p.evaluations_recorded {
+            broken.push(format!("{}: the learner recorded an evaluation no evaluator made", p.label));
+        }
         if !p.checkpoint_finite {
             broken.push(format!("{}: the final checkpoint is not finite", p.label));
         }
@@ -216,6 +221,7 @@ fn measure(root: &Path, label: &'static str, attacked: bool, seconds: u64) -> Re
             learner_versions: (learner(&first).map_or(0, |l| l.version), learner(&last).map_or(0, |l| l.version)),
             kills,
             backwards: versions.backwards,
+            evaluations_recorded: learner(&last).is_some_and(|l| l.metrics.contains_key("eval/version")),
             refused,
             sent,
             zero_replies,
