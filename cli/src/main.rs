@@ -21,7 +21,7 @@ use std::process::ExitCode;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use clap::{Parser, Subcommand};
-use diffvas_lab::{bench, cgm, docs_table, episode, eval, experiment, render, text, train};
+use diffvas_lab::{bench, cgm, docs_table, episode, eval, experiment, render, text, train, world};
 
 /// Target-conditioned visual active search (DiffVAS) on aerial scenes.
 #[derive(Parser)]
@@ -51,6 +51,8 @@ enum Command {
     Table(docs_table::TableArgs),
     /// Build or query the target text-embedding table.
     Text(text::TextArgs),
+    /// The embedded world as files: `world export` writes a DOTA-format folder.
+    World(world::WorldArgs),
     /// Train the CGM (patch autoencoder, then latent denoiser) on the embedded world.
     TrainCgm(cgm::TrainCgmArgs),
     /// Measure reconstruction quality against simple references.
@@ -100,6 +102,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Table(a) => docs_table::run(a),
         Command::Text(a) => text::run(a),
+        Command::World(a) => world::run(a),
         Command::TrainCgm(a) => cgm::train(a),
         Command::EvalCgm(a) => cgm::eval(a),
         Command::Reconstruct(a) => cgm::reconstruct(a),

@@ -11,7 +11,8 @@
 //! - `cgm`: CGM training, quality and pictures, and how commands load the CGM.
 //! - `bench`: throughput benchmarks (`bench_recon`, `bench_train`, `bench_system`; `cpu_time`).
 //! - `render`, `episode`: a scene, and one search step by step, as PNG (drawn by `diffvas_viz`).
-//! - `text`: the target text-embedding table.
+//! - `text`: the target text-embedding table; `world`: the embedded world exported as a DOTA
+//!   folder.
 //! - `docs_table`: a table picked from recorded results, written into a block of a document.
 //! - `source`: where scenes come from (`--world-*` or `--dota`); `models`: the shipped models;
 //!   `json`: results written as JSON.
@@ -35,3 +36,4 @@ pub mod render;
 pub mod source;
 pub mod text;
 pub mod train;
+pub mod world;

@@ -141,16 +141,31 @@ impl World {
         self.generate(TRAIN_DOMAIN, i, format!("world-{}-train-{i}", self.config.seed))
     }
 
+    /// Train-stream scene `i` rendered `side` pixels square (the layout scales with the image,
+    /// so it is the same kind of scene at any size, not the same scene as [`Self::train_scene`]
+    /// draws at the configured size).
+    ///
+    /// # Panics
+    /// If `i` is not below [`TRAIN_STREAM_LEN`].
+    pub fn train_scene_sized(&self, i: u64, side: u32) -> Scene {
+        assert!(i < TRAIN_STREAM_LEN, "train-stream index {i} out of range");
+        self.generate_sized(TRAIN_DOMAIN, i, format!("world-{}-train-{i}", self.config.seed), (side, side))
+    }
+
     /// Train-stream scene `i`, gridded.
     pub fn gridded_train(&self, i: u64) -> GriddedScene {
         GriddedScene::new(&self.train_scene(i), self.config.grid, self.config.cell_px)
     }
 
     fn generate(&self, domain: u64, i: u64, name: String) -> Scene {
+        let size =
+            (self.config.grid.cols as u32 * self.config.cell_px, self.config.grid.rows as u32 * self.config.cell_px);
+        self.generate_sized(domain, i, name, size)
+    }
+
+    fn generate_sized(&self, domain: u64, i: u64, name: String, (w, h): (u32, u32)) -> Scene {
         let seed = noise::mix64(self.config.seed ^ noise::mix64(i ^ domain));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (w, h) =
-            (self.config.grid.cols as u32 * self.config.cell_px, self.config.grid.rows as u32 * self.config.cell_px);
         let layout = layout::lay_out(w, h, &mut rng);
         let layout = dihedral::Dihedral::random(&mut rng, w == h).apply(layout);
         Scene {
