@@ -130,7 +130,12 @@ fn export(a: &ExportArgs) -> Result<()> {
                         objects.fetch_add(n, Ordering::Relaxed);
                         let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
                         if finished % (plans.len() / 20).max(1) == 0 || finished == plans.len() {
-                            tracing::info!(images = finished, of = plans.len(), secs = started.elapsed().as_secs(), "exporting");
+                            tracing::info!(
+                                images = finished,
+                                of = plans.len(),
+                                secs = started.elapsed().as_secs(),
+                                "exporting"
+                            );
                         }
                     }
                     Ok(())
@@ -167,8 +172,11 @@ fn write_image(world: &World, plan: &Plan, j: usize, a: &ExportArgs, images: &Pa
         let scene = world.train_scene_sized(plan.first_scene + u64::from(k), side);
         image::imageops::replace(&mut picture, &scene.image, i64::from(x0), i64::from(y0));
         for o in &scene.objects {
+            // Inside its own scene: an outline reaching past the scene's edge would otherwise
+            // label the neighbouring scene's tile, where none of it is drawn.
             for p in &o.polygon {
-                write!(text, "{:.1} {:.1} ", p.x + x0 as f32, p.y + y0 as f32).expect("writing to a string");
+                let (x, y) = (p.x.clamp(0.0, side as f32) + x0 as f32, p.y.clamp(0.0, side as f32) + y0 as f32);
+                write!(text, "{x} {y} ").expect("writing to a string");
             }
             writeln!(text, "{} 0", o.category).expect("writing to a string");
             objects += 1;
@@ -186,4 +194,51 @@ fn write_image(world: &World, plan: &Plan, j: usize, a: &ExportArgs, images: &Pa
     let label = labels.join(format!("{name}.txt"));
     write_atomic(&label, text.as_bytes()).with_context(|| format!("writing {}", label.display()))?;
     Ok(objects)
+}
+
+#[cfg(test)]
+mod tests {
+    use diffvas_common::{data::load_dota_dir, data::tile, scene::GriddedScene};
+
+    use super::*;
+
+    /// Each exported image, cut with `--tile` of the scene size, gives back the world's scenes:
+    /// the same pixels (PNG) and the same target cells.
+    #[test]
+    fn an_export_tiles_back_into_the_worlds_scenes() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("dota");
+        let args = ExportArgs {
+            dota: out.clone(),
+            images: 3,
+            size: "256-512".parse().unwrap(),
+            scene_px: 128,
+            world_seed: 5,
+            jpeg: false,
+        };
+        export(&args).unwrap();
+        let loaded = load_dota_dir(&out).unwrap();
+        assert!(loaded.skipped.is_empty(), "{:?}", loaded.skipped);
+        assert_eq!(loaded.scenes.len(), 3);
+        let world = World::new(WorldConfig { seed: 5, ..WorldConfig::default() });
+        let grid = WorldConfig::default().grid;
+        let mut next = 0;
+        for image in &loaded.scenes {
+            let (w, h) = image.image.dimensions();
+            assert!([256, 384, 512].contains(&w) && [256, 384, 512].contains(&h), "{w}x{h}");
+            for piece in tile(image, 128) {
+                let scene = world.train_scene_sized(next, 128);
+                assert_eq!(piece.image, scene.image, "tile {next} is the world's scene");
+                let (a, b) = (GriddedScene::new(&piece, grid, 16), GriddedScene::new(&scene, grid, 16));
+                for (category, cells) in &b.labels {
+                    assert_eq!(a.labels.get(category), Some(cells), "{category} in scene {next}");
+                }
+                next += 1;
+            }
+        }
+        // A folder that already holds images is not written over.
+        let again = export(&args).unwrap_err().to_string();
+        assert!(again.contains("already holds images"), "{again}");
+        assert!("512-256".parse::<Sides>().is_err() && "x".parse::<Sides>().is_err());
+    }
 }
