@@ -166,6 +166,34 @@ fn a_grid_the_cgm_does_not_model_is_refused_before_anything_starts() {
     assert!(!out.exists(), "nothing written for a run that cannot start");
 }
 
+#[test]
+fn a_cgm_of_another_resolution_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    // The shipped CGM's files, its record saying 32-px cells: refused on the record alone.
+    let cgm = dir.path().join("cgm32");
+    std::fs::create_dir(&cgm).unwrap();
+    for entry in std::fs::read_dir(self::cgm()).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, cgm.join(path.file_name().unwrap())).unwrap();
+    }
+    let meta = std::fs::read_to_string(cgm.join("cgm.json")).unwrap();
+    std::fs::write(cgm.join("cgm.json"), meta.replacen("\"patch_px\": 16", "\"patch_px\": 32", 1)).unwrap();
+    let out = dir.path().join("run");
+    let result = output_within_deadline(
+        Command::new(env!("CARGO_BIN_EXE_diffvas"))
+            .args(["train", "--eval-episodes", "0", "--cgm"])
+            .arg(&cgm)
+            .arg("--config")
+            .arg(tiny_config(dir.path(), 5))
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(!result.status.success());
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(stderr.contains("encodes cells of 32 px but the planner's scenes are gridded at 16 px"), "{stderr}");
+    assert!(!out.exists(), "nothing written for a run that cannot start");
+}
+
 /// `diffvas monitor --once --json` against the run `line` (train's "watch it" log line) names.
 fn monitor(line: &str) -> Vec<serde_json::Value> {
     let after = |flag: &str| line.split(flag).nth(1).and_then(|r| r.split_whitespace().next()).unwrap().to_string();

@@ -242,6 +242,14 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
         cgm.grid,
         cfg.episodes.grid
     );
+    let cell_px = cfg.world().cell_px as usize;
+    anyhow::ensure!(
+        cgm.autoencoder.patch_px == cell_px,
+        "the CGM at {} encodes cells of {} px but the planner's scenes are gridded at {cell_px} px a cell \
+         (train a CGM at this resolution)",
+        system.cgm.display(),
+        cgm.autoencoder.patch_px
+    );
     let cgm_on_real = ["dota", "xview"].iter().any(|k| cgm.training.get(k).is_some_and(|d| !d.is_null()));
     let real = cfg.episodes.real_data().is_some();
     if real != cgm_on_real {
