@@ -5,7 +5,7 @@ use std::{
     collections::BTreeMap,
     path::Path,
     sync::{
-        Arc,
+        Arc, Mutex,
         atomic::{AtomicU64, Ordering},
     },
 };
@@ -15,17 +15,14 @@ use diffvas_common::{
     config::TrainConfig,
     keys::{Keys, Role},
     msg::{Evaluation, PolicyWeights, ReconReply, ReconRequest, Reconstruction, Stamp, decode, encode},
-    nn::{
-        device,
-        tcpm::{Tcpm, TcpmConfig},
-    },
+    nn::device,
     text::TargetEncoder,
     transport::{LivelinessToken, Session},
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use zenoh::query::Queryable;
+use zenoh::query::{Query, Queryable};
 
 /// Publications per round of the evaluation flood (700 over 7 rounds: the flood).
 const FLOOD: usize = 100;
@@ -42,13 +39,13 @@ impl Sent {
     }
 }
 
-/// An attacker: its session, the real network's shape (so forged weights would be adopted if
+/// An attacker: its session, the real network's weights (so forged ones would be adopted if
 /// nothing checked them) and the workers it pretends to be.
 pub struct Attacker {
     session: Session,
     keys: Keys,
-    net: TcpmConfig,
-    model: Tcpm,
+    /// The real network's weights, encoded once; each forgery changes only the version.
+    weights: PolicyWeights,
     categories: Vec<String>,
     incarnation: u64,
     seq: u64,
@@ -56,6 +53,8 @@ pub struct Attacker {
     pub sent: Sent,
     _phantoms: Vec<LivelinessToken>,
     _silent: Option<Queryable<()>>,
+    /// The silent phantom's queries, held unanswered (a dropped query would end at once).
+    held: Arc<Mutex<Vec<Query>>>,
     zero_worker: Option<tokio::task::JoinHandle<()>>,
     /// Requests the all-zero worker answered.
     answered: Arc<AtomicU64>,
@@ -67,13 +66,12 @@ impl Attacker {
     pub fn new(session: Session, keys: Keys, config: &TrainConfig, cgm: &Path, seed: u64) -> Result<Self> {
         let latent_dim = diffvas_diffusion_worker::cgm::checkpoint::read_meta(cgm)?.autoencoder.latent_dim;
         let net = config.tcpm(config.world().grid.cells(), latent_dim, TargetEncoder::table_only().dim());
-        let model = net.init(&device::cpu());
+        let weights = PolicyWeights::from_model(0, 0, false, &net, &net.init(&device::cpu()));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         Ok(Attacker {
             session,
             keys,
-            net,
-            model,
+            weights,
             categories: config.episodes.categories.clone(),
             incarnation: rng.random(),
             seq: 0,
@@ -81,6 +79,7 @@ impl Attacker {
             sent: Sent::default(),
             _phantoms: Vec::new(),
             _silent: None,
+            held: Arc::default(),
             zero_worker: None,
             answered: Arc::default(),
         })
@@ -90,10 +89,11 @@ impl Attacker {
     /// answers, the other answers every request with an all-zero reconstruction.
     pub async fn impersonate_workers(&mut self) -> Result<()> {
         let worker_key = |id: &str| self.keys.alive(Role::DiffusionWorker, id).map_err(|e| anyhow!("{e}"));
+        let held = self.held.clone();
         let silent = self
             .session
             .declare_queryable(self.keys.recon("phantom-silent")?)
-            .callback(|_| {})
+            .callback(move |q| held.lock().expect("held queries lock").push(q))
             .await
             .map_err(|e| anyhow!("declaring the silent queryable: {e}"))?;
         let zeros = self
@@ -142,15 +142,14 @@ impl Attacker {
     pub async fn round(&mut self, version: u64) -> Result<()> {
         // Forged weights of the real network, plausibly newer (5 and 1,000 ahead), unsigned.
         for ahead in [5, 1000] {
-            let weights = PolicyWeights::from_model(version + ahead, 0, false, &self.net, &self.model);
-            let stamp = self.next_stamp();
-            self.put(self.keys.weights(), encode(&weights), stamp).await?;
+            let (forged, stamp) = (self.forged_weights(version + ahead), self.next_stamp());
+            self.put(self.keys.weights(), forged, stamp).await?;
             self.sent.add("forged weights", 1);
         }
         // A sequence number at the end of the range, on the weights and on an actor's key.
         let max = Stamp { incarnation: self.incarnation, seq: u64::MAX, tag: None };
-        let weights = PolicyWeights::from_model(version + 1, 0, false, &self.net, &self.model);
-        self.put(self.keys.weights(), encode(&weights), max).await?;
+        let forged = self.forged_weights(version + 1);
+        self.put(self.keys.weights(), forged, max).await?;
         self.put(self.keys.trajectories("actor-0")?, b"replay me".to_vec(), max).await?;
         self.sent.add("sequence 2^64-1", 2);
         // A plausible evaluation from an unknown sender, then a flood of them.
@@ -184,6 +183,12 @@ impl Attacker {
         Ok(())
     }
 
+    /// The real network's weights, encoded as version `version`.
+    fn forged_weights(&mut self, version: u64) -> Vec<u8> {
+        self.weights.version = version;
+        encode(&self.weights)
+    }
+
     fn next_stamp(&mut self) -> Stamp {
         self.seq += 1;
         Stamp { incarnation: self.incarnation, seq: self.seq, tag: None }
@@ -198,6 +203,7 @@ impl Attacker {
         if let Some(task) = self.zero_worker {
             task.abort();
         }
+        self.held.lock().expect("held queries lock").clear();
         self.session.close().await.map_err(|e| anyhow!("zenoh close: {e}"))?;
         Ok((self.sent, self.answered.load(Ordering::Relaxed)))
     }
