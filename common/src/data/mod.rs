@@ -83,37 +83,22 @@ fn read_text(path: &Path) -> Result<String, DataError> {
 }
 
 fn read_image(path: &Path) -> Result<image::RgbImage, DataError> {
-    refuse_truncated_jpeg(path)?;
-    let img = image::ImageReader::open(path)
-        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?
+    let bytes = std::fs::read(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
+    let bad = |msg: String| DataError::Image { path: path.to_path_buf(), msg };
+    if truncated_jpeg(&bytes) {
+        return Err(bad(format!("truncated JPEG: no end-of-image marker (FF D9) at its end ({} bytes)", bytes.len())));
+    }
+    let img = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
-        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?
+        .map_err(|e| bad(e.to_string()))?
         .decode()
-        .map_err(|e| DataError::Image { path: path.to_path_buf(), msg: e.to_string() })?;
+        .map_err(|e| bad(e.to_string()))?;
     Ok(img.to_rgb8())
 }
 
 /// A JPEG cut short (a copy that stopped, a full disk) decodes without an error, its missing
-/// rows grey: refused here, since its labelled cells would show nothing. A complete JPEG ends
-/// with the end-of-image marker FF D9 (a few padding bytes may follow it).
-fn refuse_truncated_jpeg(path: &Path) -> Result<(), DataError> {
-    use std::io::{Read, Seek, SeekFrom};
-    let io = |source| DataError::Io { path: path.to_path_buf(), source };
-    let mut file = std::fs::File::open(path).map_err(io)?;
-    let mut head = [0u8; 2];
-    if file.read_exact(&mut head).is_err() || head != [0xFF, 0xD8] {
-        return Ok(());
-    }
-    let len = file.metadata().map_err(io)?.len();
-    let tail_len = len.min(64);
-    file.seek(SeekFrom::Start(len - tail_len)).map_err(io)?;
-    let mut tail = vec![0u8; tail_len as usize];
-    file.read_exact(&mut tail).map_err(io)?;
-    if tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
-        return Ok(());
-    }
-    Err(DataError::Image {
-        path: path.to_path_buf(),
-        msg: format!("truncated JPEG: no end-of-image marker (FF D9) at its end ({len} bytes)"),
-    })
+/// rows grey: refused, since its labelled cells would show nothing. A complete JPEG ends with
+/// the end-of-image marker FF D9 (a few padding bytes may follow it).
+fn truncated_jpeg(bytes: &[u8]) -> bool {
+    bytes.starts_with(&[0xFF, 0xD8]) && !bytes[bytes.len().saturating_sub(64)..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
