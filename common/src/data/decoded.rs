@@ -202,7 +202,8 @@ impl DecodedData {
                 hint: format!("its {} readable source images leave none for the {split:?} split", sources.len()),
             });
         }
-        let images = self.images.iter().filter(|i| chosen.contains(&source_image(&i.name)));
+        let chosen: std::collections::BTreeSet<&str> = chosen.iter().copied().collect();
+        let images = self.images.iter().filter(|i| chosen.contains(source_image(&i.name)));
         Ok(images.flat_map(|i| i.scenes.iter().cloned()).collect())
     }
 }
