@@ -9,7 +9,6 @@
 use std::{
     collections::BTreeMap,
     path::Path,
-    process::Child,
     time::{Duration, Instant},
 };
 
@@ -26,7 +25,7 @@ use serde::Serialize;
 use crate::{
     cgm::{SamplerArgs, SamplerChoice},
     cpu_time::cpu_seconds,
-    fleet::{FleetSpec, System, start},
+    fleet::{FleetSpec, Member, System, start},
     json::write_json,
 };
 
@@ -170,7 +169,7 @@ fn measure(root: &Path, setup: &Setup, seconds: u64) -> Result<Phase> {
     let Some(System { mut fleet, run, hub }) = start(&spec)? else { bail!("the learner exited at once") };
     tracing::info!(%label, seconds, "measuring the training system");
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    let children = &fleet.children;
+    let children = &fleet.members;
     let counted = rt.block_on(async {
         let session = open(&Endpoints::connecting_to(&[hub])).await?;
         let keys = Keys::new(&run)?;
@@ -204,10 +203,8 @@ fn measure(root: &Path, setup: &Setup, seconds: u64) -> Result<Phase> {
             max_batch: last.max_batch,
         })
     });
-    for (id, child) in &mut fleet.children {
-        if let Ok(Some(code)) = child.try_wait() {
-            bail!("{id} exited ({code}) during the bench; see {}", logs.join(format!("{id}.log")).display());
-        }
+    if let Some((id, code)) = fleet.exited() {
+        bail!("{id} exited ({code}) during the bench; see {}", fleet.log(&id).display());
     }
     fleet.stop();
     counted
@@ -239,9 +236,9 @@ async fn snapshot(session: &Session, keys: &Keys) -> Option<Counts> {
 }
 
 /// CPU seconds of every child so far.
-fn children_cpu(children: &[(String, Child)]) -> BTreeMap<String, f64> {
+fn children_cpu(children: &[Member]) -> BTreeMap<String, f64> {
     children
         .iter()
-        .filter_map(|(id, child)| Some((id.clone(), cpu_seconds(Path::new(&format!("/proc/{}/stat", child.id())))?)))
+        .filter_map(|m| Some((m.id.clone(), cpu_seconds(Path::new(&format!("/proc/{}/stat", m.child.id())))?)))
         .collect()
 }

@@ -4,11 +4,10 @@
 //! meshes directly. Used by `diffvas train`, `diffvas bench train` and `diffvas bench soak`.
 
 use std::{
-    collections::BTreeMap,
     fs::{File, OpenOptions},
     net::{TcpListener, TcpStream},
     path::{Path, PathBuf},
-    process::{Child, Command, Stdio},
+    process::{Child, Command, ExitStatus, Stdio},
     time::{Duration, Instant},
 };
 
@@ -51,47 +50,63 @@ pub struct System {
     pub hub: String,
 }
 
+/// One child process of a run.
+pub struct Member {
+    /// Process id: learner-0, diffusion-worker-0, …
+    pub id: String,
+    pub child: Child,
+    /// Its command line, to start it again.
+    args: Vec<String>,
+}
+
 /// The child processes of a run; dropping it stops them.
 pub struct Fleet {
-    /// Process id (learner-0, diffusion-worker-0, …) and handle, the learner first.
-    pub children: Vec<(String, Child)>,
-    /// Each child's command line, to start it again.
-    args: BTreeMap<String, Vec<String>>,
+    /// The learner first.
+    pub members: Vec<Member>,
     logs: PathBuf,
 }
 
 impl Fleet {
     fn spawn(&mut self, id: &str, args: &[String]) -> Result<()> {
-        let log = self.logs.join(format!("{id}.log"));
+        let log = self.log(id);
         let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
         let child = launch(id, args, out)?;
-        self.children.push((id.to_string(), child));
-        self.args.insert(id.to_string(), args.to_vec());
+        self.members.push(Member { id: id.to_string(), child, args: args.to_vec() });
         Ok(())
+    }
+
+    /// Child `id`'s log file.
+    pub fn log(&self, id: &str) -> PathBuf {
+        self.logs.join(format!("{id}.log"))
+    }
+
+    /// The first child that has exited, with its status.
+    pub fn exited(&mut self) -> Option<(String, ExitStatus)> {
+        self.members.iter_mut().find_map(|m| Some((m.id.clone(), m.child.try_wait().ok()??)))
     }
 
     /// `kill -9` of child `id`, then the same command again, as its supervisor would restart
     /// it (its log goes on in the same file).
     pub fn crash_and_restart(&mut self, id: &str) -> Result<()> {
-        let args = self.args.get(id).with_context(|| format!("no process {id} in the fleet"))?;
-        let (_, child) = self.children.iter_mut().find(|(c, _)| c == id).expect("every child has its args");
-        child.kill().with_context(|| format!("killing {id}"))?;
-        child.wait()?;
-        let log = self.logs.join(format!("{id}.log"));
+        let log = self.log(id);
+        let m =
+            self.members.iter_mut().find(|m| m.id == id).with_context(|| format!("no process {id} in the fleet"))?;
+        m.child.kill().with_context(|| format!("killing {id}"))?;
+        m.child.wait()?;
         let out = OpenOptions::new().append(true).open(&log).with_context(|| format!("opening {}", log.display()))?;
-        *child = launch(id, args, out)?;
+        m.child = launch(id, &m.args, out)?;
         Ok(())
     }
 
     /// SIGTERM to every child still running, then wait (SIGKILL after 10 s).
     pub fn stop(&mut self) {
-        for (_, c) in &mut self.children {
+        for Member { child: c, .. } in &mut self.members {
             if matches!(c.try_wait(), Ok(None)) {
                 let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
             }
         }
         let deadline = Instant::now() + Duration::from_secs(10);
-        for (id, c) in &mut self.children {
+        for Member { id, child: c, .. } in &mut self.members {
             while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(50));
             }
@@ -141,7 +156,7 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
     let common = |role: &str, id: &str| -> Vec<String> {
         [role, "--id", id, "--run", &run_name, "--run-secret", &secret].iter().map(|s| s.to_string()).collect()
     };
-    let mut fleet = Fleet { children: Vec::new(), args: BTreeMap::new(), logs: spec.logs.to_path_buf() };
+    let mut fleet = Fleet { members: Vec::new(), logs: spec.logs.to_path_buf() };
     let mut learner = common("learner", "learner-0");
     learner.extend(["--config", &config, "--out", &spec.policy_dir.display().to_string()].map(String::from));
     learner.extend(["--cgm", &cgm, "--listen", &hub].map(String::from));
@@ -152,11 +167,11 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
     // The hub is up when its port accepts connections.
     let deadline = Instant::now() + Duration::from_secs(120);
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if let Ok(Some(status)) = fleet.children[0].1.try_wait() {
+        if let Some((_, status)) = fleet.exited() {
             anyhow::ensure!(
                 status.success(),
                 "the learner exited ({status}) before listening; see {}",
-                spec.logs.join("learner-0.log").display()
+                fleet.log("learner-0").display()
             );
             return Ok(None);
         }

@@ -446,16 +446,14 @@ async fn monitor(fleet: &mut Fleet, run: &str, hub: &str, mut progress: Progress
             tracing::info!("progress: {}", progress.line());
             last_line = Instant::now();
         }
-        for (id, child) in &mut fleet.children {
-            if let Ok(Some(code)) = child.try_wait() {
-                if id == "learner-0" {
-                    bar.finish_and_clear();
-                    session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
-                    anyhow::ensure!(code.success(), "the learner failed ({code}); see its log");
-                    return Ok(());
-                }
-                bail!("{id} exited ({code}) during training; see its log");
+        if let Some((id, code)) = fleet.exited() {
+            if id == "learner-0" {
+                bar.finish_and_clear();
+                session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
+                anyhow::ensure!(code.success(), "the learner failed ({code}); see its log");
+                return Ok(());
             }
+            bail!("{id} exited ({code}) during training; see its log");
         }
     }
 }

@@ -229,10 +229,8 @@ fn measure(root: &Path, label: &'static str, attacked: bool, seconds: u64) -> Re
             checkpoint_finite: false,
         })
     })?;
-    for (id, child) in &mut fleet.children {
-        if let Ok(Some(code)) = child.try_wait() {
-            bail!("{id} exited ({code}) during the soak; see {}", logs.join(format!("{id}.log")).display());
-        }
+    if let Some((id, code)) = fleet.exited() {
+        bail!("{id} exited ({code}) during the soak; see {}", fleet.log(&id).display());
     }
     fleet.stop();
     let meta = diffvas_learner::checkpoint::read_meta(&policy_dir).context("the final checkpoint's meta")?;
