@@ -148,22 +148,30 @@ fn a_fresh_run_refuses_to_overwrite_a_checkpoint() {
     assert_eq!(std::fs::read_to_string(out.join("policy/learner.json")).unwrap(), "{}", "nothing overwritten");
 }
 
-#[test]
-fn a_grid_the_cgm_does_not_model_is_refused_before_anything_starts() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
+/// `diffvas train ARGS --config CONFIG --out DIR/run`, which must fail without writing its
+/// output: its error output.
+fn refused_before_start(dir: &Path, args: &[&str], config: &Path) -> String {
+    let out = dir.join("run");
     let result = output_within_deadline(
         Command::new(env!("CARGO_BIN_EXE_diffvas"))
-            .args(["train", "--grid", "8x8", "--eval-episodes", "0", "--cgm", &cgm()])
+            .arg("train")
+            .args(args)
             .arg("--config")
-            .arg(tiny_config(dir.path(), 8))
+            .arg(config)
             .arg("--out")
             .arg(&out),
     );
     assert!(!result.status.success());
-    let stderr = String::from_utf8_lossy(&result.stderr);
-    assert!(stderr.contains("models a 5x5 grid but the planner trains on 8x8"), "{stderr}");
     assert!(!out.exists(), "nothing written for a run that cannot start");
+    String::from_utf8_lossy(&result.stderr).into_owned()
+}
+
+#[test]
+fn a_grid_the_cgm_does_not_model_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["--grid", "8x8", "--eval-episodes", "0", "--cgm", &cgm()];
+    let stderr = refused_before_start(dir.path(), &args, &tiny_config(dir.path(), 8));
+    assert!(stderr.contains("models a 5x5 grid but the planner trains on 8x8"), "{stderr}");
 }
 
 #[test]
@@ -178,20 +186,9 @@ fn a_cgm_of_another_resolution_is_refused_before_anything_starts() {
     }
     let meta = std::fs::read_to_string(cgm.join("cgm.json")).unwrap();
     std::fs::write(cgm.join("cgm.json"), meta.replacen("\"patch_px\": 16", "\"patch_px\": 32", 1)).unwrap();
-    let out = dir.path().join("run");
-    let result = output_within_deadline(
-        Command::new(env!("CARGO_BIN_EXE_diffvas"))
-            .args(["train", "--eval-episodes", "0", "--cgm"])
-            .arg(&cgm)
-            .arg("--config")
-            .arg(tiny_config(dir.path(), 5))
-            .arg("--out")
-            .arg(&out),
-    );
-    assert!(!result.status.success());
-    let stderr = String::from_utf8_lossy(&result.stderr);
+    let args = ["--eval-episodes", "0", "--cgm", cgm.to_str().unwrap()];
+    let stderr = refused_before_start(dir.path(), &args, &tiny_config(dir.path(), 5));
     assert!(stderr.contains("encodes cells of 32 px but the planner's scenes are gridded at 16 px"), "{stderr}");
-    assert!(!out.exists(), "nothing written for a run that cannot start");
 }
 
 /// `diffvas monitor --once --json` against the run `line` (train's "watch it" log line) names.
