@@ -155,9 +155,12 @@ async fn publish_weights(session: &Session, payload: Vec<u8>, incarnation: u64, 
 const INSTANCES: &[&str] =
     &["learner-0", "diffusion-worker-0", "diffusion-worker-1", "actor-0", "actor-1", "evaluator-0", "monitor"];
 
-/// A learner hosting the TLS router, a worker and an actor (each as its own instance), once
-/// the actor trains the policy through the router; the test watches as `monitor`.
+/// A learner hosting the TLS router, a worker and an actor (each as its own instance, with the
+/// certificates of [`INSTANCES`] in a directory of its own), once the actor trains the policy
+/// through the router; the test watches as `monitor`.
 struct SecureRun {
+    dir: tempfile::TempDir,
+    pki: Pki,
     router: String,
     config: PathBuf,
     watcher: Session,
@@ -165,7 +168,11 @@ struct SecureRun {
 }
 
 impl SecureRun {
-    async fn start(pki: &Pki, dir: &Path) -> SecureRun {
+    async fn start() -> SecureRun {
+        let temp = tempfile::tempdir().unwrap();
+        let dir = temp.path();
+        let certs = Pki::make(&dir.join("certs"), &[], INSTANCES);
+        let pki = &certs;
         let config = roles::tiny_config(dir);
         let router = format!("tls/127.0.0.1:{}", free_port());
         let policy = roles::learner_args(&config, &dir.join("policy"));
@@ -188,7 +195,7 @@ impl SecureRun {
                 && version(s, "actor-0") >= 1
         })
         .await;
-        SecureRun { router, config, watcher, roles }
+        SecureRun { dir: temp, pki: certs, router, config, watcher, roles }
     }
 
     async fn stop(self, sessions: Vec<Session>) {
@@ -203,11 +210,8 @@ impl SecureRun {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certificates_in() {
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
-    let pki = Pki::make(&dir.join("certs"), &[], INSTANCES);
-    let run = SecureRun::start(&pki, dir).await;
-    let (router, config, watcher) = (&run.router, &run.config, &run.watcher);
+    let run = SecureRun::start().await;
+    let (pki, router, config, watcher) = (&run.pki, &run.router, &run.config, &run.watcher);
 
     // An actor's certificate, stolen or misused: the router lets its holder in as an actor
     // (its liveliness reaches the learner) but drops its weights.
@@ -254,7 +258,7 @@ async fn the_router_lets_only_the_learner_publish_weights_and_only_its_cas_certi
     .await;
 
     // A certificate from another CA does not get a session at all.
-    let other = Pki::make(&dir.join("other-ca"), &[], &["actor-0"]);
+    let other = Pki::make(&run.dir.path().join("other-ca"), &[], &["actor-0"]);
     let mut stranger = other.client("actor-0", router);
     stranger.insert_json5("connect/timeout_ms", "3000").unwrap();
     stranger.insert_json5("connect/exit_on_failure", "true").unwrap();
@@ -273,11 +277,8 @@ async fn counting_queryable(session: &Session, key: String) -> (zenoh::query::Qu
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn each_instance_may_send_only_on_its_own_keys() {
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
-    let pki = Pki::make(&dir.join("certs"), &[], INSTANCES);
-    let run = SecureRun::start(&pki, dir).await;
-    let (router, watcher, keys) = (&run.router, &run.watcher, Keys::new(RUN).unwrap());
+    let run = SecureRun::start().await;
+    let (pki, router, watcher, keys) = (&run.pki, &run.router, &run.watcher, Keys::new(RUN).unwrap());
     let learner = |s: &[RoleStats], name: &str| metric(s, "learner-0", name);
     // An actor's certificate used against the others' keys, and a worker's and an evaluator's
     // on their own keys for the control: whatever reaches the learner is counted there.
