@@ -169,8 +169,13 @@ fn measure(root: &Path, label: &'static str, attacked: bool, seconds: u64) -> Re
             }
             false => None,
         };
+        // The pace of the looks, and the attacker's: 4 rounds a second (a flood of 400
+        // evaluations/s, 8 forged weights/s, …), so that its own CPU does not decide the ratio
+        // on a small machine.
+        let mut pace = tokio::time::interval(ROUND);
         let warm = Instant::now() + Duration::from_secs(300);
         let first = loop {
+            pace.tick().await;
             let all = look(&watcher, &keys).await;
             if learner(&all).is_some_and(|l| l.version >= 1) {
                 break all;
@@ -184,9 +189,6 @@ fn measure(root: &Path, label: &'static str, attacked: bool, seconds: u64) -> Re
         let (mut kills, mut versions) = (Vec::new(), Versions::default());
         versions.observe(&first);
         let mut last = first.clone();
-        // The attacker's pace: 4 rounds a second (a flood of 400 evaluations/s, 8 forged
-        // weights/s, …), so that its own CPU does not decide the ratio on a small machine.
-        let mut pace = tokio::time::interval(ROUND);
         while t0.elapsed() < Duration::from_secs(seconds) {
             pace.tick().await;
             if let Some(a) = attacker.as_mut() {
