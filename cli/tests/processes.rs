@@ -240,13 +240,19 @@ async fn two_learner_crashes_inside_one_checkpoint_interval_never_take_versions_
         assert_eq!(read_meta(&policy).unwrap().version, saved, "no checkpoint since version {saved}");
         let held = version(&all, "actor-0").max(version(&stats(&watcher).await, "actor-0"));
         learner = cluster.learner(true);
-        let (all, took) =
-            until(&watcher, "the actor follows the resumed learner", |s| version(s, "actor-0") > held).await;
+        let (all, took) = until(&watcher, "the actor follows the resumed learner, which answers", |s| {
+            version(s, "actor-0") > held && of(s, "learner-0").is_some()
+        })
+        .await;
         println!(
             "kill -9 #{crash} after the checkpoint at {saved}: actor held {held}, on {} after {took:?}",
             version(&all, "actor-0")
         );
-        assert!(version(&all, "learner-0") >= version(&all, "actor-0"), "versions went backwards: {all:?}");
+        // Asked after the actor's answer, since replies to one query arrive at different times
+        // and the learner may publish between them.
+        let (now, _) = until(&watcher, "the learner answers again", |s| of(s, "learner-0").is_some()).await;
+        let learner_now = version(&now, "learner-0");
+        assert!(learner_now >= version(&all, "actor-0"), "versions went backwards: learner on {learner_now}, {all:?}");
     }
     let (all, _) = until(&watcher, "the resumed learner counts the actor's episodes", |s| {
         metric(s, "learner-0", "intake/episodes/actor-0") > 0.0
