@@ -141,6 +141,63 @@ fn multi_and_tta_run_their_lineups() {
     assert_eq!(names, ["random", "prior", "tta-no-cgm", "no-cgm", "tta-greedy-cgm", "greedy-cgm", "diffvas"]);
 }
 
+/// On a DOTA-format folder written by `world export` (a real folder's format, no real data
+/// needed): the ladder of each representation on the folder's test split and on the world's,
+/// the same models under two names giving the same numbers.
+#[test]
+fn sim_to_real_runs_each_representation_on_the_folder_and_the_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let dota = dir.path().join("dota");
+    let export = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["world", "export", "--images", "6", "--size", "512", "--scene-px", "256", "--world-seed", "3"])
+        .arg("--dota")
+        .arg(&dota)
+        .output()
+        .unwrap();
+    assert!(export.status.success(), "{}", String::from_utf8_lossy(&export.stderr));
+    let dota = dota.to_str().unwrap();
+    let refused = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+        .args(["experiment", "sim-to-real", "--quick"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("give --dota DIR"), "{refused:?}");
+    let args = ["sim-to-real", "--dota", dota, "--tile", "256", "--episodes", "8", "--representation", "again=models"];
+    let (_, json) = experiment(dir.path(), &args);
+    let titles: Vec<&str> = sections(&json).iter().map(|s| s["title"].as_str().unwrap()).collect();
+    let real = format!("real, {dota} test split");
+    assert_eq!(
+        titles,
+        [
+            format!("plane, {real}"),
+            "plane, world test split".into(),
+            format!("large-vehicle, {real}"),
+            "large-vehicle, world test split".into()
+        ]
+    );
+    for s in sections(&json) {
+        for row in s["rows"].as_array().unwrap() {
+            let names: Vec<String> = ants(row).into_iter().map(|(p, _)| p).collect();
+            let rungs = ["no-cgm", "diffvas", "greedy-cgm", "fullview"];
+            let expected: Vec<String> = ["random", "prior", "oracle"]
+                .into_iter()
+                .map(String::from)
+                .chain(["shipped", "again"].iter().flat_map(|r| rungs.map(|rung| format!("{r}-{rung}"))))
+                .collect();
+            assert_eq!(names, expected);
+            let best = ant(row, "oracle");
+            assert!(ants(row).iter().all(|(_, a)| *a <= best + 1e-9), "oracle bounds {row}");
+            for rung in rungs {
+                assert_eq!(ant(row, &format!("shipped-{rung}")), ant(row, &format!("again-{rung}")), "{row}");
+            }
+        }
+        let ratios: Vec<String> =
+            s["ratios"].as_array().unwrap().iter().map(|r| r[0].as_str().unwrap().into()).collect();
+        assert_eq!(ratios, ["shipped-diffvas", "shipped-fullview", "again-diffvas", "again-fullview"]);
+    }
+    assert!(json["notes"].to_string().contains("real test scenes hold one"), "{}", json["notes"]);
+}
+
 #[test]
 fn zero_shot_and_ablation_train_their_variants_at_one_budget() {
     let dir = tempfile::tempdir().unwrap();

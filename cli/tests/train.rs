@@ -189,6 +189,10 @@ fn a_cgm_of_another_resolution_is_refused_before_anything_starts() {
     let args = ["--eval-episodes", "0", "--cgm", cgm.to_str().unwrap()];
     let stderr = refused_before_start(dir.path(), &args, &tiny_config(dir.path(), 5));
     assert!(stderr.contains("encodes cells of 32 px but the planner's scenes are gridded at 16 px"), "{stderr}");
+    // And the other way: the shipped 16-px CGM for a run gridded at 32 px.
+    let args = ["--eval-episodes", "0", "--cell-px", "32", "--cgm", &self::cgm()];
+    let stderr = refused_before_start(dir.path(), &args, &tiny_config(dir.path(), 5));
+    assert!(stderr.contains("encodes cells of 16 px but the planner's scenes are gridded at 32 px"), "{stderr}");
 }
 
 /// `diffvas monitor --once --json` against the run `line` (train's "watch it" log line) names.

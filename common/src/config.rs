@@ -14,7 +14,7 @@ use crate::{
     nn::tcpm::{TcpmConfig, View, feature_width},
     rung::Rung,
     scene::GriddedScene,
-    world::{Split, World, WorldConfig},
+    world::{Appearance, Split, World, WorldConfig},
 };
 
 /// Everything a training run needs.
@@ -46,6 +46,15 @@ pub struct EpisodeConfig {
     /// before it existed keep their text (and the experiment cache its hashes).
     #[serde(skip_serializing_if = "is_default_grid")]
     pub grid: GridSpec,
+    /// How train scenes look: `randomised` gives each its own colour, light, grain, blur and
+    /// noise (`world::appearance`); it should match the CGM's. Left out of the TOML when plain,
+    /// as `grid` is.
+    #[serde(skip_serializing_if = "Appearance::is_plain")]
+    pub appearance: Appearance,
+    /// Pixels per cell side the scenes are gridded at (the world rendered at, real images cut
+    /// to): the CGM must encode patches of this size. Left out of the TOML at the default 16.
+    #[serde(skip_serializing_if = "is_default_cell_px")]
+    pub cell_px: u32,
     /// Categories trained on; leave some out to test zero-shot search on them.
     pub categories: Vec<String>,
     /// Smallest budget drawn.
@@ -87,6 +96,8 @@ impl Default for EpisodeConfig {
             world_seed: world.seed,
             world_scenes: world.scenes,
             grid: world.grid,
+            appearance: world.appearance,
+            cell_px: world.cell_px,
             categories: WORLD_CATEGORIES.iter().map(|c| c.to_string()).collect(),
             budget_min: 3,
             budget_max: 10,
@@ -106,6 +117,10 @@ impl Default for EpisodeConfig {
 
 fn is_default_grid(grid: &GridSpec) -> bool {
     *grid == WorldConfig::default().grid
+}
+
+fn is_default_cell_px(cell_px: &u32) -> bool {
+    *cell_px == WorldConfig::default().cell_px
 }
 
 /// Most episodes one actor may keep in flight: a worker queues at most 1024 requests.
@@ -448,6 +463,9 @@ impl TrainConfig {
                 e.budget_max, self.schedule.eval_budget, cells, e.grid
             ));
         }
+        if !(e.cell_px.is_multiple_of(4) && (8..=256).contains(&e.cell_px)) {
+            return bad(format!("episodes.cell_px = {} must be a multiple of 4 in 8..=256", e.cell_px));
+        }
         if e.world_scenes < 3 {
             return bad(format!(
                 "episodes.world_scenes = {} must be >= 3 (train, val and test splits)",
@@ -503,7 +521,13 @@ impl TrainConfig {
     /// The world the episodes come from.
     pub fn world(&self) -> WorldConfig {
         let e = &self.episodes;
-        WorldConfig { seed: e.world_seed, scenes: e.world_scenes, grid: e.grid, ..WorldConfig::default() }
+        WorldConfig {
+            seed: e.world_seed,
+            scenes: e.world_scenes,
+            grid: e.grid,
+            cell_px: e.cell_px,
+            appearance: e.appearance,
+        }
     }
 
     /// The policy network for `cells` cells with latents of width `latent_dim`.
@@ -585,6 +609,8 @@ mod tests {
             ("[ppo]\nmax_grad_norm = 0.0\n", "ppo.max_grad_norm"),
             ("[ppo]\nlr = 0.0\n", "lr must be positive"),
             ("[episodes]\nworld_scenes = 0\n", "episodes.world_scenes = 0 must be >= 3"),
+            ("[episodes]\ncell_px = 18\n", "episodes.cell_px = 18 must be a multiple of 4 in 8..=256"),
+            ("[episodes]\nappearance = \"sepia\"\n", "unknown variant `sepia`, expected `plain` or `randomised`"),
             ("[episodes]\nbudget_min = 0\n", "budget_min"),
             ("[episodes]\nfalse_negative = 1.5\n", "episodes.false_negative = 1.5 must lie in 0..=1"),
             ("[episodes]\nconcurrent = 0\n", "need 1 <= concurrent <= concurrent_max"),
@@ -643,5 +669,21 @@ mod tests {
         assert_eq!(cfg.world().scenes, cfg.episodes.world_scenes);
         std::fs::write(&path, cfg.to_toml()).unwrap();
         assert_eq!(TrainConfig::load(&path).unwrap(), cfg, "an 8 × 6 grid round-trips");
+    }
+
+    /// Resolution and appearance are settings of the run's world, written only when not the
+    /// default (so older configurations, and the experiment cache's hashes, keep their text).
+    #[test]
+    fn cell_px_and_appearance_reach_the_world_and_stay_out_of_the_default_text() {
+        let text = TrainConfig::default().to_toml();
+        assert!(!text.contains("cell_px") && !text.contains("appearance"), "{text}");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.toml");
+        std::fs::write(&path, "[episodes]\ncell_px = 32\nappearance = \"randomised\"\n").unwrap();
+        let cfg = TrainConfig::load(&path).unwrap();
+        assert_eq!((cfg.world().cell_px, cfg.world().appearance), (32, Appearance::Randomised));
+        assert_eq!(World::new(cfg.world()).scene(0).image.dimensions(), (160, 160));
+        std::fs::write(&path, cfg.to_toml()).unwrap();
+        assert_eq!(TrainConfig::load(&path).unwrap(), cfg);
     }
 }

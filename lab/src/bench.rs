@@ -83,7 +83,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 fn bench_world(n: usize) {
     println!("{:<8} {:>8} {:>10} {:>14} {:>16}", "grid", "cell px", "image", "scenes/s", "gridded/s");
     for (grid, cell_px) in [(GridSpec::new(5, 5), 16), (GridSpec::new(8, 8), 16), (GridSpec::new(5, 5), 32)] {
-        let world = World::new(WorldConfig { seed: 1, scenes: n, grid, cell_px });
+        let world = World::new(WorldConfig { seed: 1, scenes: n, grid, cell_px, ..WorldConfig::default() });
         let t = Instant::now();
         let objects: usize = (0..n).map(|i| world.scene(i).objects.len()).sum();
         let raw = n as f64 / t.elapsed().as_secs_f64();

@@ -53,6 +53,61 @@ struct ReconBench {
     gemm_fraction: f64,
     zenoh_overhead: f64,
     samplers: Vec<SamplerSpeed>,
+    /// The distilled sampler and an autoencoder training step at each patch resolution.
+    resolutions: Vec<ResolutionCost>,
+}
+
+/// What a resolution costs (issue 29): the CGM's architecture with `cell_px`-pixel patches.
+#[derive(Serialize)]
+struct ResolutionCost {
+    cell_px: usize,
+    /// Distilled sampler, one request (3 observed cells).
+    batch1_ms: f64,
+    /// Distilled sampler, requests/s at batch 32.
+    batched_per_s: f64,
+    /// One autoencoder training step (forward and backward) at the training batch, 128 patches.
+    ae_step_ms: f64,
+}
+
+/// Patch resolutions the bench compares.
+const RESOLUTIONS: [usize; 3] = [16, 32, 64];
+
+/// Each of [`RESOLUTIONS`] side by side: reconstruction (only the observed patches' encoding
+/// grows with the pixels; the denoiser works on latents) and autoencoder training.
+fn resolution_costs(grid: GridSpec, dn: &DenoiserConfig) -> Result<Vec<ResolutionCost>> {
+    let (dev, train_dev) = (device::cpu(), device::cpu_autodiff());
+    let mut out = Vec::new();
+    for px in RESOLUTIONS {
+        let ae = PatchAutoencoderConfig::new().with_patch_px(px);
+        let mut cgm = Cgm::untrained(grid, &ae, dn, &dev);
+        cgm.set_sampler(Sampler::Distilled)?;
+        let time = |batch: usize, reps: usize| {
+            let reqs = synthetic_requests(grid, px, batch);
+            median(reps, || {
+                std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
+            })
+            .as_secs_f64()
+        };
+        let (one, many) = (time(1, 21), time(BATCH, 7));
+        let model = ae.init(&train_dev);
+        let x = Tensor::<4>::random([128, 3, px, px], burn::tensor::Distribution::Default, &train_dev);
+        let step = median(5, || {
+            let loss = (model.decode(model.encode(x.clone())) - x.clone()).powi_scalar(2).mean();
+            std::hint::black_box(loss.backward());
+        });
+        let cost = ResolutionCost {
+            cell_px: px,
+            batch1_ms: one * 1e3,
+            batched_per_s: BATCH as f64 / many,
+            ae_step_ms: step.as_secs_f64() * 1e3,
+        };
+        println!(
+            "{px:>4} px a cell: {:>7.2} ms at batch 1, {:>8.1} requests/s at batch {BATCH}, autoencoder step {:>8.1} ms",
+            cost.batch1_ms, cost.batched_per_s, cost.ae_step_ms
+        );
+        out.push(cost);
+    }
+    Ok(out)
 }
 
 /// Median wall time of `reps` runs of `f` (after one warm-up run).
@@ -172,6 +227,16 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
         default.batched_per_s / ddim.batched_per_s,
         ddim.batch1_ms / default.batch1_ms
     );
+    println!("patch resolution (distilled sampler; autoencoder training at 128 patches a step):");
+    let resolutions = resolution_costs(grid, &dn)?;
+    let (base, top) = (&resolutions[0], &resolutions[resolutions.len() - 1]);
+    println!(
+        "{} px vs {} px: {:.1}x the batched reconstruction time, {:.1}x the autoencoder step",
+        top.cell_px,
+        base.cell_px,
+        base.batched_per_s / top.batched_per_s,
+        top.ae_step_ms / base.ae_step_ms
+    );
     if let Some(path) = json {
         let out = ReconBench {
             sampler: default.sampler.clone(),
@@ -182,6 +247,7 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
             gemm_fraction: default.gemm_fraction,
             zenoh_overhead: overhead,
             samplers: speeds.into_iter().chain([default]).collect(),
+            resolutions,
         };
         write_json(path, &out)?;
     }

@@ -182,6 +182,7 @@ fn world_of(meta: &CgmMeta) -> Result<World> {
         scenes: cfg.world_scenes,
         grid: cfg.grid(),
         cell_px: cfg.cell_px as u32,
+        appearance: cfg.appearance,
     }))
 }
 

@@ -328,6 +328,15 @@ impl LearnedPolicies {
         sample: bool,
         bar: &ProgressBar,
     ) -> Result<Vec<EvalReport>> {
+        let patch_px = self.recon.cgm.patch_px;
+        if let Some(scene) = scenes.iter().find(|s| s.cell_px as usize != patch_px) {
+            anyhow::bail!(
+                "scene {} is gridded at {} px a cell but the planners' CGM encodes {patch_px}-px patches \
+                 (pass --cell-px {patch_px})",
+                scene.name,
+                scene.cell_px
+            );
+        }
         let rt = tokio::runtime::Builder::new_current_thread().build()?;
         let mut reports = Vec::new();
         for p in &self.policies {
@@ -408,6 +417,12 @@ mod tests {
         let diffvas = LearnedPolicies::load(&[models.join("diffvas")], cgm()).unwrap();
         let run = || format!("{:?}", diffvas.evaluate(&scenes, &cfg, 16, false, &bar).unwrap()[0].rows);
         assert_eq!(run(), run());
+        // Scenes of another resolution than the CGM's patches are refused, naming the fix.
+        let sharp = World::new(WorldConfig { scenes: 30, cell_px: 32, ..WorldConfig::default() });
+        let err = diffvas.evaluate(&sharp.gridded_split(Split::Test), &cfg, 16, false, &bar).unwrap_err().to_string();
+        assert!(
+            err.contains("gridded at 32 px a cell but the planners' CGM encodes 16-px patches (pass --cell-px 16)")
+        );
     }
 
     /// What the shipped models stand for, on fixed test episodes (150 per category, B = 7):

@@ -83,6 +83,7 @@ impl SourceArgs {
             scenes: self.world_scenes,
             grid: self.grid,
             cell_px: self.cell_px,
+            ..WorldConfig::default()
         })
     }
 

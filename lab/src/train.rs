@@ -25,7 +25,7 @@ use diffvas_common::{
     keys::{Keys, Role},
     nn::tcpm::View,
     transport::{Endpoints, open, query_stats},
-    world::Split,
+    world::{Appearance, Split},
 };
 use diffvas_learner::{
     best,
@@ -71,6 +71,15 @@ pub struct TrainArgs {
     /// (`[episodes] synonyms = true`): text augmentation for zero-shot search.
     #[arg(long)]
     synonyms: bool,
+    /// How the world's train scenes look (`[episodes] appearance`): plain, or randomised — each
+    /// its own colour, light, grain, blur and noise; pair it with a CGM trained the same way
+    /// (`train-cgm --config` with `"appearance": "randomised"`).
+    #[arg(long)]
+    appearance: Option<Appearance>,
+    /// Pixels per cell side (`[episodes] cell_px`; default 16): the world is rendered, and real
+    /// images gridded, at this resolution; the CGM (--cgm) must encode patches of this size.
+    #[arg(long)]
+    cell_px: Option<u32>,
     /// Train on a real dataset: episodes on its first half of images by name, the val curve
     /// on the next sixth, the final table on the last third. Pair it with a CGM trained on
     /// the same data (`diffvas train-cgm --dota DIR`, then --cgm).
@@ -128,6 +137,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
             cfg.model.view = View::Revealed;
         }
         cfg.episodes.synonyms |= args.synonyms;
+        if let Some(appearance) = args.appearance {
+            cfg.episodes.appearance = appearance;
+        }
+        if let Some(px) = args.cell_px {
+            cfg.episodes.cell_px = px;
+        }
         if let Some(grid) = args.grid {
             cfg.episodes.grid = grid;
         }
@@ -258,6 +273,16 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
             "the CGM was trained on {} but the planner trains on {}: its reconstructions will not fit the scenes",
             if cgm_on_real { "real images" } else { "the embedded world" },
             if real { "real images" } else { "the embedded world" },
+        );
+    }
+    let cgm_appearance: Appearance =
+        cgm.training.get("appearance").and_then(|a| serde_json::from_value(a.clone()).ok()).unwrap_or_default();
+    if !real && cgm_appearance != cfg.episodes.appearance {
+        tracing::warn!(
+            cgm = %system.cgm.display(),
+            "the CGM was trained on {cgm_appearance} scenes but the planner trains on {} ones: its latents will not \
+             fit them",
+            cfg.episodes.appearance
         );
     }
     let logs = out.join("logs");

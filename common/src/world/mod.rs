@@ -17,10 +17,12 @@
 //! - `layout`: terrain and object placement, in world units.
 //! - `dihedral`: the per-scene mirror and turn.
 //! - `render`: pixels from a layout.
+//! - `appearance`: per-scene colour, light, grain, blur and noise of train scenes, on request.
 //! - `terrain`: the semantic terrain map.
 //! - `objects`: object kinds and placed objects.
 //! - `noise`: hashing and value noise.
 
+mod appearance;
 mod dihedral;
 mod layout;
 pub mod noise;
@@ -33,6 +35,8 @@ use std::ops::Range;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+pub use appearance::{Appearance, Variation};
 
 use crate::{
     grid::GridSpec,
@@ -89,11 +93,15 @@ pub struct WorldConfig {
     pub grid: GridSpec,
     /// Pixels per cell side (16 → an 80×80 image for 5×5).
     pub cell_px: u32,
+    /// How train-stream scenes look (val and test scenes are always plain, so every
+    /// representation is measured on the same pictures).
+    #[serde(default)]
+    pub appearance: Appearance,
 }
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        WorldConfig { seed: 0, scenes: 3000, grid: GridSpec::new(5, 5), cell_px: 16 }
+        WorldConfig { seed: 0, scenes: 3000, grid: GridSpec::new(5, 5), cell_px: 16, appearance: Appearance::Plain }
     }
 }
 
@@ -168,9 +176,14 @@ impl World {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let layout = layout::lay_out(w, h, &mut rng);
         let layout = dihedral::Dihedral::random(&mut rng, w == h).apply(layout);
+        let mut image = render::render(&layout);
+        if domain == TRAIN_DOMAIN && self.config.appearance == Appearance::Randomised {
+            // Drawn from the seed, not from `rng`: the layout is the plain scene's.
+            Variation::draw(seed).apply(&mut image, w / self.config.grid.cols as u32, seed);
+        }
         Scene {
             name,
-            image: render::render(&layout),
+            image,
             objects: layout.objects.iter().map(|o| o.label()).collect(),
             terrain: Some(layout.terrain),
         }

@@ -11,6 +11,26 @@ fn scenes_are_deterministic_and_distinct() {
     assert_eq!(a.image.dimensions(), (80, 80));
 }
 
+/// A randomised world changes how train scenes look, never what is in them, and leaves the
+/// val and test scenes every representation is measured on as they were.
+#[test]
+fn randomised_appearance_repaints_train_scenes_only() {
+    let plain = World::new(WorldConfig::default());
+    let randomised = World::new(WorldConfig { appearance: Appearance::Randomised, ..WorldConfig::default() });
+    for i in [0, 7, 1_000_000] {
+        let (a, b) = (plain.train_scene(i), randomised.train_scene(i));
+        assert_eq!(a.objects, b.objects);
+        assert_eq!(a.terrain.as_ref().map(|t| t.pixels().to_vec()), b.terrain.as_ref().map(|t| t.pixels().to_vec()));
+        let changed = a.image.pixels().zip(b.image.pixels()).filter(|(p, q)| p != q).count();
+        assert!(changed > 80 * 80 / 2, "train scene {i}: only {changed} pixels repainted");
+    }
+    for i in plain.split(Split::Val).start..plain.split(Split::Val).start + 5 {
+        assert_eq!(plain.scene(i).image, randomised.scene(i).image);
+    }
+    let test = plain.split(Split::Test).start;
+    assert_eq!(plain.scene(test).image, randomised.scene(test).image);
+}
+
 #[test]
 fn splits_partition_the_scenes() {
     let world = World::new(WorldConfig { scenes: 300, ..WorldConfig::default() });

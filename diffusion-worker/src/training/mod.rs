@@ -22,7 +22,7 @@ use diffvas_common::{
     data::{DataError, Gridding, RealData, decode, log_progress},
     nn::device,
     record::CheckpointError,
-    world::{Split, World, WorldConfig},
+    world::{Appearance, Split, World, WorldConfig},
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -60,6 +60,10 @@ pub struct CgmTrainingConfig {
     pub cols: usize,
     /// Pixels per cell side.
     pub cell_px: usize,
+    /// How the world's train scenes look (`randomised`: a colour, light, grain, blur and noise
+    /// of their own each). Left out of `cgm.json` when plain.
+    #[serde(skip_serializing_if = "Appearance::is_plain")]
+    pub appearance: Appearance,
     /// Latent width per cell.
     pub latent_dim: usize,
     /// Autoencoder conv channels.
@@ -114,6 +118,7 @@ impl Default for CgmTrainingConfig {
             rows: 5,
             cols: 5,
             cell_px: 16,
+            appearance: Appearance::Plain,
             latent_dim: 12,
             ae_channels: 32,
             ae_steps: 1500,
@@ -151,6 +156,7 @@ impl CgmTrainingConfig {
             scenes: self.world_scenes,
             grid: self.grid(),
             cell_px: self.cell_px as u32,
+            appearance: self.appearance,
         })
     }
 

@@ -9,6 +9,7 @@
 //! | `ablation` | reward terms and the CGM's inputs, at one training budget |
 //! | `noise` | ANT as the detector errs more; a planner trained with noise vs without |
 //! | `tta` | MPS-VAS-style test-time adaptation, with and without the CGM |
+//! | `sim-to-real` | the embedded-world models on a real folder, each representation at every rung |
 //!
 //! `--quick` is a size that finishes in minutes (what the tests run); without it the size the
 //! README reports. Planners an experiment trains are cached by their configuration's hash
@@ -25,6 +26,7 @@ mod cache;
 mod lineup;
 mod multi;
 mod noise;
+mod sim_to_real;
 mod single;
 mod table;
 mod tta;
@@ -92,10 +94,14 @@ pub struct ExperimentArgs {
     /// Actor processes of a training.
     #[arg(long, default_value_t = 2)]
     actors: usize,
-    /// Evaluate on a real dataset's test images (single, multi, noise, tta; the learned rungs
-    /// are the embedded world's planners).
+    /// Evaluate on a real dataset's test images (single, multi, noise, tta, sim-to-real; the
+    /// learned rungs are the embedded world's planners).
     #[command(flatten)]
     real: RealDataArgs,
+    /// `sim-to-real` only: another representation's models beside the shipped ones, as
+    /// NAME=DIR (`DIR/cgm`, `DIR/planner/<rung>`); repeatable.
+    #[arg(long = "representation")]
+    representations: Vec<sim_to_real::Representation>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -107,6 +113,7 @@ enum Name {
     Ablation,
     Noise,
     Tta,
+    SimToReal,
 }
 
 /// What every experiment reads: sizes, where models and results are.
@@ -201,6 +208,10 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         if args.quick { "-quick" } else { "" }
     );
     anyhow::ensure!(args.grid.is_none() || args.name == Name::Single, "--grid picks one of single's grids");
+    anyhow::ensure!(
+        args.representations.is_empty() || args.name == Name::SimToReal,
+        "--representation adds models to sim-to-real"
+    );
     if args.replot {
         let json = args.out.join(format!("{stem}.json"));
         let text = std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
@@ -229,7 +240,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     };
     if ctx.source.real.data().is_some() {
         anyhow::ensure!(
-            matches!(args.name, Name::Single | Name::Multi | Name::Noise | Name::Tta),
+            matches!(args.name, Name::Single | Name::Multi | Name::Noise | Name::Tta | Name::SimToReal),
             "--dota/--xview evaluate on real images; {:?} trains on the embedded world",
             args.name
         );
@@ -241,6 +252,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         Name::Ablation => ablation::run(&ctx)?,
         Name::Noise => noise::run(&ctx)?,
         Name::Tta => tta::run(&ctx)?,
+        Name::SimToReal => sim_to_real::run(&ctx, &args.representations)?,
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
