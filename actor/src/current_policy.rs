@@ -13,7 +13,7 @@ use diffvas_common::{
         validate::{self, Refusal, Validated},
         weights::PolicyShape,
     },
-    nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
+    nn::tcpm::{Tcpm, TcpmConfig},
     transport::Refusals,
 };
 use tokio::sync::mpsc::error::TryRecvError;
@@ -92,7 +92,7 @@ impl CurrentPolicy {
 
     /// The CGM latent width this network reads.
     pub fn latent_dim(&self) -> usize {
-        latent_dim_of(self.config.features).expect("adopted networks have a latent width")
+        self.config.latent_dim().expect("adopted networks have a latent width")
     }
 
     /// Checks every arrival queued since the last call, in order, adopting each newer one that

@@ -12,7 +12,7 @@ use std::{
 };
 
 use diffvas_common::{
-    category::Category,
+    category::{Category, nearest_name},
     config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
     reconstruct::{ReconError, Reconstruct},
@@ -91,9 +91,10 @@ pub struct EvalReport {
 pub enum EvalError {
     /// No scene holds every target category.
     #[error(
-        "none of the {scenes} scenes holds a target cell of every category in {targets:?}{}; the scenes hold: {}",
+        "none of the {scenes} scenes holds a target cell of every category in {targets:?}{}; the scenes hold: {}{}",
         if absent.is_empty() { String::new() } else { format!(" ({} in none of them)", absent.join(", ")) },
-        present.join(", ")
+        present.join(", "),
+        nearest.iter().map(|(name, near)| format!("; {name}: did you mean {near}?")).collect::<String>()
     )]
     NoEligibleScene {
         /// Scenes offered.
@@ -104,6 +105,8 @@ pub enum EvalError {
         absent: Vec<String>,
         /// The categories with target cells in some scene.
         present: Vec<String>,
+        /// An absent name and the known category it is likely a misspelling of.
+        nearest: Vec<(String, String)>,
     },
 }
 
@@ -124,9 +127,17 @@ fn plan(scenes: &[GriddedScene], cfg: &EvalConfig) -> Result<Plan, EvalError> {
             .iter()
             .flat_map(|s| s.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c))
             .collect();
-        let absent = cfg.targets.iter().filter(|t| !present.contains(t)).map(ToString::to_string).collect();
-        let present = present.iter().map(ToString::to_string).collect();
-        return Err(EvalError::NoEligibleScene { scenes: scenes.len(), targets: names, absent, present });
+        let absent: Vec<&Category> = cfg.targets.iter().filter(|t| !present.contains(t)).collect();
+        let seen: Vec<Category> = present.iter().copied().cloned().collect();
+        let nearest =
+            absent.iter().filter_map(|&t| Some((t.to_string(), nearest_name(t, &seen)?.to_string()))).collect();
+        return Err(EvalError::NoEligibleScene {
+            scenes: scenes.len(),
+            targets: names,
+            absent: absent.iter().map(ToString::to_string).collect(),
+            present: present.iter().map(ToString::to_string).collect(),
+            nearest,
+        });
     }
     let episodes = cfg
         .budgets
@@ -435,5 +446,7 @@ mod tests {
         let e = none.unwrap_err();
         assert!(matches!(&e, EvalError::NoEligibleScene { absent, .. } if absent == &["airport"]), "{e}");
         assert!(e.to_string().contains("(airport in none of them)") && e.to_string().contains("plane"), "{e}");
+        let typo = evaluate(&mut RandomPolicy, &scenes, &cfg(&["shipp"], vec![5]), &ProgressBar::hidden());
+        assert!(typo.unwrap_err().to_string().ends_with("; shipp: did you mean ship?"));
     }
 }

@@ -319,12 +319,15 @@ impl<'s> Lockstep<'s> {
         PlannerInput {
             rows: worlds
                 .iter()
-                .flat_map(|(world, view)| (0..categories).map(|k| cell_features(&obs, k, &legal, world, *view)))
+                .flat_map(|(world, view)| {
+                    (0..categories).map(|k| cell_features(&obs, k, &legal, world, *view, policy.config.reads_travel()))
+                })
                 .collect(),
             text: (0..worlds.len()).flat_map(|_| slot.text.iter().cloned()).collect(),
             legal,
             worlds: worlds.len(),
             travel: Travel::of(&obs),
+            routed: !policy.config.reads_travel(),
         }
     }
 

@@ -20,7 +20,7 @@ use crate::current_policy::CurrentPolicy;
 pub const LATENT: usize = 4;
 
 /// Features per cell the tiny policy reads.
-pub const FEATURES: usize = feature_width(LATENT);
+pub const FEATURES: usize = feature_width(LATENT, false);
 
 /// Reconstructions that depend only on what was observed, so tests can recompute them:
 /// with k cells observed, cell c's uncertainty is [`StubRecon::uncertainty`] and the decoded

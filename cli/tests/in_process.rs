@@ -32,7 +32,7 @@ use tokio::time::timeout;
 /// Trajectories no learner may train on, each from the rogue's own key.
 fn hostile_trajectories() -> Vec<Trajectory> {
     let step = TrajectoryStep {
-        inputs: vec![0.0; 25 * 25], // 5×5 cells × feature_width(8)
+        inputs: vec![0.0; 25 * 25], // 5×5 cells × feature_width(8, false)
         legal: vec![true; 25],
         action: 3,
         log_prob: -1.0,

@@ -50,7 +50,38 @@ fn devkit_split_folders_load_and_an_unknown_target_is_named() {
     let out =
         diffvas(dir.path(), &["eval", "--policy", "random", "--target", "shipp", "--episodes", "4", "--budgets", "2"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("shipp in none of them") && err.contains("ship"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("shipp in none of them") && err.contains("did you mean ship?"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_folder_whose_test_third_holds_none_of_the_final_tables_categories_is_refused_before_training() {
+    // Six source images by name: ships in the first four (train and val), planes in the last
+    // two (the test third), so a table of ships would be empty.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    std::fs::create_dir_all(dir.path().join("labelTxt")).unwrap();
+    for k in 1..=6 {
+        let category = if k <= 4 { "ship" } else { "plane" };
+        image::RgbImage::from_pixel(160, 160, image::Rgb([40, 60, 80]))
+            .save(dir.path().join(format!("images/P000{k}.png")))
+            .unwrap();
+        std::fs::write(
+            dir.path().join(format!("labelTxt/P000{k}.txt")),
+            format!("10 10 40 10 40 40 10 40 {category} 0\n"),
+        )
+        .unwrap();
+    }
+    let config = dir.path().join("ships.toml");
+    std::fs::write(&config, "[schedule]\neval_categories = [\"ship\"]\n").unwrap();
+    let run = dir.path().join("run");
+    let out = diffvas(dir.path(), &["train", "--config", config.to_str().unwrap(), "--out", run.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("holds none of ship: the final table would be empty") && err.contains("plane"), "{err}");
+    assert!(!run.exists(), "refused before anything was written");
 }
 
 #[test]

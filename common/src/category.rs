@@ -151,9 +151,39 @@ pub fn is_dota_category(category: &Category) -> bool {
     DOTA_CATEGORIES.iter().any(|c| *c == category.as_str())
 }
 
+/// The known category (the world's, DOTA's, xView's) or `also` name nearest to `name`, if it is
+/// near enough to be a misspelling of it (normalised edit distance; `name` itself is not offered).
+pub fn nearest_name(name: &Category, also: &[Category]) -> Option<Category> {
+    let known = WORLD_CATEGORIES.iter().chain(DOTA_CATEGORIES).chain(XVIEW_CLASSES.iter().map(|(_, n)| n));
+    known
+        .map(|n| Category::new(n))
+        .chain(also.iter().cloned())
+        .filter(|c| c != name)
+        .map(|c| (strsim::normalized_levenshtein(name.as_str(), c.as_str()), c))
+        .filter(|(similarity, _)| *similarity >= MISSPELT)
+        .max_by(|a, b| a.0.total_cmp(&b.0).then_with(|| b.1.cmp(&a.1)))
+        .map(|(_, c)| c)
+}
+
+/// Names at least this alike (1 − edit distance / length) are taken for a misspelling: "shipp"
+/// for "ship" is 0.8, "plain" for "plane" 0.6.
+const MISSPELT: f64 = 0.6;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_misspelt_name_finds_the_category_it_meant() {
+        let near = |n: &str| nearest_name(&Category::new(n), &[]).map(|c| c.to_string());
+        assert_eq!(near("shipp").as_deref(), Some("ship"));
+        assert_eq!(near("small vehicles").as_deref(), Some("small-vehicle"));
+        assert_eq!(near("storagetank").as_deref(), Some("storage-tank"));
+        assert_eq!(near("volcano"), None, "nothing is near enough");
+        assert_eq!(near("ship"), None, "a known name is not its own misspelling");
+        let odd = Category::new("crane-truck");
+        assert_eq!(nearest_name(&Category::new("crane truk"), std::slice::from_ref(&odd)), Some(odd));
+    }
 
     #[test]
     fn spellings_fold_to_one_key() {

@@ -533,13 +533,16 @@ impl TrainConfig {
     /// The policy network for `cells` cells with latents of width `latent_dim`.
     pub fn tcpm(&self, cells: usize, latent_dim: usize, text_dim: usize) -> TcpmConfig {
         let m = &self.model;
-        TcpmConfig::new(cells, feature_width(latent_dim))
+        // Under travel cost the planner is told what each cell costs to reach.
+        let travel = self.episodes.cost == CostModel::Manhattan;
+        TcpmConfig::new(cells, feature_width(latent_dim, travel))
             .with_text_dim(text_dim)
             .with_d_model(m.d_model)
             .with_layers(m.layers)
             .with_heads(m.heads)
             .with_text_tokens(m.text_tokens)
             .with_view(m.view)
+            .with_travel(Some(travel))
     }
 
     /// Diffusion samples per reconstruction in force: without the CGM's samples the policy uses

@@ -169,7 +169,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     let arrived = Arc::new(AtomicU64::new(0));
     let refused = Arc::new(AtomicU64::new(0));
     let (a, u) = (arrived.clone(), refused.clone());
-    let shape = TrajectoryShape { cells: grid.cells(), features: feature_width(LATENT_DIM), text_dim: TEXT_DIM };
+    let shape = TrajectoryShape { cells: grid.cells(), features: feature_width(LATENT_DIM, false), text_dim: TEXT_DIM };
     let sink = std::thread::spawn(move || {
         while let Some(arrival) = intake.queue.recv() {
             match arrival.accept(shape, 0..=0) {
@@ -307,7 +307,7 @@ async fn simulated_actor(
             let cell = *free.choose(&mut rng).expect("a free cell");
             observed.push(ObservedPatch { cell: cell as u16, rgb: scene.patch(cell) });
             steps.push(TrajectoryStep {
-                inputs: vec![rng.random(); n * feature_width(LATENT_DIM)],
+                inputs: vec![rng.random(); n * feature_width(LATENT_DIM, false)],
                 legal,
                 action: cell as u16,
                 log_prob: -(free.len() as f32).ln(),

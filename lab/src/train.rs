@@ -21,7 +21,7 @@ use diffvas_common::{
     Category, GridSpec,
     config::TrainConfig,
     data::RealData,
-    env::EnvOptions,
+    env::{CostModel, EnvOptions},
     keys::{Keys, Role},
     nn::tcpm::View,
     transport::{Endpoints, open, query_stats},
@@ -89,6 +89,11 @@ pub struct TrainArgs {
     /// same grid, and budgets (`budget_max`, --budgets) fit within its cells.
     #[arg(long)]
     grid: Option<GridSpec>,
+    /// What a query costs in training, the val curve and the final table (`[episodes] cost`):
+    /// uniform, or manhattan — the grid distance flown from the last query; a planner trained
+    /// under it is told each cell's cost and the budget it leaves.
+    #[arg(long)]
+    cost: Option<CostModel>,
     /// Training episodes (`[schedule] total_episodes`; default 20,000, 60,000 with --full).
     #[arg(long)]
     total_episodes: Option<u64>,
@@ -146,6 +151,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if let Some(grid) = args.grid {
             cfg.episodes.grid = grid;
         }
+        if let Some(cost) = args.cost {
+            cfg.episodes.cost = cost;
+        }
         if let Some(n) = args.total_episodes {
             cfg.schedule.total_episodes = n;
         }
@@ -174,17 +182,21 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // The final table searches for what the val curve was meant to follow, whatever the val
     // split lacks.
     let final_categories = cfg.schedule.eval_categories.clone();
-    if cfg.episodes.real_data().is_some() {
-        cfg.validate()?;
-        keep_val_categories_present(&mut cfg)?;
-    }
     cfg.validate()?;
     if let Some(dir) = &cfg.model.init_from {
         read_meta(dir).with_context(|| format!("[model] init_from = {}", dir.display()))?;
     }
+    // Before anything reads a dataset: printing the configuration decodes no image.
     if args.print_config {
         print!("{}", cfg.to_toml());
         return Ok(());
+    }
+    if cfg.episodes.real_data().is_some() {
+        keep_val_categories_present(&mut cfg)?;
+        if args.eval_episodes != Some(0) {
+            refuse_an_empty_final_table(&cfg, &final_categories)?;
+        }
+        cfg.validate()?;
     }
     let cgm = args.cgm.clone().unwrap_or_else(|| ModelSet::shipped(cfg.episodes.grid).cgm);
     let system = TrainSystem {
@@ -355,6 +367,33 @@ fn keep_val_categories_present(cfg: &mut TrainConfig) -> Result<()> {
         s.eval_every = 0;
     }
     Ok(())
+}
+
+/// Says before training, not after it, that the test split holds none of the categories the
+/// final table searches (and warns of those it lacks).
+fn refuse_an_empty_final_table(cfg: &TrainConfig, categories: &[String]) -> Result<()> {
+    let test = cfg.scenes(Split::Test)?;
+    let held = |c: &str| test.iter().any(|s| s.target_count(&Category::new(c)) > 0);
+    let absent: Vec<&String> = categories.iter().filter(|c| !held(c)).collect();
+    if absent.len() < categories.len() {
+        if !absent.is_empty() {
+            tracing::warn!(?absent, "no test scene holds these categories: left out of the final table");
+        }
+        return Ok(());
+    }
+    let mut present: Vec<String> = test
+        .iter()
+        .flat_map(|s| s.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c.to_string()))
+        .collect();
+    present.sort();
+    present.dedup();
+    bail!(
+        "the test split ({} scenes) holds none of {}: the final table would be empty. Search for categories \
+         it holds ([schedule] eval_categories: {}), or train without the table (--eval-episodes 0)",
+        test.len(),
+        categories.join(", "),
+        present.join(", ")
+    )
 }
 
 /// Val ANT against training episodes, a line per category with its CI (the evaluator's greedy

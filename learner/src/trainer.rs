@@ -306,7 +306,7 @@ mod tests {
     use super::*;
 
     const CELLS: usize = 4;
-    const FEATURES: usize = 11; // feature_width(1)
+    const FEATURES: usize = 11; // feature_width(1, false)
     const TEXT: usize = 3;
 
     fn trainer(dir: &std::path::Path, steps_per_update: usize, total: u64) -> Trainer {

@@ -12,8 +12,9 @@
 //! [`decide_adaptive`] does the same with each episode's presence head refitted online
 //! ([`super::adapt`]: test-time adaptation).
 //!
-//! Evaluation ([`Mode::Greedy`]) under Manhattan cost plans routes on the policy's distribution
-//! the same way: a flight through four likely cells beats one to the likeliest.
+//! Evaluation ([`Mode::Greedy`]) under Manhattan cost plans routes on the distribution of a
+//! policy trained blind to travel the same way: a flight through four likely cells beats one to
+//! the likeliest. A policy that reads travel inputs (trained under the cost) is taken at its word.
 
 use burn::{
     prelude::*,
@@ -43,6 +44,9 @@ pub struct PlannerInput {
     pub worlds: usize,
     /// Where the searcher is and what it may spend: the presence modes plan routes on it.
     pub travel: Travel,
+    /// Whether [`Mode::Greedy`] routes the policy's distribution (a network blind to travel)
+    /// or takes its likeliest cell (a network that reads travel inputs chose with the cost).
+    pub routed: bool,
 }
 
 /// How to pick from the distribution.
@@ -100,10 +104,11 @@ pub fn decide(
             let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
             let action = match mode {
-                Mode::Greedy => {
+                Mode::Greedy if input.routed => {
                     let probabilities: Vec<f32> = combined.iter().map(|v| v.exp()).collect();
                     argmax(&route_values(&probabilities, &input.legal, &input.travel))
                 }
+                Mode::Greedy => argmax(&combined),
                 Mode::Sample => sample(&combined, rng),
                 Mode::Presence => {
                     let hits = rank(&presence[row * n..(row + k) * n], input, true);
@@ -314,6 +319,7 @@ mod tests {
                 remaining: 1,
                 queried: vec![false; 4],
             },
+            routed: true,
         };
         let p: Vec<f32> = rank(&scores, &input, false).iter().map(|v| v.exp()).collect();
         let (w1, w2) = ([0.7, 0.2, 0.05].map(|v| v / 0.95), [0.05, 0.5, 0.4].map(|v| v / 0.95));

@@ -9,7 +9,7 @@ use super::{
     validate::{Refusal, Validated},
 };
 use crate::{
-    nn::tcpm::{Tcpm, TcpmConfig, latent_dim_of},
+    nn::tcpm::{Tcpm, TcpmConfig},
     record::{first_non_finite, load_module_bytes, module_bytes},
 };
 
@@ -52,8 +52,12 @@ impl Validated<PolicyWeights> {
                 config.cells, config.text_dim, shape.cells, shape.text_dim
             )));
         }
-        if latent_dim_of(config.features).is_none() {
-            return Err(refuse(format!("{} features per cell is no latent width's input", config.features)));
+        if config.latent_dim().is_none() {
+            return Err(refuse(format!(
+                "{} features per cell is no latent width's input (travel inputs: {})",
+                config.features,
+                config.reads_travel()
+            )));
         }
         if let Some(adopted) = &shape.adopted
             && *adopted != config

@@ -30,16 +30,14 @@ pub const MASKED_LOGIT: f32 = -1e9;
 /// Per-cell inputs beyond the two latents (the actor's `planner::features` fills them).
 pub const EXTRA_FEATURES: usize = 9;
 
-/// Input features per cell for CGM latents of width `latent_dim`: the reconstructed and the
-/// observed latent, then [`EXTRA_FEATURES`].
-pub const fn feature_width(latent_dim: usize) -> usize {
-    2 * latent_dim + EXTRA_FEATURES
-}
+/// Per-cell inputs a network trained under travel cost reads besides (what flying there costs,
+/// and the budget left after it).
+pub const TRAVEL_FEATURES: usize = 2;
 
-/// The latent width a network with `features` inputs per cell expects, if it is one.
-pub fn latent_dim_of(features: usize) -> Option<usize> {
-    let rest = features.checked_sub(EXTRA_FEATURES)?;
-    (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
+/// Input features per cell for CGM latents of width `latent_dim`: the reconstructed and the
+/// observed latent, then [`EXTRA_FEATURES`], then with `travel` [`TRAVEL_FEATURES`].
+pub const fn feature_width(latent_dim: usize, travel: bool) -> usize {
+    2 * latent_dim + EXTRA_FEATURES + if travel { TRAVEL_FEATURES } else { 0 }
 }
 
 /// What the planner is shown of the cells it has not revealed (each learned rung's network has
@@ -111,6 +109,10 @@ pub struct TcpmConfig {
     /// What the inputs show of unrevealed cells.
     #[config(default = "View::Cgm")]
     pub view: View,
+    /// Whether the inputs say what reaching each cell costs ([`TRAVEL_FEATURES`]): networks
+    /// trained under Manhattan cost read it ([`Self::reads_travel`]). An `Option` so that
+    /// networks recorded before it existed load (as not reading it).
+    pub travel: Option<bool>,
 }
 
 /// The policy and value network.
@@ -136,6 +138,17 @@ pub struct Tcpm {
 }
 
 impl TcpmConfig {
+    /// Whether the inputs carry [`TRAVEL_FEATURES`].
+    pub fn reads_travel(&self) -> bool {
+        self.travel == Some(true)
+    }
+
+    /// The latent width the inputs carry, if `features` is an input width at all.
+    pub fn latent_dim(&self) -> Option<usize> {
+        let rest = self.features.checked_sub(feature_width(0, self.reads_travel()))?;
+        (rest > 0 && rest.is_multiple_of(2)).then_some(rest / 2)
+    }
+
     /// Refuses hyper-parameters no network can be built with, or beyond any sane run, so that
     /// a message or a file cannot make a receiver panic in [`Self::init`] or allocate without
     /// bound. The error names the field and its allowed range.
@@ -278,5 +291,17 @@ mod tests {
         let (logits, presence) = (to_vec(a.logits), to_vec(a.presence));
         let off = (0..18).filter(|&i| i != 3 && i != 17).map(|i| (logits[i] - presence[i]).abs()).fold(0.0, f32::max);
         assert!(off < 1e-6, "logits differ from the presence logits by {off}");
+    }
+
+    #[test]
+    fn a_network_recorded_before_travel_inputs_has_none_and_reads_its_latent_width() {
+        let old = r#"{"cells": 25, "features": 25, "text_dim": 384, "d_model": 64, "layers": 2,
+            "heads": 4, "text_tokens": 4, "view": "cgm"}"#;
+        let cfg: TcpmConfig = serde_json::from_str(old).unwrap();
+        assert!(!cfg.reads_travel());
+        assert_eq!(cfg.latent_dim(), Some(8));
+        let travel = TcpmConfig::new(25, feature_width(8, true)).with_travel(Some(true));
+        assert_eq!(travel.latent_dim(), Some(8));
+        assert_eq!(TcpmConfig::new(25, 26).latent_dim(), None, "26 − 9 is odd");
     }
 }

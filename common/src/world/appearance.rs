@@ -121,7 +121,7 @@ impl Variation {
         blur(img, self.blur * scale);
         for (x, y, p) in img.enumerate_pixels_mut() {
             for (c, v) in p.0.iter_mut().enumerate() {
-                let e = gaussian(seed ^ (c as u64 + 1) * 0x9E37, x as i64, y as i64);
+                let e = gaussian(seed ^ ((c as u64 + 1) * 0x9E37), x as i64, y as i64);
                 *v = (f32::from(*v) + self.noise * e).round().clamp(0.0, 255.0) as u8;
             }
         }
@@ -191,8 +191,8 @@ mod tests {
                 Variation::draw(s).apply(&mut img, 16, s);
                 let mut m = [0.0f32; 3];
                 for p in img.pixels() {
-                    for c in 0..3 {
-                        m[c] += f32::from(p.0[c]) / (80.0 * 80.0);
+                    for (m, &v) in m.iter_mut().zip(&p.0) {
+                        *m += f32::from(v) / (80.0 * 80.0);
                     }
                 }
                 m

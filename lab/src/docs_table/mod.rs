@@ -103,7 +103,9 @@ fn write_block(file: &Path, name: &str, command: &str, table: &str) -> Result<()
     let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
     let open = format!("<!-- table: {name}");
     let close = format!("<!-- /table: {name} -->");
-    let Some(start) = text.find(&open) else {
+    // The opening of this block, not of one whose name it begins (`real` in `real-ratios`).
+    let named = |at: usize| matches!(text[at + open.len()..].chars().next(), Some(',' | ' '));
+    let Some(start) = text.match_indices(&open).map(|(at, _)| at).find(|&at| named(at)) else {
         bail!("{}: no block {name} (a line `{open} -->` … `{close}`)", file.display())
     };
     let Some(end) = text[start..].find(&close).map(|e| start + e) else {
@@ -213,5 +215,17 @@ mod tests {
         let err = write_block(&doc, "other", "c", "| x |\n").unwrap_err().to_string();
         assert!(err.contains("doc.md: no block other"), "{err}");
         assert!(std::fs::read_to_string(&doc).unwrap().contains("| newer |"), "nothing lost");
+    }
+
+    #[test]
+    fn a_block_whose_name_begins_another_ones_is_told_apart() {
+        let dir = tempfile::tempdir().unwrap();
+        let doc = dir.path().join("doc.md");
+        let before = "<!-- table: t-ratios -->\n| a |\n<!-- /table: t-ratios -->\n\n<!-- table: t -->\n| b |\n<!-- /table: t -->\n";
+        std::fs::write(&doc, before).unwrap();
+        write_block(&doc, "t", "table x.json", "| new |\n").unwrap();
+        let after = std::fs::read_to_string(&doc).unwrap();
+        assert!(after.starts_with("<!-- table: t-ratios -->\n| a |\n<!-- /table: t-ratios -->\n\n"), "{after}");
+        assert!(after.ends_with("<!-- table: t, written by `diffvas table x.json` -->\n| new |\n<!-- /table: t -->\n"));
     }
 }
