@@ -138,9 +138,9 @@ impl Follower {
     pub fn refusal_metrics(&self, s: RoleStats) -> RoleStats {
         s.metric("weights/refused", self.weights.refusals.total() as f64)
             .metric("weights/gaps", self.weights.sequences.gaps() as f64)
-            .metric("weights/skipped", self.weights.skipped.load(std::sync::atomic::Ordering::Relaxed) as f64)
             .metric("weights/restarts", self.weights.sequences.restarts() as f64)
             .metric("weights/resyncs", self.weights.sequences.resyncs() as f64)
+            .metric("weights/skipped", self.weights.skipped.load(std::sync::atomic::Ordering::Relaxed) as f64)
             .metric("weights/unread", self.weights.unread.load(std::sync::atomic::Ordering::Relaxed) as f64)
             .metric("recon/refused", self.client.refusals.total() as f64)
             .metric("recon/suspected", self.client.suspected.load(std::sync::atomic::Ordering::Relaxed) as f64)

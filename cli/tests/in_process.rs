@@ -7,7 +7,8 @@
 //!   and counted, and the checkpoint stays finite;
 //! - a run on another grid than 5 × 5 (`[episodes] grid`) trains a network for its cells;
 //! - an actor served by a worker whose CGM has another latent width, and offered weights of
-//!   another network or with NaNs, keeps running on what it has and reports the refusals.
+//!   another network or with NaNs, keeps running on what it has and reports the refusals;
+//! - a follower busy while many versions are published still gets the last one.
 
 mod support;
 
@@ -284,4 +285,48 @@ async fn in_a_run_with_a_secret_unsigned_weights_never_reach_the_actor() {
     worker.stop().await;
     learner.stop().await;
     watcher.close().await.unwrap();
+}
+
+/// A follower busy for a long round (an evaluator evaluating) while more versions are published
+/// than its feed and ring hold together still gets the learner's last one: the oldest give way.
+/// Before, the feed dropped the newest arrivals when full, the last among them, and the
+/// evaluator never evaluated the last version (the learner waited out its timeout).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_last_version_reaches_a_follower_that_was_busy_while_many_were_published() {
+    use diffvas_common::transport::{Endpoints, WeightsIn, listening_locators, open};
+    // A minute: the whole exchange takes well under a second.
+    timeout(Duration::from_secs(60), async {
+        let keys = Keys::new("busy-follower").unwrap();
+        let learner = open(&Endpoints::loopback_listener()).await.unwrap();
+        let follower = peer(&listening_locators(&learner).await).await;
+        let (weights_in, mut feed) = WeightsIn::follow(&follower, &keys, Duration::from_millis(5)).await.unwrap();
+        let publisher = matched_publisher(&learner, keys.weights()).await;
+        let weights = |version: u64, last: bool| {
+            encode(&PolicyWeights { version, episodes: version, last, model: String::new(), record: Vec::new() })
+        };
+        const PUBLISHED: u64 = 40;
+        // Each version is followed by something refused: the follower judges arrivals in order,
+        // so once it has refused that, the version before it has been offered to the feed —
+        // which fills after 16, as an evaluator's does while it evaluates. Only then does the
+        // follower look.
+        for v in 1..=PUBLISHED {
+            publisher.put(weights(v, v == PUBLISHED)).attachment(stamp(2 * v)).await.unwrap();
+            publisher.put(b"not weights".to_vec()).attachment(stamp(2 * v + 1)).await.unwrap();
+            while weights_in.refusals.total() < v {
+                tokio::task::yield_now().await;
+            }
+        }
+        let mut seen = Vec::new();
+        loop {
+            let w = feed.recv().await.expect("the feed stays open");
+            seen.push(w.version);
+            if w.last {
+                break;
+            }
+        }
+        assert_eq!(seen.last(), Some(&PUBLISHED), "{seen:?}");
+        assert!(seen.windows(2).all(|p| p[0] < p[1]), "in order: {seen:?}");
+    })
+    .await
+    .expect("the last version arrives");
 }

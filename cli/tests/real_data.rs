@@ -232,3 +232,20 @@ fn an_xview_folder_is_searched_and_trains_a_cgm() {
         serde_json::from_str(&std::fs::read_to_string(cgm.join("cgm.json")).unwrap()).unwrap();
     assert!(meta["training"]["xview"].as_str().unwrap().ends_with("xview"), "{}", meta["training"]);
 }
+
+#[test]
+fn train_print_config_decodes_no_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("dota");
+    devkit_split_folder(&data);
+    let cache = dir.path().join("cache");
+    let out = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .current_dir(format!("{}/..", env!("CARGO_MANIFEST_DIR")))
+        .env("DIFFVAS_CACHE_DIR", &cache)
+        .args(["train", "--print-config", "--dota", data.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("dota = "), "the configuration is printed");
+    assert!(!cache.exists(), "nothing was decoded into the cache");
+}

@@ -85,14 +85,16 @@ impl WeightsOut {
 /// network can be built from it.
 pub type WeightsFeed = mpsc::Receiver<Arc<PolicyWeights>>;
 
-/// Arrivals the feed holds before newer ones are dropped (and counted).
+/// Arrivals the feed holds before the newest waits beside it.
 const FEED_CAPACITY: usize = 16;
 
 /// Actor side: the subscription and the task that decodes arrivals into the feed.
 pub struct WeightsIn {
     /// Undecodable, unstamped or replayed weights messages, per sender.
     pub refusals: Arc<Refusals>,
-    /// Arrivals dropped because the feed was full (the policy had not taken the earlier ones).
+    /// Arrivals passed over because the feed was full and a newer one came (the policy was
+    /// busy: an evaluator's round); the newest always waits for room, so the learner's last
+    /// version, which nothing follows, is never the one passed over.
     pub skipped: Arc<AtomicU64>,
     /// The publications' sequence: gaps are weights Zenoh lost on the way.
     pub sequences: Arc<Sequences>,
@@ -115,19 +117,11 @@ impl WeightsIn {
         let (tx, feed) = mpsc::channel(FEED_CAPACITY);
         let refusals = Arc::new(Refusals::default());
         let skipped = Arc::new(AtomicU64::new(0));
-        let (session, key, r, skips) = (session.clone(), keys.weights(), refusals.clone(), skipped.clone());
+        let mut handoff =
+            Handoff { feed: tx.clone(), newest: None, refusals: refusals.clone(), skipped: skipped.clone() };
+        let (session, key) = (session.clone(), keys.weights());
         let secret = keys.secret().cloned();
         let task = tokio::spawn(async move {
-            let offer = |peer: &str, w: Result<PolicyWeights, Refusal>| match w {
-                Ok(w) => {
-                    if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(Arc::new(w)) {
-                        // The policy was busy (a long round): newer versions follow, so this
-                        // one is only skipped, not refused.
-                        skips.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-                Err(e) => r.refuse(peer, PolicyWeights::NAME, &e),
-            };
             // Until the learner's queryable has answered once, ask it every `retry` (an actor
             // that starts late misses earlier publications); arrivals on the subscription are
             // passed on meanwhile, but do not end the asking: they may not be the learner's.
@@ -137,22 +131,58 @@ impl WeightsIn {
                 tokio::pin!(ask);
                 let replies = loop {
                     tokio::select! {
-                        (peer, w) = inbox.recv(Ok) => offer(&peer, w),
+                        (peer, w) = inbox.recv(Ok) => handoff.offer(&peer, w),
+                        Ok(room) = tx.reserve(), if handoff.newest.is_some() => handoff.send(room),
                         replies = &mut ask => break replies,
                     }
                 };
                 answered = !replies.is_empty();
-                replies.into_iter().for_each(|w| offer("learner", w));
+                replies.into_iter().for_each(|w| handoff.offer("learner", w));
                 if !answered {
                     tokio::time::sleep(retry).await;
                 }
             }
             loop {
-                let (peer, w) = inbox.recv(Ok).await;
-                offer(&peer, w);
+                tokio::select! {
+                    (peer, w) = inbox.recv(Ok) => handoff.offer(&peer, w),
+                    Ok(room) = tx.reserve(), if handoff.newest.is_some() => handoff.send(room),
+                }
             }
         });
         Ok((WeightsIn { refusals, skipped, sequences, unread, _task: AbortOnDrop(vec![task]) }, feed))
+    }
+}
+
+/// Hands decoded arrivals to the feed in order; when it is full the newest waits beside it
+/// (replacing, and counting as skipped, an older one waiting) until the policy makes room.
+struct Handoff {
+    feed: mpsc::Sender<Arc<PolicyWeights>>,
+    newest: Option<Arc<PolicyWeights>>,
+    refusals: Arc<Refusals>,
+    skipped: Arc<AtomicU64>,
+}
+
+impl Handoff {
+    fn offer(&mut self, peer: &str, w: Result<PolicyWeights, Refusal>) {
+        let w = match w {
+            Ok(w) => Arc::new(w),
+            Err(e) => return self.refusals.refuse(peer, PolicyWeights::NAME, &e),
+        };
+        if self.newest.is_none() {
+            match self.feed.try_send(w) {
+                Err(mpsc::error::TrySendError::Full(w)) => self.newest = Some(w),
+                // Sent, or nobody follows any more.
+                Ok(()) | Err(mpsc::error::TrySendError::Closed(_)) => {}
+            }
+        } else if self.newest.replace(w).is_some() {
+            self.skipped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn send(&mut self, room: mpsc::Permit<'_, Arc<PolicyWeights>>) {
+        if let Some(w) = self.newest.take() {
+            room.send(w);
+        }
     }
 }
 
