@@ -28,7 +28,7 @@ use crate::{
     baselines::SearchPolicy,
     current_policy::CurrentPolicy,
     lockstep::{EpisodeSpec, Lockstep, LockstepConfig},
-    planner::Mode,
+    planner::{Mode, Route},
     rollout::run_episode,
     rung::RungSearch,
 };
@@ -248,6 +248,7 @@ pub async fn evaluate_learned(
             seed: cfg.seed,
             trace: false,
             imagine: run.imagine,
+            route: run.route,
         };
         let mut lockstep = Lockstep::new(text, lock_cfg);
         let mut queue = episodes.iter().enumerate();
@@ -289,12 +290,15 @@ pub struct LearnedEvalConfig {
     pub concurrent: usize,
     /// Plan on each sample as if it were the scene ([`LockstepConfig::imagine`]).
     pub imagine: bool,
+    /// Whether the greedy choice is routed under travel cost ([`LockstepConfig::route`]).
+    pub route: Route,
 }
 
 impl LearnedEvalConfig {
     /// A rung's search, reported as `name`, with `concurrent` episodes in flight.
     pub fn of(name: String, search: RungSearch, concurrent: usize) -> Self {
-        LearnedEvalConfig { name, mode: search.mode, samples: search.samples, concurrent, imagine: search.imagine }
+        let RungSearch { mode, samples, imagine, route, .. } = search;
+        LearnedEvalConfig { name, mode, samples, concurrent, imagine, route }
     }
 }
 
@@ -421,8 +425,14 @@ mod tests {
         let policy = tiny_policy(grid, 2, 0);
         let cfg = EvalConfig { episodes: 21, ..cfg(&["small-vehicle"], vec![3, 4]) };
         let text = HashMap::from([(Category::new("small-vehicle"), vec![0.5, -0.5])]);
-        let run =
-            LearnedEvalConfig { name: "tiny".into(), mode: Mode::Greedy, samples: 1, concurrent: 4, imagine: false };
+        let run = LearnedEvalConfig {
+            name: "tiny".into(),
+            mode: Mode::Greedy,
+            samples: 1,
+            concurrent: 4,
+            imagine: false,
+            route: Route::Always,
+        };
         let bar = ProgressBar::hidden();
         let learned = evaluate_learned(&policy, &recon, &scenes, &text, &cfg, &run, &bar).await.unwrap();
         // Same-budget episodes finish together, batch after batch: every one must still run.

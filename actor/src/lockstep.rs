@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{
     current_policy::CurrentPolicy,
-    planner::{AdaptiveHead, Mode, PlannerInput, cell_features, decide, decide_adaptive, scores},
+    planner::{AdaptiveHead, Mode, PlannerInput, Route, cell_features, decide, decide_adaptive, scores},
     route::Travel,
     synonyms::TargetNames,
 };
@@ -103,6 +103,8 @@ pub struct LockstepConfig {
     /// network was trained on — and rank cells by the average over samples (the `imagined`
     /// rung). For evaluation: a trajectory keeps the first sample's inputs only.
     pub imagine: bool,
+    /// Whether [`Mode::Greedy`] routes the policy's distribution under travel cost.
+    pub route: Route,
 }
 
 struct Slot {
@@ -327,7 +329,7 @@ impl<'s> Lockstep<'s> {
             legal,
             worlds: worlds.len(),
             travel: Travel::of(&obs),
-            routed: !policy.config.reads_travel(),
+            routed: self.cfg.route == Route::Always,
         }
     }
 
@@ -432,6 +434,7 @@ mod rounds {
             seed: 1,
             trace: false,
             imagine,
+            route: Route::Always,
         };
         let mut lock = Lockstep::new(&text, lock_cfg);
         if let Some(names) = names {

@@ -5,7 +5,7 @@
 
 use diffvas_common::{config::TrainConfig, rung::Rung};
 
-use crate::planner::Mode;
+use crate::planner::{Mode, Route};
 
 /// Samples the `imagined` rung averages over: with 4 (what the other rungs read a mean and a
 /// spread from) ship ANT at B = 5 / 7 / 10 was 1.01 / 1.62 / 2.37, with 16 1.09 / 1.66 / 2.46.
@@ -22,6 +22,8 @@ pub struct RungSearch {
     pub samples: u8,
     /// Plans on each CGM sample as if it were the scene ([`crate::lockstep::LockstepConfig::imagine`]).
     pub imagine: bool,
+    /// Whether its greedy choice is routed under travel cost.
+    pub route: Route,
 }
 
 impl RungSearch {
@@ -35,7 +37,7 @@ impl RungSearch {
             (_, false) => Mode::Greedy,
         };
         let samples = if rung == Rung::Imagined { IMAGINED_SAMPLES } else { trained.recon_samples() };
-        RungSearch { rung, mode, samples, imagine: rung == Rung::Imagined }
+        RungSearch { rung, mode, samples, imagine: rung == Rung::Imagined, route: Route::Always }
     }
 
     /// The same search by the presence head refitted to each episode's outcomes (test-time

@@ -26,7 +26,7 @@ use crate::{
     concurrency::{ConcurrencyTuner, WorkerRate},
     current_policy::CurrentPolicy,
     lockstep::{Lockstep, LockstepConfig},
-    planner::Mode,
+    planner::{Mode, Route},
     sampler::{EpisodeSampler, TrainScenes},
     synonyms::TargetNames,
 };
@@ -196,6 +196,8 @@ pub async fn run(
         seed: cfg.seed ^ 0x5eed,
         trace: false,
         imagine: false,
+        // Training samples from the policy; the route only shapes greedy choices.
+        route: Route::Always,
     };
     let mut lockstep = Lockstep::new(&text, lock_cfg);
     if let Some(names) = &names {

@@ -27,6 +27,7 @@ use diffvas_actor::{
     current_policy::CurrentPolicy,
     eval::{EvalConfig, EvalReport, LearnedEvalConfig, evaluate, evaluate_learned, format_table},
     lockstep::{EpisodeSpec, Finished, Lockstep, LockstepConfig},
+    planner::Route,
     rung::RungSearch,
 };
 use diffvas_common::{
@@ -99,6 +100,10 @@ pub struct EvalArgs {
     /// imagined); default: what each was trained with.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=64))]
     samples: Option<u8>,
+    /// Under travel cost, whether the PPO planners' greedy choice plans a route on their
+    /// distribution (always) or takes its likeliest cell (never).
+    #[arg(long, default_value = "always")]
+    route: Route,
     #[command(flatten)]
     source: SourceArgs,
 }
@@ -152,6 +157,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         if let Some(n) = args.samples {
             learned.set_samples(n);
         }
+        learned.set_route(args.route);
         reports.extend(learned.evaluate(&scenes, &cfg, args.batch, args.sample, &bar)?);
     }
     bar.finish_and_clear();
@@ -233,6 +239,8 @@ struct Learned {
     adaptive: bool,
     /// CGM samples per reconstruction, where not what it was trained with.
     samples: Option<u8>,
+    /// Whether its greedy choice is routed under travel cost.
+    route: Route,
 }
 
 /// Trained policies and the CGM they plan with.
@@ -246,7 +254,7 @@ impl Learned {
     fn search(&self, sample: bool) -> RungSearch {
         let search = RungSearch::of(self.rung, &self.trained, sample);
         let search = if self.adaptive { search.adapted() } else { search };
-        RungSearch { samples: self.samples.unwrap_or(search.samples), ..search }
+        RungSearch { samples: self.samples.unwrap_or(search.samples), route: self.route, ..search }
     }
 }
 
@@ -254,6 +262,13 @@ impl LearnedPolicies {
     /// Loads every checkpoint as the rung it trained, to plan with `cgm`.
     pub fn load(checkpoints: &[PathBuf], cgm: Cgm) -> Result<Self> {
         Self::load_as(&RungDir::each(checkpoints)?, cgm, false)
+    }
+
+    /// How every policy's greedy choice is made under travel cost.
+    pub fn set_route(&mut self, route: Route) {
+        for p in &mut self.policies {
+            p.route = route;
+        }
     }
 
     /// Draws `n` CGM samples per reconstruction for every policy that reads the CGM's samples.
@@ -297,6 +312,7 @@ impl LearnedPolicies {
                 trained: meta.train,
                 adaptive,
                 samples: None,
+                route: Route::Always,
                 policy: CurrentPolicy::fixed(model, meta.model, meta.version, &dev),
             });
         }
@@ -363,6 +379,7 @@ impl LearnedPolicies {
             seed,
             trace: true,
             imagine: search.imagine,
+            route: search.route,
         };
         let mut lockstep = Lockstep::new(&text, cfg);
         let mut spec =

@@ -12,9 +12,10 @@
 //! [`decide_adaptive`] does the same with each episode's presence head refitted online
 //! ([`super::adapt`]: test-time adaptation).
 //!
-//! Evaluation ([`Mode::Greedy`]) under Manhattan cost plans routes on the distribution of a
-//! policy trained blind to travel the same way: a flight through four likely cells beats one to
-//! the likeliest. A policy that reads travel inputs (trained under the cost) is taken at its word.
+//! Evaluation ([`Mode::Greedy`]) under Manhattan cost plans routes on the policy's distribution
+//! the same way: a flight through four likely cells beats one to the likeliest. That holds for a
+//! policy trained under the cost too (measured: its own likeliest cell finds about half as much),
+//! so taking the likeliest cell is a choice to measure ([`Route::Never`]), not the default.
 
 use burn::{
     prelude::*,
@@ -44,8 +45,8 @@ pub struct PlannerInput {
     pub worlds: usize,
     /// Where the searcher is and what it may spend: the presence modes plan routes on it.
     pub travel: Travel,
-    /// Whether [`Mode::Greedy`] routes the policy's distribution (a network blind to travel)
-    /// or takes its likeliest cell (a network that reads travel inputs chose with the cost).
+    /// Whether [`Mode::Greedy`] routes the policy's distribution under travel cost or takes
+    /// its likeliest cell ([`Route`]).
     pub routed: bool,
 }
 
@@ -62,6 +63,28 @@ pub enum Mode {
     /// The same by each episode's presence head refitted to its outcomes so far
     /// ([`decide_adaptive`]).
     Adaptive,
+}
+
+/// Whether [`Mode::Greedy`] plans a route on the policy's distribution under travel cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Route {
+    /// Plan a route on the distribution, query its first cell.
+    #[default]
+    Always,
+    /// Query the distribution's likeliest cell.
+    Never,
+}
+
+impl std::str::FromStr for Route {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "always" => Ok(Route::Always),
+            "never" => Ok(Route::Never),
+            _ => Err(format!("route {s:?} is not one of always, never")),
+        }
+    }
 }
 
 /// A chosen query.
@@ -300,6 +323,13 @@ mod tests {
         assert_eq!(e[0], f32::NEG_INFINITY);
         assert!((e[1] - 0.8).abs() < 1e-6 && (e[2] - 0.7).abs() < 1e-6);
         assert_eq!(argmax(&e), 1);
+    }
+
+    #[test]
+    fn a_route_choice_reads_from_its_name() {
+        assert_eq!(["always", "never"].map(|r| r.parse::<Route>().unwrap()), [Route::Always, Route::Never]);
+        assert_eq!(Route::default(), Route::Always);
+        assert!("sometimes".parse::<Route>().unwrap_err().contains("always, never"));
     }
 
     #[test]

@@ -12,5 +12,5 @@ pub mod decide;
 pub mod features;
 
 pub use adapt::AdaptiveHead;
-pub use decide::{Decision, Mode, PlannerInput, decide, decide_adaptive, scores};
+pub use decide::{Decision, Mode, PlannerInput, Route, decide, decide_adaptive, scores};
 pub use features::cell_features;
