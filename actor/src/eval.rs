@@ -6,17 +6,14 @@
 //! category; other scenes are skipped and counted. Episode `e` searches eligible scene
 //! `e mod #eligible`, so every budget and every policy sees the same scenes in the same order.
 
-use std::{
-    collections::{BTreeSet, HashMap},
-    sync::Arc,
-};
+use std::{collections::HashMap, sync::Arc};
 
 use diffvas_common::{
     category::{Category, nearest_name},
     config::RewardWeights,
     env::{CostModel, EnvOptions, SearchEnv},
     reconstruct::{ReconError, Reconstruct},
-    scene::GriddedScene,
+    scene::{GriddedScene, categories_present},
     world::noise::mix64,
 };
 use indicatif::ProgressBar;
@@ -123,10 +120,7 @@ fn plan(scenes: &[GriddedScene], cfg: &EvalConfig) -> Result<Plan, EvalError> {
         (0..scenes.len()).filter(|&i| cfg.targets.iter().all(|t| scenes[i].target_count(t) > 0)).collect();
     let names: Vec<String> = cfg.targets.iter().map(ToString::to_string).collect();
     if eligible.is_empty() {
-        let present: BTreeSet<&Category> = scenes
-            .iter()
-            .flat_map(|s| s.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c))
-            .collect();
+        let present = categories_present(scenes);
         let absent: Vec<&Category> = cfg.targets.iter().filter(|t| !present.contains(t)).collect();
         let seen: Vec<Category> = present.iter().copied().cloned().collect();
         let nearest =

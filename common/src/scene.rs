@@ -4,7 +4,7 @@
 //! what the environment and the policies consume: the image at model resolution plus per-category
 //! target-cell vectors (the rule is in [`crate::grid`]).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use image::{RgbImage, imageops};
 
@@ -62,6 +62,12 @@ pub struct GriddedScene {
     pub terrain: Option<CellTerrain>,
 }
 
+/// The categories with a target cell in some scene of `scenes`, in order: what a search for
+/// a name none of them holds is told it could search for.
+pub fn categories_present(scenes: &[GriddedScene]) -> BTreeSet<&Category> {
+    scenes.iter().flat_map(GriddedScene::categories).collect()
+}
+
 impl GriddedScene {
     /// Cuts `scene` into `grid`, resizing its image to `cell_px` pixels per cell (non-square
     /// sources are stretched; the target rule is unchanged by that, as it compares areas).
@@ -86,6 +92,11 @@ impl GriddedScene {
         }
         let terrain = scene.terrain.as_ref().map(|t| t.cell_fractions(grid));
         GriddedScene { name: scene.name.clone(), grid, cell_px, image, labels, terrain }
+    }
+
+    /// The categories with a target cell in this scene.
+    pub fn categories(&self) -> impl Iterator<Item = &Category> {
+        self.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c)
     }
 
     /// Target-cell vector of `category` (all false when absent).

@@ -251,7 +251,7 @@ fn xview_geojson_becomes_scenes_with_class_names() {
     let decoded = xview(&dir).unwrap();
     assert_eq!(decoded.images.len(), 1, "200.png is not in the directory");
     let g = &decoded.images[0].scenes[0];
-    let cats: Vec<&str> = g.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c.as_str()).collect();
+    let cats: Vec<&str> = g.categories().map(Category::as_str).collect();
     assert_eq!(cats, ["small-car", "storage-tank"], "ids 75 and 86: one undocumented, dropped");
     assert_eq!(g.targets(&Category::new("small car")), vec![true, false, false, false, false, false, false, false]);
     assert!(g.targets(&Category::new("storage tank"))[7]);

@@ -24,6 +24,7 @@ use diffvas_common::{
     env::{CostModel, EnvOptions},
     keys::{Keys, Role},
     nn::tcpm::View,
+    scene::categories_present,
     transport::{Endpoints, open, query_stats},
     world::{Appearance, Split},
 };
@@ -381,12 +382,7 @@ fn refuse_an_empty_final_table(cfg: &TrainConfig, categories: &[String]) -> Resu
         }
         return Ok(());
     }
-    let mut present: Vec<String> = test
-        .iter()
-        .flat_map(|s| s.labels.iter().filter(|(_, row)| row.contains(&true)).map(|(c, _)| c.to_string()))
-        .collect();
-    present.sort();
-    present.dedup();
+    let present: Vec<String> = categories_present(&test).iter().map(ToString::to_string).collect();
     bail!(
         "the test split ({} scenes) holds none of {}: the final table would be empty. Search for categories \
          it holds ([schedule] eval_categories: {}), or train without the table (--eval-episodes 0)",

@@ -100,6 +100,7 @@ impl Variation {
     /// field, grain and noise.
     pub fn apply(&self, img: &mut RgbImage, cell_px: u32, seed: u64) {
         let scale = cell_px as f32 / 16.0;
+        let (sin, cos) = self.hue.sin_cos();
         for (x, y, p) in img.enumerate_pixels_mut() {
             let [r, g, b] = p.0.map(f32::from);
             let (luma, i, q) = (
@@ -107,7 +108,6 @@ impl Variation {
                 0.596 * r - 0.274 * g - 0.322 * b,
                 0.211 * r - 0.523 * g + 0.312 * b,
             );
-            let (sin, cos) = self.hue.sin_cos();
             let (i, q) = ((i * cos - q * sin) * self.saturation, (i * sin + q * cos) * self.saturation);
             let rgb = [luma + 0.956 * i + 0.621 * q, luma - 0.272 * i - 0.647 * q, luma - 1.106 * i + 1.703 * q];
             let (fx, fy) = (x as f32, y as f32);
