@@ -190,7 +190,7 @@ impl Served {
     /// of its whole count at its return.
     fn rate_since(&self, before: &Served, then: Instant, now: Instant) -> Option<f64> {
         let gains: Vec<f64> =
-            self.0.iter().filter_map(|(id, n)| before.0.get(id).filter(|b| n >= b).map(|b| n - b)).collect();
+            self.0.iter().filter_map(|(id, &n)| before.0.get(id).filter(|&&b| n >= b).map(|&b| n - b)).collect();
         let dt = now.duration_since(then).as_secs_f64();
         (!gains.is_empty() && dt > 0.0).then(|| gains.iter().sum::<f64>() / dt)
     }

@@ -21,7 +21,7 @@ use diffvas_diffusion_worker::{
     cgm::read_meta,
     service::{self, WorkerConfig},
 };
-use diffvas_lab::cgm::SamplerArgs;
+use diffvas_lab::{cgm::SamplerArgs, device::DeviceArgs};
 use diffvas_learner::service::{LearnerConfig, run as run_learner};
 use serde::Serialize;
 
@@ -61,6 +61,8 @@ pub struct LearnerArgs {
     /// The CGM checkpoint the workers serve (only its cgm.json is read, for the latent width).
     #[arg(long, default_value = "models/cgm")]
     cgm: PathBuf,
+    #[command(flatten)]
+    device: DeviceArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -122,6 +124,7 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         latent_dim: meta.autoencoder.latent_dim,
         queue: 4096,
         final_eval_timeout: Duration::from_secs(600),
+        device: args.device.device,
     };
     run_role(&args.zenoh, |session| run_learner(session, cfg, shutdown_signal()))
 }
@@ -157,8 +160,9 @@ pub struct WorkerArgs {
     /// Instance id (unique per run).
     #[arg(long, default_value = "diffusion-worker-0")]
     id: String,
-    /// Largest batch, in requests: `auto` times the model at batch sizes 1…64 before serving
-    /// and takes the smallest within 90% of the best throughput.
+    /// Largest batch, in requests: `auto` times the model at batch sizes 1…64 (on a GPU, more
+    /// while throughput still grows) before serving and takes the smallest within 90% of the
+    /// best throughput.
     #[arg(long, default_value = "auto")]
     max_batch: MaxBatch,
     /// Longest a batch waits for more requests, ms.
@@ -174,7 +178,7 @@ pub fn worker(args: WorkerArgs) -> Result<()> {
     let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
     let keys = args.zenoh.keys()?;
     let max_batch = match args.max_batch {
-        MaxBatch::Auto => batch_size::calibrate(&cgm),
+        MaxBatch::Auto => batch_size::calibrate(&cgm, args.sampler.device.device),
         MaxBatch::Fixed(n) => n,
     };
     let cfg = WorkerConfig {
@@ -182,7 +186,8 @@ pub fn worker(args: WorkerArgs) -> Result<()> {
         keys,
         max_batch,
         max_wait: Duration::from_millis(args.max_wait_ms),
-        queue: 1024,
+        // Room for a few full batches: a GPU worker's batch can exceed the CPU's whole queue.
+        queue: (4 * max_batch).max(1024),
         checkpoint: meta.id,
     };
     run_role(&args.zenoh, |session| service::run(session, cfg, cgm, shutdown_signal()))

@@ -3,16 +3,22 @@
 //! and CPU and caps batches at the smallest size that reaches nearly the best throughput.
 //! Past that knee a bigger batch only makes its first request wait longer; below it the
 //! worker leaves throughput unused. The same model is 7× faster with the distilled sampler
-//! than with 10 DDIM steps, and machines differ, so no one constant fits.
+//! than with 10 DDIM steps, and machines differ, so no one constant fits. An accelerator's knee
+//! lies far past a CPU's: there, while the largest size tried is still the fastest, the next
+//! doubling is tried too, up to [`LARGEST`].
 
 use std::time::{Duration, Instant};
 
-use diffvas_common::{config::EpisodeConfig, grid::GridSpec};
+use diffvas_common::{config::EpisodeConfig, grid::GridSpec, nn::device::DeviceChoice};
 
 use crate::cgm::{Cgm, ReconInput};
 
 /// Batch sizes tried, in requests.
 pub const SIZES: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
+
+/// The largest batch calibration tries (a GPU filled by the default CGM at batch 2,048 does
+/// not need more, and a bigger batch makes its first request wait for the whole).
+pub const LARGEST: usize = 4096;
 
 /// Share of the best throughput the chosen size must reach.
 pub const KNEE: f64 = 0.9;
@@ -67,13 +73,24 @@ pub fn knee(speeds: &[BatchSpeed], fraction: f64) -> usize {
     speeds.iter().filter(|s| s.per_s >= fraction * best).map(|s| s.batch).min().unwrap_or(1)
 }
 
-/// Measures `cgm` (five passes over the sizes) and picks its largest batch; logs the table it
-/// chose from.
-pub fn calibrate(cgm: &Cgm) -> usize {
-    let speeds = measure(cgm, &SIZES, 5);
+/// The next size to try after `speeds`: double the largest while it is still the fastest by
+/// more than the knee's margin (throughput still growing), up to [`LARGEST`].
+pub fn next_size(speeds: &[BatchSpeed]) -> Option<usize> {
+    let largest = speeds.iter().max_by_key(|s| s.batch)?;
+    let rest = speeds.iter().filter(|s| s.batch != largest.batch).map(|s| s.per_s).fold(0.0, f64::max);
+    (largest.batch < LARGEST && largest.per_s * KNEE > rest).then_some(largest.batch * 2)
+}
+
+/// Measures `cgm` on `device` (five passes over the sizes, then on an accelerator larger ones
+/// while throughput still grows) and picks its largest batch; logs the table it chose from.
+pub fn calibrate(cgm: &Cgm, device: DeviceChoice) -> usize {
+    let mut speeds = measure(cgm, &SIZES, 5);
+    while let Some(size) = next_size(&speeds).filter(|_| device.is_accelerator()) {
+        speeds.extend(measure(cgm, &[size], 3));
+    }
     let chosen = knee(&speeds, KNEE);
     let table: Vec<String> = speeds.iter().map(|s| format!("{}: {:.0}/s", s.batch, s.per_s)).collect();
-    tracing::info!(max_batch = chosen, speeds = %table.join(", "), "largest batch measured");
+    tracing::info!(%device, max_batch = chosen, speeds = %table.join(", "), "largest batch measured");
     chosen
 }
 
@@ -96,6 +113,24 @@ mod tests {
         // A model that batching does not speed up keeps batches small.
         assert_eq!(knee(&speeds(&[100.0, 98.0, 97.0, 99.0, 95.0, 96.0, 94.0]), 0.9), 1);
         assert_eq!(knee(&[], 0.9), 1);
+    }
+
+    #[test]
+    fn sizes_grow_past_the_cpu_range_only_while_throughput_still_grows() {
+        // A CPU: saturated by 16, nothing more to try.
+        assert_eq!(next_size(&speeds(&[60.0, 110.0, 200.0, 330.0, 380.0, 400.0, 390.0])), None);
+        // A GPU: 64 is still far faster than 32, so 128 is tried, and so on while it pays.
+        let mut gpu = speeds(&[50.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0]);
+        assert_eq!(next_size(&gpu), Some(128));
+        gpu.push(BatchSpeed { batch: 128, per_s: 6000.0 });
+        assert_eq!(next_size(&gpu), Some(256));
+        gpu.push(BatchSpeed { batch: 256, per_s: 6300.0 });
+        assert_eq!(next_size(&gpu), None, "within 10% of 128: saturated");
+        assert_eq!(knee(&gpu, KNEE), 128);
+        // Never past the cap.
+        let capped = [BatchSpeed { batch: 1, per_s: 1.0 }, BatchSpeed { batch: LARGEST, per_s: 1e6 }];
+        assert_eq!(next_size(&capped), None);
+        assert_eq!(next_size(&[]), None);
     }
 
     #[test]

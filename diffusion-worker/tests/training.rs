@@ -45,7 +45,7 @@ fn tiny_training_learns_checkpoints_and_resumes() {
     let _seeded = SEEDED.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let cfg = tiny();
-    let report = train_cgm(&cfg, dir.path(), false).unwrap();
+    let report = train_cgm(&cfg, dir.path(), false, &device::cpu_autodiff()).unwrap();
     let (ae_first, ae_last) = report.ae_loss.unwrap();
     println!("autoencoder loss {ae_first:.4} → {ae_last:.4}; denoiser {:?}", report.dn_loss);
     assert!(ae_last < 0.8 * ae_first, "autoencoder loss did not fall: {ae_first} → {ae_last}");
@@ -64,9 +64,9 @@ fn tiny_training_learns_checkpoints_and_resumes() {
 
     // A new run refuses to overwrite it; a resume with a higher target trains on, and a
     // further-trained denoiser gets a new student.
-    assert!(train_cgm(&cfg, dir.path(), false).is_err());
+    assert!(train_cgm(&cfg, dir.path(), false, &device::cpu_autodiff()).is_err());
     let more = CgmTrainingConfig { dn_steps: 90, ..cfg.clone() };
-    let resumed = train_cgm(&more, dir.path(), true).unwrap();
+    let resumed = train_cgm(&more, dir.path(), true, &device::cpu_autodiff()).unwrap();
     assert!(resumed.ae_loss.is_none(), "the autoencoder is not retrained");
     assert!(resumed.distill_loss.is_some(), "the stale student is distilled again");
     let meta = read_meta(dir.path()).unwrap();
@@ -91,7 +91,13 @@ fn tiny_training_learns_checkpoints_and_resumes() {
 
     // Without a student the distilled sampler is refused, by name.
     let none = tempfile::tempdir().unwrap();
-    train_cgm(&CgmTrainingConfig { ae_steps: 5, dn_steps: 5, distill_steps: 0, ..cfg }, none.path(), false).unwrap();
+    train_cgm(
+        &CgmTrainingConfig { ae_steps: 5, dn_steps: 5, distill_steps: 0, ..cfg },
+        none.path(),
+        false,
+        &device::cpu_autodiff(),
+    )
+    .unwrap();
     let (mut plain, _) = load_cgm(none.path(), &device::cpu()).unwrap();
     assert!(plain.student.is_none());
     let e = plain.set_sampler(Sampler::Distilled).unwrap_err().to_string();
@@ -102,7 +108,8 @@ fn tiny_training_learns_checkpoints_and_resumes() {
 fn damaged_checkpoints_are_errors_naming_the_file() {
     let _seeded = SEEDED.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    train_cgm(&CgmTrainingConfig { ae_steps: 10, dn_steps: 10, ..tiny() }, dir.path(), false).unwrap();
+    train_cgm(&CgmTrainingConfig { ae_steps: 10, dn_steps: 10, ..tiny() }, dir.path(), false, &device::cpu_autodiff())
+        .unwrap();
     let bpk = dir.path().join("denoiser.bpk");
     let bytes = std::fs::read(&bpk).unwrap();
     // One flipped bit in the middle of the weights: a checksum error, not other weights.
@@ -120,7 +127,7 @@ fn damaged_checkpoints_are_errors_naming_the_file() {
     let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();
     assert!(e.contains("cgm.json") && e.contains("denoiser.heads = 0"), "{e}");
     let bad = CgmTrainingConfig { d_model: 15, ..tiny() };
-    let e = train_cgm(&bad, &dir.path().join("new"), false).unwrap_err().to_string();
+    let e = train_cgm(&bad, &dir.path().join("new"), false, &device::cpu_autodiff()).unwrap_err().to_string();
     assert!(e.contains("d_model = 15"), "{e}");
     std::fs::write(dir.path().join("cgm.json"), "{ not json").unwrap();
     let e = load_cgm(dir.path(), &device::cpu()).unwrap_err().to_string();

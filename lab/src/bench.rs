@@ -4,6 +4,8 @@ use std::{path::PathBuf, time::Instant};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
+
+use crate::device::DeviceArgs;
 use diffvas_common::{
     GridSpec,
     world::{World, WorldConfig},
@@ -37,6 +39,13 @@ pub struct BenchArgs {
     /// Simulated requests ask for decoded images, as a reward with w_gr ≠ 0 does (system).
     #[arg(long)]
     decode: bool,
+    /// Largest batch timed, never below 32 (recon) [default: 32 on the CPU, 2048 on a GPU; a
+    /// software device such as lavapipe wants 32].
+    #[arg(long)]
+    largest_batch: Option<usize>,
+    /// Where the CGM runs (recon, system) and the workers and the learner (train).
+    #[command(flatten)]
+    device: DeviceArgs,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -59,9 +68,17 @@ enum BenchKind {
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.what {
         BenchKind::World => bench_world(args.scenes),
-        BenchKind::Recon => return crate::bench_recon::run_bench(args.json.as_deref()),
+        BenchKind::Recon => {
+            let device = args.device.device;
+            return crate::bench_recon::run_bench(args.json.as_deref(), device, args.largest_batch);
+        }
         BenchKind::Train => {
-            return crate::bench_train::run_bench(args.seconds.unwrap_or(120), args.before, args.json.as_deref());
+            return crate::bench_train::run_bench(
+                args.seconds.unwrap_or(120),
+                args.before,
+                args.device.device,
+                args.json.as_deref(),
+            );
         }
         BenchKind::Soak => return crate::bench_soak::run_bench(args.seconds.unwrap_or(60), args.json.as_deref()),
         BenchKind::System => {
@@ -71,6 +88,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 args.workers,
                 seconds,
                 args.decode,
+                args.device.device,
                 args.json.as_deref(),
             );
         }

@@ -9,12 +9,16 @@ use std::{
 
 use crate::json::write_json;
 use anyhow::Result;
-use burn::prelude::*;
+use burn::{
+    optim::{AdamConfig, GradientsParams},
+    prelude::*,
+    tensor::Distribution,
+};
 use diffvas_common::{
     GridSpec,
     keys::Keys,
     msg::{ObservedPatch, ReconRequest},
-    nn::device,
+    nn::device::DeviceChoice,
     transport::{Endpoints, ReconClient, listening_locators, open},
 };
 use diffvas_diffusion_worker::{
@@ -35,6 +39,10 @@ struct SamplerSpeed {
     steps: usize,
     batch1_ms: f64,
     batched_per_s: f64,
+    /// The best requests/s at any batch size measured, and that size (an accelerator's knee
+    /// lies far past the CPU's batch of 32).
+    best_per_s: f64,
+    best_batch: usize,
     /// Model FLOP/s at batch 32 over measured GEMM FLOP/s.
     gemm_fraction: f64,
     /// (batch, requests/s) at every batch size measured.
@@ -45,14 +53,20 @@ struct SamplerSpeed {
 /// sampler's beside them.
 #[derive(Serialize)]
 struct ReconBench {
+    /// Where it ran (`--device`).
+    device: String,
     sampler: String,
     steps: usize,
     batch1_ms: f64,
     batched_per_s: f64,
+    best_per_s: f64,
+    best_batch: usize,
     gemm_gflops: f64,
     gemm_fraction: f64,
     zenoh_overhead: f64,
     samplers: Vec<SamplerSpeed>,
+    /// One denoiser training step (forward, backward, Adam) at the training batch, 128 scenes.
+    denoiser_step_ms: f64,
     /// The distilled sampler and an autoencoder training step at each patch resolution.
     resolutions: Vec<ResolutionCost>,
 }
@@ -74,12 +88,12 @@ const RESOLUTIONS: [usize; 3] = [16, 32, 64];
 
 /// Each of [`RESOLUTIONS`] side by side: reconstruction (only the observed patches' encoding
 /// grows with the pixels; the denoiser works on latents) and autoencoder training.
-fn resolution_costs(grid: GridSpec, dn: &DenoiserConfig) -> Result<Vec<ResolutionCost>> {
-    let (dev, train_dev) = (device::cpu(), device::cpu_autodiff());
+fn resolution_costs(grid: GridSpec, dn: &DenoiserConfig, dev: &Device) -> Result<Vec<ResolutionCost>> {
+    let train_dev = dev.clone().autodiff();
     let mut out = Vec::new();
     for px in RESOLUTIONS {
         let ae = PatchAutoencoderConfig::new().with_patch_px(px);
-        let mut cgm = Cgm::untrained(grid, &ae, dn, &dev);
+        let mut cgm = Cgm::untrained(grid, &ae, dn, dev);
         cgm.set_sampler(Sampler::Distilled)?;
         let time = |batch: usize, reps: usize| {
             let reqs = synthetic_requests(grid, px, batch);
@@ -90,10 +104,11 @@ fn resolution_costs(grid: GridSpec, dn: &DenoiserConfig) -> Result<Vec<Resolutio
         };
         let (one, many) = (time(1, 21), time(BATCH, 7));
         let model = ae.init(&train_dev);
-        let x = Tensor::<4>::random([128, 3, px, px], burn::tensor::Distribution::Default, &train_dev);
+        let x = Tensor::<4>::random([128, 3, px, px], Distribution::Default, &train_dev);
         let step = median(5, || {
             let loss = (model.decode(model.encode(x.clone())) - x.clone()).powi_scalar(2).mean();
             std::hint::black_box(loss.backward());
+            train_dev.sync().expect("the device runs the step");
         });
         let cost = ResolutionCost {
             cell_px: px,
@@ -129,8 +144,8 @@ fn gemm_flops(dev: &Device) -> f64 {
     [256usize, 512, 1024]
         .iter()
         .map(|&n| {
-            let a = Tensor::<2>::random([n, n], burn::tensor::Distribution::Default, dev);
-            let b = Tensor::<2>::random([n, n], burn::tensor::Distribution::Default, dev);
+            let a = Tensor::<2>::random([n, n], Distribution::Default, dev);
+            let b = Tensor::<2>::random([n, n], Distribution::Default, dev);
             let t = median(5, || {
                 let c = a.clone().matmul(b.clone());
                 std::hint::black_box(c.into_data());
@@ -150,8 +165,40 @@ fn denoiser_flops(cells: usize, latent: usize, d: usize, layers: usize) -> f64 {
     2.0 * (input + time + layers as f64 * block + output)
 }
 
-pub fn run_bench(json: Option<&Path>) -> Result<()> {
-    let dev = device::cpu();
+/// Batch sizes timed: the CPU's range, and on an accelerator sizes that can fill it; none
+/// above `largest`.
+fn batch_sizes(device: DeviceChoice, largest: Option<usize>) -> Vec<usize> {
+    let mut sizes = vec![1, 4, 16, BATCH];
+    if device.is_accelerator() {
+        sizes.extend([128, 512, 2048]);
+    }
+    sizes.retain(|&b| b <= largest.unwrap_or(usize::MAX).max(BATCH));
+    sizes
+}
+
+/// One denoiser training step of the default CGM (128 scenes, a random third of cells
+/// observed), median of 5 after a warm-up.
+fn denoiser_step(grid: GridSpec, dn: &DenoiserConfig, dev: &Device) -> Duration {
+    let train_dev = dev.clone().autodiff();
+    let mut model = dn.init(&train_dev);
+    let mut optim = AdamConfig::new().init();
+    let (b, n, d) = (128, grid.cells(), dn.latent_dim);
+    let random = |width: usize| Tensor::<3>::random([b, n, width], Distribution::Normal(0.0, 1.0), &train_dev);
+    let (noisy, observed, target) = (random(d), random(d), random(d));
+    let mask = Tensor::<3>::random([b, n, 1], Distribution::Bernoulli(0.33), &train_dev);
+    let time = Tensor::<1>::random([b], Distribution::Uniform(0.0, 1.0), &train_dev);
+    median(5, || {
+        let pred = model.forward(noisy.clone(), observed.clone(), mask.clone(), time.clone());
+        let loss = (pred - target.clone()).powi_scalar(2).mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-4, model.clone(), grads);
+        // A GPU returns before its queue has run: the step is timed to its end.
+        train_dev.sync().expect("the device runs the step");
+    })
+}
+
+pub fn run_bench(json: Option<&Path>, device: DeviceChoice, largest_batch: Option<usize>) -> Result<()> {
+    let dev = device.open()?;
     let grid = GridSpec::new(5, 5);
     let ae = PatchAutoencoderConfig::new();
     let dn = DenoiserConfig::new(grid.cells(), ae.latent_dim);
@@ -159,7 +206,7 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
     let gemm = gemm_flops(&dev);
     let per_step = denoiser_flops(grid.cells(), ae.latent_dim, dn.d_model, dn.layers) * SAMPLES as f64;
     println!(
-        "default CGM: 5x5 grid, latent {}, d_model {}, {} blocks; S = {SAMPLES} samples per request",
+        "default CGM on {device}: 5x5 grid, latent {}, d_model {}, {} blocks; S = {SAMPLES} samples per request",
         ae.latent_dim, dn.d_model, dn.layers
     );
     println!(
@@ -183,10 +230,12 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
             steps: sampler.steps(),
             batch1_ms: 0.0,
             batched_per_s: 0.0,
+            best_per_s: 0.0,
+            best_batch: 1,
             gemm_fraction: 0.0,
             per_batch: Vec::new(),
         };
-        for batch in [1usize, 4, 16, BATCH] {
+        for batch in batch_sizes(device, largest_batch) {
             let reqs = synthetic_requests(grid, ae.patch_px, batch);
             let t = median(if batch == 1 { 21 } else { 7 }, || {
                 std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
@@ -207,6 +256,9 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
             if batch == BATCH {
                 (speed.batched_per_s, speed.gemm_fraction) = (rps, of_gemm);
             }
+            if rps > speed.best_per_s {
+                (speed.best_per_s, speed.best_batch) = (rps, batch);
+            }
         }
         speeds.push(speed);
     }
@@ -220,6 +272,7 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
         zenoh_ms - default.batch1_ms,
         100.0 * overhead
     );
+    println!("{}: best {:.1} requests/s, at batch {}", default.sampler, default.best_per_s, default.best_batch);
     let ddim = &speeds[0];
     println!(
         "distilled vs {}: {:.1}x requests/s at batch {BATCH}, {:.1}x faster at batch 1",
@@ -228,7 +281,12 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
         ddim.batch1_ms / default.batch1_ms
     );
     println!("patch resolution (distilled sampler; autoencoder training at 128 patches a step):");
-    let resolutions = resolution_costs(grid, &dn)?;
+    let resolutions = resolution_costs(grid, &dn, &dev)?;
+    let denoiser_step_ms = denoiser_step(grid, &dn, &dev).as_secs_f64() * 1e3;
+    println!(
+        "denoiser training step (128 scenes, Adam): {denoiser_step_ms:.1} ms ({:.2} steps/s)",
+        1e3 / denoiser_step_ms
+    );
     let (base, top) = (&resolutions[0], &resolutions[resolutions.len() - 1]);
     println!(
         "{} px vs {} px: {:.1}x the batched reconstruction time, {:.1}x the autoencoder step",
@@ -239,14 +297,18 @@ pub fn run_bench(json: Option<&Path>) -> Result<()> {
     );
     if let Some(path) = json {
         let out = ReconBench {
+            device: device.to_string(),
             sampler: default.sampler.clone(),
             steps: default.steps,
             batch1_ms: default.batch1_ms,
             batched_per_s: default.batched_per_s,
+            best_per_s: default.best_per_s,
+            best_batch: default.best_batch,
             gemm_gflops: gemm / 1e9,
             gemm_fraction: default.gemm_fraction,
             zenoh_overhead: overhead,
             samplers: speeds.into_iter().chain([default]).collect(),
+            denoiser_step_ms,
             resolutions,
         };
         write_json(path, &out)?;
@@ -308,4 +370,18 @@ fn zenoh_round_trip(cgm: Cgm, grid: GridSpec, px: usize) -> Result<f64> {
         worker_session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(times[times.len() / 2].as_secs_f64() * 1e3)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_accelerator_is_timed_at_batches_that_can_fill_it() {
+        assert_eq!(batch_sizes(DeviceChoice::Cpu, None), [1, 4, 16, 32]);
+        assert_eq!(batch_sizes(DeviceChoice::Cuda(0), None), [1, 4, 16, 32, 128, 512, 2048]);
+        assert_eq!(batch_sizes(DeviceChoice::Wgpu, Some(512)), [1, 4, 16, 32, 128, 512]);
+        // The batched figure (at 32) is always measured.
+        assert_eq!(batch_sizes(DeviceChoice::Wgpu, Some(8)), [1, 4, 16, 32]);
+    }
 }

@@ -21,12 +21,13 @@ use diffvas_common::{
     GridSpec,
     keys::Keys,
     msg::{ObservedPatch, ReconRequest, Trajectory, TrajectoryStep, validate::TrajectoryShape},
-    nn::{device, tcpm::feature_width},
+    nn::{device::DeviceChoice, tcpm::feature_width},
     scene::GriddedScene,
     transport::{Endpoints, Outbox, ReconClient, Refusals, listening_locators, open, trajectory_intake},
     world::{World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
+    batch_size,
     cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{WorkerConfig, run},
 };
@@ -78,6 +79,7 @@ pub fn run_bench(
     workers: usize,
     seconds: u64,
     decode: bool,
+    device: DeviceChoice,
     json: Option<&Path>,
 ) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
@@ -97,7 +99,7 @@ pub fn run_bench(
         "bus"
     );
     for &n in actor_counts {
-        let row = rt.block_on(one_row(n, workers.max(1), seconds, decode))?;
+        let row = rt.block_on(one_row(n, workers.max(1), seconds, decode, device))?;
         println!(
             "{:>6} {:>7} {:>10.1} {:>10.1} {:>8.1} {:>8.1} {:>7} {:>7} {:>7} {:>6.2} {:>6.2}",
             row.actors,
@@ -131,7 +133,7 @@ struct Tally {
     latencies_us: Mutex<Vec<u64>>,
 }
 
-async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result<Row> {
+async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool, device: DeviceChoice) -> Result<Row> {
     let keys = Keys::new(&format!("bench-system-{n}"))?;
     let hub = open(&Endpoints::loopback_listener()).await?;
     let hub_at = listening_locators(&hub).await;
@@ -140,10 +142,13 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
     let mut served = Vec::new();
     for w in 0..workers {
         let session = open(&Endpoints::loopback_peer_of(&hub_at)).await?;
+        let cgm = bench_cgm(grid, device)?;
+        // The CPU's knee is known (32); an accelerator's is measured, as the worker does.
+        let max_batch = if device.is_accelerator() { batch_size::calibrate(&cgm, device) } else { 32 };
         let cfg = WorkerConfig {
             id: format!("w{w}"),
             keys: keys.clone(),
-            max_batch: 32,
+            max_batch,
             max_wait: Duration::from_millis(5),
             queue: 4096,
             checkpoint: "untrained".into(),
@@ -151,7 +156,7 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         stops.push(stop);
         served.push(tokio::spawn(async move {
-            run(session, cfg, bench_cgm(grid)?, async {
+            run(session, cfg, cgm, async {
                 let _ = stopped.await;
             })
             .await
@@ -250,10 +255,10 @@ async fn one_row(n: usize, workers: usize, seconds: u64, decode: bool) -> Result
 
 /// A freshly initialised CGM of the default architecture, sampling by the distilled student
 /// (weights do not change timing).
-fn bench_cgm(grid: GridSpec) -> Result<Cgm> {
+fn bench_cgm(grid: GridSpec, device: DeviceChoice) -> Result<Cgm> {
     let ae = PatchAutoencoderConfig::new();
     let dn = DenoiserConfig::new(grid.cells(), ae.latent_dim);
-    let mut cgm = Cgm::untrained(grid, &ae, &dn, &device::cpu());
+    let mut cgm = Cgm::untrained(grid, &ae, &dn, &device.open()?);
     cgm.set_sampler(Sampler::Distilled)?;
     Ok(cgm)
 }

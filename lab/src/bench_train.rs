@@ -18,6 +18,7 @@ use diffvas_common::{
     config::TrainConfig,
     keys::{Keys, Role},
     msg::RoleStats,
+    nn::device::DeviceChoice,
     transport::{Endpoints, Session, open, query_stats},
 };
 use serde::Serialize;
@@ -25,6 +26,7 @@ use serde::Serialize;
 use crate::{
     cgm::{SamplerArgs, SamplerChoice},
     cpu_time::cpu_seconds,
+    device::DeviceArgs,
     fleet::{FleetSpec, Member, System, start},
     json::write_json,
 };
@@ -38,6 +40,8 @@ pub enum Before {
     /// The default sampler with the constants that sizing by measurement replaced: 8 episodes
     /// in flight per actor and batches of at most 32 requests.
     Fixed,
+    /// The defaults with the workers and the learner on the CPU (against `--device`).
+    Cpu,
 }
 
 /// How one phase's system runs.
@@ -51,22 +55,27 @@ struct Setup {
 }
 
 impl Setup {
-    fn before(before: Before) -> Self {
+    /// What the defaults on `device` are compared with.
+    fn before(before: Before, device: DeviceChoice) -> Self {
+        let on = |device| SamplerArgs { device: DeviceArgs { device }, ..SamplerArgs::default() };
         match before {
             Before::Ddim10 => Setup {
                 label: "ddim-10",
-                sampler: SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10 },
+                sampler: SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10, ..on(device) },
                 max_batch: None,
                 fixed_concurrency: false,
             },
             Before::Fixed => {
-                Setup { label: "fixed", sampler: SamplerArgs::default(), max_batch: Some(32), fixed_concurrency: true }
+                Setup { label: "fixed", sampler: on(device), max_batch: Some(32), fixed_concurrency: true }
             }
+            Before::Cpu => Setup { label: "cpu", ..Setup::defaults(DeviceChoice::Cpu) },
         }
     }
 
-    fn defaults() -> Self {
-        Setup { label: "default", sampler: SamplerArgs::default(), max_batch: None, fixed_concurrency: false }
+    /// The default system, its workers and learner on `device`.
+    fn defaults(device: DeviceChoice) -> Self {
+        let sampler = SamplerArgs { device: DeviceArgs { device }, ..SamplerArgs::default() };
+        Setup { label: "default", sampler, max_batch: None, fixed_concurrency: false }
     }
 }
 
@@ -97,10 +106,10 @@ struct TrainBench {
     episodes_ratio: f64,
 }
 
-pub fn run_bench(seconds: u64, before: Before, json: Option<&Path>) -> Result<()> {
+pub fn run_bench(seconds: u64, before: Before, device: DeviceChoice, json: Option<&Path>) -> Result<()> {
     let root = std::env::temp_dir().join(format!("diffvas-bench-train-{}", std::process::id()));
-    let phases = measure(&root, &Setup::before(before), seconds)
-        .and_then(|before| Ok((before, measure(&root, &Setup::defaults(), seconds)?)));
+    let phases = measure(&root, &Setup::before(before, device), seconds)
+        .and_then(|before| Ok((before, measure(&root, &Setup::defaults(device), seconds)?)));
     let _ = std::fs::remove_dir_all(&root);
     let (before, after) = phases?;
     println!(

@@ -8,7 +8,6 @@ use clap::{Args, ValueEnum};
 use diffvas_common::{
     GridSpec,
     data::RealData,
-    nn::device,
     world::{Split, World, WorldConfig},
 };
 use diffvas_diffusion_worker::{
@@ -18,7 +17,7 @@ use diffvas_diffusion_worker::{
     training::{CgmTrainingConfig, train_cgm},
 };
 
-use crate::{models::ModelSet, source::RealDataArgs};
+use crate::{device::DeviceArgs, models::ModelSet, source::RealDataArgs};
 
 /// Which sampler reconstructs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -33,7 +32,7 @@ pub enum SamplerChoice {
     DistilledMean,
 }
 
-/// How the CGM samples: the flags of every command that reconstructs.
+/// How and where the CGM samples: the flags of every command that reconstructs.
 #[derive(Args, Clone, Debug)]
 pub struct SamplerArgs {
     /// Sampler of the CGM.
@@ -42,18 +41,20 @@ pub struct SamplerArgs {
     /// DDIM steps (with the ddim sampler, or auto without a student).
     #[arg(long, default_value_t = 10)]
     pub steps: usize,
+    #[command(flatten)]
+    pub device: DeviceArgs,
 }
 
 impl Default for SamplerArgs {
     fn default() -> Self {
-        SamplerArgs { sampler: SamplerChoice::Auto, steps: 10 }
+        SamplerArgs { sampler: SamplerChoice::Auto, steps: 10, device: DeviceArgs::default() }
     }
 }
 
 impl SamplerArgs {
     /// Loads the CGM in `dir`, sampling as asked.
     pub fn load(&self, dir: &Path) -> Result<(Cgm, CgmMeta)> {
-        let (mut cgm, meta) = load_cgm(dir, &device::cpu())?;
+        let (mut cgm, meta) = load_cgm(dir, &self.device.device.open()?)?;
         let ddim = Sampler::Ddim { steps: self.steps.max(1) };
         let sampler = match self.sampler {
             SamplerChoice::Auto if cgm.student.is_some() => Sampler::Distilled,
@@ -62,14 +63,15 @@ impl SamplerArgs {
             SamplerChoice::DistilledMean => Sampler::DistilledMean,
         };
         cgm.set_sampler(sampler).with_context(|| format!("{}", dir.display()))?;
-        tracing::info!(checkpoint = %meta.id, %sampler, "CGM loaded");
+        tracing::info!(checkpoint = %meta.id, %sampler, device = %self.device.device, "CGM loaded");
         Ok((cgm, meta))
     }
 
     /// The same flags, for a child process.
     pub fn to_args(&self) -> Vec<String> {
         let name = self.sampler.to_possible_value().expect("no skipped variants").get_name().to_string();
-        vec!["--sampler".into(), name, "--steps".into(), self.steps.to_string()]
+        let (steps, device) = (self.steps.to_string(), self.device.device.to_string());
+        vec!["--sampler".into(), name, "--steps".into(), steps, "--device".into(), device]
     }
 }
 
@@ -116,6 +118,8 @@ pub struct TrainCgmArgs {
     /// Train on a real dataset's train images (the first half by name) instead of the world.
     #[command(flatten)]
     real: RealDataArgs,
+    #[command(flatten)]
+    device: DeviceArgs,
 }
 
 pub fn train(args: TrainCgmArgs) -> Result<()> {
@@ -139,7 +143,9 @@ pub fn train(args: TrainCgmArgs) -> Result<()> {
         cfg.tile = args.real.tile;
     }
     let started = std::time::Instant::now();
-    let report = train_cgm(&cfg, &args.out, args.resume)?;
+    let dev = args.device.device.open_autodiff()?;
+    tracing::info!(device = %args.device.device, "training the CGM");
+    let report = train_cgm(&cfg, &args.out, args.resume, &dev)?;
     println!(
         "{}: {} in {:.1} min (losses, first → last 10% of steps: autoencoder {:?}, denoiser {:?}, student {:?})",
         args.out.display(),
@@ -244,6 +250,7 @@ pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use diffvas_common::nn::device::DeviceChoice;
 
     /// The golden check of the shipped CGM: on 100 test scenes with 5 cells seen, its samples'
     /// latent MSE on the unseen cells stays well below the mean reconstruction's (0.58 vs 1.05 in
@@ -266,10 +273,12 @@ mod tests {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/cgm");
         let (cgm, _) = SamplerArgs::default().load(&shipped).unwrap();
         assert_eq!(cgm.sampler(), Sampler::Distilled);
-        let ddim = SamplerArgs { sampler: SamplerChoice::Ddim, steps: 3 };
+        let ddim = SamplerArgs { sampler: SamplerChoice::Ddim, steps: 3, ..SamplerArgs::default() };
         assert_eq!(ddim.load(&shipped).unwrap().0.sampler(), Sampler::Ddim { steps: 3 });
-        assert_eq!(ddim.to_args(), ["--sampler", "ddim", "--steps", "3"]);
-        let mean = SamplerArgs { sampler: SamplerChoice::DistilledMean, steps: 10 };
+        assert_eq!(ddim.to_args(), ["--sampler", "ddim", "--steps", "3", "--device", "cpu"]);
+        let mean = SamplerArgs { sampler: SamplerChoice::DistilledMean, ..SamplerArgs::default() };
         assert_eq!(mean.to_args()[1], "distilled-mean");
+        let on_gpu = SamplerArgs { device: DeviceArgs { device: DeviceChoice::Cuda(1) }, ..SamplerArgs::default() };
+        assert_eq!(on_gpu.to_args()[4..], ["--device", "cuda:1"]);
     }
 }

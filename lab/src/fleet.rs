@@ -24,7 +24,7 @@ pub struct FleetSpec<'a> {
     pub workers: usize,
     /// CGM checkpoint the workers serve.
     pub cgm: &'a Path,
-    /// How the workers sample.
+    /// How and where the workers sample (the learner trains on the same device).
     pub sampler: &'a SamplerArgs,
     /// The workers' largest batch (`None`: each measures its own).
     pub max_batch: Option<usize>,
@@ -160,6 +160,8 @@ pub fn start(spec: &FleetSpec) -> Result<Option<System>> {
     let mut learner = common("learner", "learner-0");
     learner.extend(["--config", &config, "--out", &spec.policy_dir.display().to_string()].map(String::from));
     learner.extend(["--cgm", &cgm, "--listen", &hub].map(String::from));
+    // The learner trains where the workers sample; actors stay on their CPUs.
+    learner.extend(["--device".to_string(), spec.sampler.device.device.to_string()]);
     if spec.resume {
         learner.push("--resume".into());
     }

@@ -15,7 +15,7 @@
 //!   folder.
 //! - `docs_table`: a table picked from recorded results, written into a block of a document.
 //! - `source`: where scenes come from (`--world-*` or `--dota`); `models`: the shipped models;
-//!   `json`: results written as JSON.
+//!   `json`: results written as JSON; `device`: the `--device` flag.
 
 pub mod bench;
 mod bench_recon;
@@ -24,6 +24,7 @@ mod bench_system;
 mod bench_train;
 pub mod cgm;
 mod cpu_time;
+pub mod device;
 pub mod docs_table;
 pub mod episode;
 pub mod eval;

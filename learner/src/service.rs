@@ -15,7 +15,7 @@ use diffvas_common::{
     config::TrainConfig,
     keys::{Keys, Role},
     msg::{Evaluation, RoleStats, validate},
-    nn::device,
+    nn::device::{DeviceChoice, DeviceError},
     record::CheckpointError,
     text::TargetEncoder,
     transport::{
@@ -52,6 +52,8 @@ pub struct LearnerConfig {
     pub queue: usize,
     /// Longest the finished learner waits for an evaluator's verdict on its last version.
     pub final_eval_timeout: Duration,
+    /// Where the policy trains (the actors' copies run on their own CPUs).
+    pub device: DeviceChoice,
 }
 
 /// Why the learner stopped with an error.
@@ -72,11 +74,15 @@ pub enum LearnerError {
     /// The trainer thread failed.
     #[error("trainer thread: {0}")]
     Trainer(#[from] tokio::task::JoinError),
+    /// The device cannot be used.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
 }
 
 /// A fresh or resumed trainer.
 fn build_trainer(cfg: &LearnerConfig) -> Result<Trainer, LearnerError> {
-    let dev = device::cpu_autodiff();
+    let dev = cfg.device.open_autodiff()?;
+    tracing::info!(device = %cfg.device, "the policy trains here");
     let text_dim = TargetEncoder::table_only().dim();
     let cells = cfg.train.world().grid.cells();
     let has_checkpoint = checkpoint::meta_path(&cfg.dir).exists();

@@ -9,7 +9,7 @@ use diffvas_common::{
     config::TrainConfig,
     keys::Keys,
     msg::{RoleStats, Stamp, encode},
-    nn::device,
+    nn::device::{self, DeviceChoice},
     transport::{Endpoints, Session, listening_locators, open},
 };
 use diffvas_diffusion_worker::{
@@ -103,6 +103,7 @@ pub async fn start_learner(keys: &Keys, train: &TrainConfig, dir: &Path) -> (Run
         latent_dim: 8,
         queue: 1024,
         final_eval_timeout: T,
+        device: DeviceChoice::Cpu,
     };
     (spawn(session, |s, stop| learner::run(s, cfg, async move { drop(stop.await) })), hub)
 }

@@ -8,7 +8,6 @@
 use std::path::Path;
 
 use burn::{prelude::*, tensor::Distribution};
-use diffvas_common::nn::device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -31,6 +30,8 @@ pub(super) struct Distillation<'a> {
     pub latents: &'a mut PoolLatents,
     /// Checkpoint directory.
     pub dir: &'a Path,
+    /// The autodiff device it trains on.
+    pub dev: &'a Device,
 }
 
 impl Distillation<'_> {
@@ -43,7 +44,7 @@ impl Distillation<'_> {
         mut student: Denoiser,
         optimizer_state: Option<Vec<u8>>,
     ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
-        let dev = device::cpu_autodiff();
+        let dev = self.dev;
         let inference = dev.clone().without_autodiff();
         let mut optim = adam(optimizer_state, self.dir)?;
         let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.distill_batch);
@@ -53,7 +54,7 @@ impl Distillation<'_> {
         let mut log = LossLog::new(cfg.distill_steps, meta.student_steps, "student");
         while meta.student_steps < cfg.distill_steps {
             let fresh = self.pool.refresh(cfg.fresh_per_step);
-            self.latents.update(&frozen_ae, self.pool, &fresh, &dev);
+            self.latents.update(&frozen_ae, self.pool, &fresh, dev);
             let observed = Observed::sample(&self.latents.values, scenes, n, d, b, &mut rng);
             let on = |v: Vec<f32>, width: usize, dev: &Device| {
                 Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), dev)
@@ -62,7 +63,7 @@ impl Distillation<'_> {
             let noise = |dev: &Device| Tensor::<3>::random([b, n, d], Distribution::Normal(0.0, 1.0), dev);
             let x = noise(&inference);
             let target = ddim(&teacher, x.clone(), obs.clone(), mask.clone(), || noise(&inference), cfg.teacher_steps);
-            let move_to = |t: Tensor<3>| Tensor::<3>::from_data(t.into_data(), &dev);
+            let move_to = |t: Tensor<3>| Tensor::<3>::from_data(t.into_data(), dev);
             let (x, obs, mask, target) = (move_to(x), move_to(obs), move_to(mask), move_to(target));
             let pred = ddim(&student, x, obs.clone(), mask.clone(), || unreachable!("one step"), 1);
             student = descend(&mut optim, cfg.distill_lr, student, unobserved_mse(pred, target, mask), &mut log);

@@ -20,7 +20,6 @@ use burn::{
 use diffvas_common::{
     GridSpec,
     data::{DataError, Gridding, RealData, decode, log_progress},
-    nn::device,
     record::CheckpointError,
     world::{Appearance, Split, World, WorldConfig},
 };
@@ -232,9 +231,14 @@ fn training_scenes(cfg: &CgmTrainingConfig) -> Result<TrainingScenes, TrainingEr
 /// Trains (or resumes) a CGM into `dir`. With `resume`, the run continues from the checkpoint
 /// there with its saved configuration, except the step targets, which `cfg` may raise (a
 /// finished run then trains its denoiser further). Without it, `cfg` starts a new run, and an
-/// existing checkpoint in `dir` is refused rather than overwritten.
-pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<TrainingReport, TrainingError> {
-    let dev = device::cpu_autodiff();
+/// existing checkpoint in `dir` is refused rather than overwritten. `dev` is an autodiff device
+/// (`DeviceChoice::open_autodiff`); the checkpoint does not depend on it.
+pub fn train_cgm(
+    cfg: &CgmTrainingConfig,
+    dir: &Path,
+    resume: bool,
+    dev: &Device,
+) -> Result<TrainingReport, TrainingError> {
     let (cfg, mut meta, models, optimizer_state) = if resume {
         let mut meta = checkpoint::read_meta(dir)?;
         let mut saved: CgmTrainingConfig = serde_json::from_value(meta.training.clone())
@@ -256,7 +260,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
             Some(checkpoint::load_optimizer(dir, &meta)?)
         };
         meta.training = serde_json::to_value(&saved).expect("config serialises");
-        let models = checkpoint::load_models(dir, &meta, &dev)?;
+        let models = checkpoint::load_models(dir, &meta, dev)?;
         tracing::info!(dir = %dir.display(), id = %meta.id, phase = ?meta.phase, "resuming");
         (saved, meta, Some(models), optimizer_state)
     } else {
@@ -286,8 +290,8 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
     };
     dev.seed(cfg.seed ^ (meta.autoencoder_steps + meta.denoiser_steps + meta.student_steps) as u64);
     let Models { autoencoder: mut ae, denoiser: mut dn, mut student } = models.unwrap_or_else(|| Models {
-        autoencoder: meta.autoencoder.init(&dev),
-        denoiser: meta.denoiser.init(&dev),
+        autoencoder: meta.autoencoder.init(dev),
+        denoiser: meta.denoiser.init(dev),
         student: None,
     });
     // The window each step sees depends only on the steps taken, so a resumed run goes on where
@@ -298,7 +302,8 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
     let mut optimizer_state = optimizer_state;
 
     if meta.phase == Phase::Autoencoder {
-        let (trained, losses) = train_autoencoder(&cfg, &mut meta, ae, &dn, &mut pool, optimizer_state.take(), dir)?;
+        let run = AutoencoderTraining { dn: &dn, pool: &mut pool, dir, dev };
+        let (trained, losses) = run.train(&cfg, &mut meta, ae, optimizer_state.take())?;
         ae = trained;
         report.ae_loss = summarize(&losses);
         meta.phase = Phase::Denoiser;
@@ -307,12 +312,12 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
         // The frozen autoencoder's latents of the pool; the whitening is fitted once (a resumed
         // run keeps the saved one).
         let all: Vec<usize> = (0..pool.scenes.len()).collect();
-        let raw = encode(&ae.valid(), &pool, &all, &dev);
+        let raw = encode(&ae.valid(), &pool, &all, dev);
         let norm = meta.norm.clone().unwrap_or_else(|| LatentNorm::fit(&raw, cfg.latent_dim));
         meta.norm = Some(norm.clone());
         let mut latents = PoolLatents { values: norm.whiten_values(&raw), norm };
         if meta.phase == Phase::Denoiser {
-            let run = DenoiserTraining { ae: &ae, pool: &mut pool, latents: &mut latents, dir };
+            let run = DenoiserTraining { ae: &ae, pool: &mut pool, latents: &mut latents, dir, dev };
             let (trained, losses) = run.train(&cfg, &mut meta, dn, optimizer_state.take())?;
             dn = trained;
             report.dn_loss = summarize(&losses);
@@ -320,7 +325,7 @@ pub fn train_cgm(cfg: &CgmTrainingConfig, dir: &Path, resume: bool) -> Result<Tr
         }
         if cfg.distill_steps > meta.student_steps {
             let start = student.unwrap_or_else(|| dn.clone());
-            let run = distill::Distillation { ae: &ae, teacher: &dn, pool: &mut pool, latents: &mut latents, dir };
+            let run = distill::Distillation { ae: &ae, teacher: &dn, pool: &mut pool, latents: &mut latents, dir, dev };
             let (trained, losses) = run.train(&cfg, &mut meta, start, optimizer_state.take())?;
             student = Some(trained);
             report.distill_loss = summarize(&losses);
@@ -424,34 +429,48 @@ pub(super) fn adam(saved: Option<Vec<u8>>, dir: &Path) -> Result<ModuleOptimizer
     }
 }
 
-fn train_autoencoder(
-    cfg: &CgmTrainingConfig,
-    meta: &mut CgmMeta,
-    mut ae: PatchAutoencoder,
-    dn: &Denoiser,
-    pool: &mut ScenePool,
-    optimizer_state: Option<Vec<u8>>,
-    dir: &Path,
-) -> Result<(PatchAutoencoder, Vec<f32>), TrainingError> {
-    let dev = device::cpu_autodiff();
-    let mut optim = adam(optimizer_state, dir)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE ^ meta.autoencoder_steps as u64);
-    let mut log = LossLog::new(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
-    let cells = cfg.grid().cells();
-    while meta.autoencoder_steps < cfg.ae_steps {
-        pool.refresh(cfg.fresh_per_step);
-        let picks: Vec<(usize, usize)> =
-            (0..cfg.ae_batch).map(|_| (rng.random_range(0..pool.scenes.len()), rng.random_range(0..cells))).collect();
-        let x = pool.batch(&picks, &dev);
-        let loss = (ae.decode(ae.encode(x.clone())) - x).powi_scalar(2).mean();
-        ae = descend(&mut optim, cfg.ae_lr, ae, loss, &mut log);
-        meta.autoencoder_steps += 1;
-        if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
-            meta.id = checkpoint_id(meta);
-            checkpoint::save(dir, meta, &ae, dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
+/// What the autoencoder phase reads and moves on (as [`DenoiserTraining`] for the next phase).
+struct AutoencoderTraining<'a> {
+    /// The untrained denoiser (saved with every checkpoint).
+    dn: &'a Denoiser,
+    /// Training scenes.
+    pool: &'a mut ScenePool,
+    /// Checkpoint directory.
+    dir: &'a Path,
+    /// The autodiff device it trains on.
+    dev: &'a Device,
+}
+
+impl AutoencoderTraining<'_> {
+    /// Trains `ae` until `meta.autoencoder_steps` reaches `cfg.ae_steps`; returns it with its losses.
+    fn train(
+        self,
+        cfg: &CgmTrainingConfig,
+        meta: &mut CgmMeta,
+        mut ae: PatchAutoencoder,
+        optimizer_state: Option<Vec<u8>>,
+    ) -> Result<(PatchAutoencoder, Vec<f32>), TrainingError> {
+        let AutoencoderTraining { dn, pool, dir, dev } = self;
+        let mut optim = adam(optimizer_state, dir)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE ^ meta.autoencoder_steps as u64);
+        let mut log = LossLog::new(cfg.ae_steps, meta.autoencoder_steps, "autoencoder");
+        let cells = cfg.grid().cells();
+        while meta.autoencoder_steps < cfg.ae_steps {
+            pool.refresh(cfg.fresh_per_step);
+            let picks: Vec<(usize, usize)> = (0..cfg.ae_batch)
+                .map(|_| (rng.random_range(0..pool.scenes.len()), rng.random_range(0..cells)))
+                .collect();
+            let x = pool.batch(&picks, dev);
+            let loss = (ae.decode(ae.encode(x.clone())) - x).powi_scalar(2).mean();
+            ae = descend(&mut optim, cfg.ae_lr, ae, loss, &mut log);
+            meta.autoencoder_steps += 1;
+            if meta.autoencoder_steps.is_multiple_of(cfg.checkpoint_every) {
+                meta.id = checkpoint_id(meta);
+                checkpoint::save(dir, meta, &ae, dn, None, &optim.into_bytes().expect("optimiser state serialises"))?;
+            }
         }
+        Ok((ae, log.finish("autoencoder trained", meta.autoencoder_steps)))
     }
-    Ok((ae, log.finish("autoencoder trained", meta.autoencoder_steps)))
 }
 
 /// What the denoiser phase reads and moves on (as [`distill::Distillation`] for the next phase).
@@ -464,6 +483,8 @@ struct DenoiserTraining<'a> {
     latents: &'a mut PoolLatents,
     /// Checkpoint directory.
     dir: &'a Path,
+    /// The autodiff device it trains on.
+    dev: &'a Device,
 }
 
 impl DenoiserTraining<'_> {
@@ -475,8 +496,7 @@ impl DenoiserTraining<'_> {
         mut dn: Denoiser,
         optimizer_state: Option<Vec<u8>>,
     ) -> Result<(Denoiser, Vec<f32>), TrainingError> {
-        let DenoiserTraining { ae, pool, latents, dir } = self;
-        let dev = device::cpu_autodiff();
+        let DenoiserTraining { ae, pool, latents, dir, dev } = self;
         let mut optim = adam(optimizer_state, dir)?;
         let (n, d, b) = (cfg.grid().cells(), cfg.latent_dim, cfg.dn_batch);
         let scenes = pool.scenes.len();
@@ -485,12 +505,12 @@ impl DenoiserTraining<'_> {
         let mut log = LossLog::new(cfg.dn_steps, meta.denoiser_steps, "denoiser");
         while meta.denoiser_steps < cfg.dn_steps {
             let fresh = pool.refresh(cfg.fresh_per_step);
-            latents.update(&frozen, pool, &fresh, &dev);
+            latents.update(&frozen, pool, &fresh, dev);
             let batch = DenoiserBatch::sample(&latents.values, scenes, n, d, b, &mut rng);
-            let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), &dev);
+            let t = |v: Vec<f32>, width: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, width]), dev);
             let (noisy, observed, mask, target) =
                 (t(batch.noisy, d), t(batch.observed.latents, d), t(batch.observed.mask, 1), t(batch.target, d));
-            let time = Tensor::<1>::from_floats(batch.t.as_slice(), &dev);
+            let time = Tensor::<1>::from_floats(batch.t.as_slice(), dev);
             let pred = dn.forward(noisy, observed, mask.clone(), time);
             dn = descend(&mut optim, cfg.dn_lr, dn, unobserved_mse(pred, target, mask), &mut log);
             meta.denoiser_steps += 1;
