@@ -329,7 +329,7 @@ impl<'s> Lockstep<'s> {
             legal,
             worlds: worlds.len(),
             travel: Travel::of(&obs),
-            routed: self.cfg.route == Route::Always,
+            route: self.cfg.route,
         }
     }
 

@@ -85,7 +85,9 @@ pub fn next_size(speeds: &[BatchSpeed]) -> Option<usize> {
 /// while throughput still grows) and picks its largest batch; logs the table it chose from.
 pub fn calibrate(cgm: &Cgm, device: DeviceChoice) -> usize {
     let mut speeds = measure(cgm, &SIZES, 5);
-    while let Some(size) = next_size(&speeds).filter(|_| device.is_accelerator()) {
+    while device.is_accelerator()
+        && let Some(size) = next_size(&speeds)
+    {
         speeds.extend(measure(cgm, &[size], 3));
     }
     let chosen = knee(&speeds, KNEE);

@@ -57,16 +57,15 @@ struct Setup {
 impl Setup {
     /// What the defaults on `device` are compared with.
     fn before(before: Before, device: DeviceChoice) -> Self {
-        let on = |device| SamplerArgs { device: DeviceArgs { device }, ..SamplerArgs::default() };
         match before {
             Before::Ddim10 => Setup {
                 label: "ddim-10",
-                sampler: SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10, ..on(device) },
+                sampler: SamplerArgs { sampler: SamplerChoice::Ddim, steps: 10, ..sampler_on(device) },
                 max_batch: None,
                 fixed_concurrency: false,
             },
             Before::Fixed => {
-                Setup { label: "fixed", sampler: on(device), max_batch: Some(32), fixed_concurrency: true }
+                Setup { label: "fixed", sampler: sampler_on(device), max_batch: Some(32), fixed_concurrency: true }
             }
             Before::Cpu => Setup { label: "cpu", ..Setup::defaults(DeviceChoice::Cpu) },
         }
@@ -74,9 +73,13 @@ impl Setup {
 
     /// The default system, its workers and learner on `device`.
     fn defaults(device: DeviceChoice) -> Self {
-        let sampler = SamplerArgs { device: DeviceArgs { device }, ..SamplerArgs::default() };
-        Setup { label: "default", sampler, max_batch: None, fixed_concurrency: false }
+        Setup { label: "default", sampler: sampler_on(device), max_batch: None, fixed_concurrency: false }
     }
+}
+
+/// The default sampler, on `device`.
+fn sampler_on(device: DeviceChoice) -> SamplerArgs {
+    SamplerArgs { device: DeviceArgs { device }, ..SamplerArgs::default() }
 }
 
 /// One measured phase.

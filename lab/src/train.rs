@@ -374,15 +374,15 @@ fn keep_val_categories_present(cfg: &mut TrainConfig) -> Result<()> {
 /// final table searches (and warns of those it lacks).
 fn refuse_an_empty_final_table(cfg: &TrainConfig, categories: &[String]) -> Result<()> {
     let test = cfg.scenes(Split::Test)?;
-    let held = |c: &str| test.iter().any(|s| s.target_count(&Category::new(c)) > 0);
-    let absent: Vec<&String> = categories.iter().filter(|c| !held(c)).collect();
+    let present = categories_present(&test);
+    let absent: Vec<&String> = categories.iter().filter(|c| !present.contains(&Category::new(c.as_str()))).collect();
     if absent.len() < categories.len() {
         if !absent.is_empty() {
             tracing::warn!(?absent, "no test scene holds these categories: left out of the final table");
         }
         return Ok(());
     }
-    let present: Vec<String> = categories_present(&test).iter().map(ToString::to_string).collect();
+    let present: Vec<String> = present.iter().map(ToString::to_string).collect();
     bail!(
         "the test split ({} scenes) holds none of {}: the final table would be empty. Search for categories \
          it holds ([schedule] eval_categories: {}), or train without the table (--eval-episodes 0)",

@@ -46,8 +46,8 @@ pub struct PlannerInput {
     /// Where the searcher is and what it may spend: the presence modes plan routes on it.
     pub travel: Travel,
     /// Whether [`Mode::Greedy`] routes the policy's distribution under travel cost or takes
-    /// its likeliest cell ([`Route`]).
-    pub routed: bool,
+    /// its likeliest cell.
+    pub route: Route,
 }
 
 /// How to pick from the distribution.
@@ -127,7 +127,7 @@ pub fn decide(
             let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
             let action = match mode {
-                Mode::Greedy if input.routed => {
+                Mode::Greedy if input.route == Route::Always => {
                     let probabilities: Vec<f32> = combined.iter().map(|v| v.exp()).collect();
                     argmax(&route_values(&probabilities, &input.legal, &input.travel))
                 }
@@ -349,7 +349,7 @@ mod tests {
                 remaining: 1,
                 queried: vec![false; 4],
             },
-            routed: true,
+            route: Route::Always,
         };
         let p: Vec<f32> = rank(&scores, &input, false).iter().map(|v| v.exp()).collect();
         let (w1, w2) = ([0.7, 0.2, 0.05].map(|v| v / 0.95), [0.05, 0.5, 0.4].map(|v| v / 0.95));

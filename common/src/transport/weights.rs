@@ -174,7 +174,8 @@ impl Handoff {
                 // Sent, or nobody follows any more.
                 Ok(()) | Err(mpsc::error::TrySendError::Closed(_)) => {}
             }
-        } else if self.newest.replace(w).is_some() {
+        } else {
+            self.newest = Some(w);
             self.skipped.fetch_add(1, Ordering::Relaxed);
         }
     }
