@@ -61,7 +61,7 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
     let mut by_score: Vec<usize> = (0..n).filter(|&c| !travel.queried[c] && scores[c] > 0.0).collect();
     by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
     let mut best = f32::NEG_INFINITY;
-    let mut search = Search { scores, grid: travel.grid, by_score, visited: travel.queried.clone(), best, nodes: 0 };
+    let mut search = Search::new(scores, travel.grid, by_score, travel.queried.clone(), best, NODES_PER_DECISION);
     let mut values = vec![f32::NEG_INFINITY; n];
     // Likeliest starts first: their routes set the bar the others must clear.
     let mut starts: Vec<usize> = (0..n).filter(|&c| legal[c]).collect();
@@ -82,6 +82,24 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
     values
 }
 
+/// The best route on `scores` for a searcher at `from` with `budget` to spend, `visited` cells
+/// never worth a second query: its cells in order (not `from`), or past `nodes` search nodes
+/// the best found by then.
+pub fn best_route(
+    scores: &[f32],
+    grid: GridSpec,
+    from: usize,
+    budget: u32,
+    visited: &[bool],
+    nodes: usize,
+) -> Vec<usize> {
+    let mut by_score: Vec<usize> = (0..scores.len()).filter(|&c| !visited[c] && scores[c] > 0.0).collect();
+    by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    let mut search = Search::new(scores, grid, by_score, visited.to_vec(), 0.0, nodes);
+    search.extend(from, budget, 0.0);
+    search.best_route
+}
+
 /// Branch and bound over routes, one start cell at a time.
 struct Search<'a> {
     scores: &'a [f32],
@@ -94,9 +112,27 @@ struct Search<'a> {
     best: f32,
     /// Nodes expanded in this decision.
     nodes: usize,
+    /// Nodes it may expand.
+    most_nodes: usize,
+    /// The route being extended, after its start.
+    route: Vec<usize>,
+    /// The route that set `best` (empty while only a bar was set).
+    best_route: Vec<usize>,
 }
 
-impl Search<'_> {
+impl<'a> Search<'a> {
+    fn new(
+        scores: &'a [f32],
+        grid: GridSpec,
+        by_score: Vec<usize>,
+        visited: Vec<bool>,
+        best: f32,
+        most_nodes: usize,
+    ) -> Self {
+        let (route, best_route) = (Vec::new(), Vec::new());
+        Search { scores, grid, by_score, visited, best, nodes: 0, most_nodes, route, best_route }
+    }
+
     /// Most the next `budget` queries could add: the best unvisited scores, one per unit.
     fn bound(&self, budget: u32) -> f32 {
         self.by_score.iter().filter(|&&c| !self.visited[c]).take(budget as usize).map(|&c| self.scores[c]).sum()
@@ -104,8 +140,11 @@ impl Search<'_> {
 
     /// Extends the route ending at `at` (worth `total`) with `budget` left.
     fn extend(&mut self, at: usize, budget: u32, total: f32) {
-        self.best = self.best.max(total);
-        if budget == 0 || self.nodes >= NODES_PER_DECISION {
+        if total > self.best {
+            self.best = total;
+            self.best_route.clone_from(&self.route);
+        }
+        if budget == 0 || self.nodes >= self.most_nodes {
             return;
         }
         // Visited cells are restored after each child, so the bound holds for the whole loop.
@@ -121,7 +160,9 @@ impl Search<'_> {
                 continue;
             }
             self.visited[next] = true;
+            self.route.push(next);
             self.extend(next, budget - cost, total + self.scores[next]);
+            self.route.pop();
             self.visited[next] = false;
             if total + bound <= self.best {
                 break;
@@ -169,6 +210,24 @@ mod tests {
         let v = route_values(&scores, &[false, true, true, true, true], &t);
         assert!((v[1] - 1.7).abs() < 1e-6, "0.4 + 0.4 + 0.4 + 0.5 from cell 1: {v:?}");
         assert!(v[4] < v[1], "the far cell alone is worth less: {v:?}");
+    }
+
+    #[test]
+    fn the_best_route_is_the_one_brute_force_values_most() {
+        let grid = GridSpec::new(4, 4);
+        let scores: Vec<f32> = (0..16).map(|i| ((i * 7919) % 13) as f32 / 13.0).collect();
+        let t = travel(grid, CostModel::Manhattan, Some(5), 6);
+        for (from, budget) in [(5, 6), (0, 4), (15, 7), (9, 1), (9, 0)] {
+            let mut seen = vec![false; 16];
+            seen[from] = true;
+            let route = best_route(&scores, grid, from, budget, &seen, NODES_PER_DECISION);
+            let mut path = vec![from];
+            path.extend(&route);
+            assert!(grid.path_length(&path) <= budget, "{route:?} overspends {budget}");
+            let worth: f32 = route.iter().map(|&c| scores[c]).sum();
+            let exact = brute_force(&scores, &t, from, budget, &mut seen);
+            assert!((worth - exact).abs() < 1e-5, "from {from} with {budget}: {route:?} worth {worth}, best {exact}");
+        }
     }
 
     #[test]

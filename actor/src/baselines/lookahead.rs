@@ -8,19 +8,28 @@
 //! told apart exactly (the same land uses, the same outcomes), which is sharper than the
 //! belief's own update (a land use off counts [`MISMATCH`](super::posterior) against a scene).
 //!
-//! Under uniform cost only: under Manhattan cost the value of the rest is a route, not the
-//! best `R − 1` cells, and it routes on the expected hits as `posterior` does.
+//! Under Manhattan cost the rest of the budget buys a route, not any `R − 1` cells: a cell is
+//! worth its expected hits plus the best route from it on the belief after its reply, with what
+//! flying there leaves ([`best_route`]) — the routed `posterior` with its first query valued for
+//! what it teaches.
 
 use std::collections::HashMap;
 
 use rand::RngCore;
 
-use super::{PosteriorPolicy, SearchPolicy, best_legal};
+use super::{PosteriorPolicy, SearchPolicy, best_of};
+use crate::route::best_route;
 use diffvas_common::env::{CostModel, SearchEnv};
 
 /// Scenes carrying less posterior probability than this are left out of the look-ahead: their
 /// replies change no value measurably, and before the first query every scene has weight.
 const NEGLIGIBLE: f32 = 1e-6;
+
+/// Route-search nodes per decision under Manhattan cost, shared by every (start, reply) pair:
+/// what bounds a decision's work on 8 × 8, where a decision has thousands of such routes to
+/// plan; a search cut short keeps the best route found, the first it finds being the greedy
+/// one.
+const ROUTE_NODES_PER_DECISION: usize = 500_000;
 
 /// One-query look-ahead on [`PosteriorPolicy`]'s belief (see the module's docs).
 #[derive(Debug, Clone)]
@@ -34,17 +43,38 @@ impl LookaheadPolicy {
         LookaheadPolicy { bank }
     }
 
-    /// Per cell, its expected hits plus the expected worth of the best `remaining − 1` other
-    /// legal cells after its reply; cells not legal get their expected hits.
+    /// Per cell, its expected hits plus the expected worth of what the rest of the budget buys
+    /// after its reply (the best `remaining − 1` other legal cells, or under Manhattan cost the
+    /// best route from it); cells not legal get their expected hits.
     pub fn values(&self, env: &SearchEnv) -> Vec<f32> {
         let belief = self.bank.belief(env);
         let n = belief.cells;
         let mut values = belief.expected_hits();
-        let rest = env.observation().remaining.saturating_sub(1) as usize;
+        let obs = env.observation();
+        let rest = obs.remaining.saturating_sub(1) as usize;
         let legal = env.legal();
         if rest == 0 {
             return values;
         }
+        // What the rest of the budget is worth after querying `c`, given the hits per cell of
+        // the scenes giving one reply, in two halves of the bank.
+        let worth_of_rest = |c: usize, [a, b]: &[Vec<f32>; 2], nodes: usize| match obs.cost {
+            CostModel::Uniform => {
+                let open: Vec<usize> = (0..n).filter(|&o| legal[o] && o != c).collect();
+                worth_of_best(a, b, &open, rest) + worth_of_best(b, a, &open, rest)
+            }
+            // The route is valued on the scenes it was planned on, as the routed `posterior`
+            // values its own: planned on one half and valued by the other it undervalues the
+            // replies that split the bank finest — measured, ship at B = 5 / 7 / 10 on 500
+            // episodes: 0.79 / 1.27 / 1.53 so, 0.84 / 1.31 / 1.83 valued on the reply's scenes.
+            CostModel::Manhattan => {
+                let both: Vec<f32> = a.iter().zip(b).map(|(x, y)| x + y).collect();
+                let mut visited = obs.queried.to_vec();
+                visited[c] = true;
+                let left = obs.remaining - obs.cost.cost(obs.grid, obs.last, c);
+                best_route(&both, obs.grid, c, left, &visited, nodes).iter().map(|&o| both[o]).sum()
+            }
+        };
         let live: Vec<(usize, f32)> =
             belief.weights.iter().copied().enumerate().filter(|&(_, w)| w > NEGLIGIBLE).collect();
         // Per live scene, its targets per cell over the searched categories.
@@ -52,12 +82,13 @@ impl LookaheadPolicy {
             .iter()
             .map(|&(m, _)| (0..n).map(|c| belief.searched.iter().map(|t| u8::from(t[m * n + c])).sum()).collect())
             .collect();
+        let starts = legal.iter().filter(|&&l| l).count();
         for c in (0..n).filter(|&c| legal[c]) {
             // The replies a query of `c` can give (its land uses, its outcome per category), each
             // with the probability-weighted hits of every cell in the scenes that give it — in
-            // two halves of the bank, so that the cells one half ranks best are valued by the
-            // other: the best of a few scenes' hits would otherwise look better than it is, most
-            // for the queries whose replies split the bank finest.
+            // two halves of the bank, so that under uniform cost the cells one half ranks best
+            // are valued by the other: the best of a few scenes' hits would otherwise look better
+            // than it is, most for the queries whose replies split the bank finest.
             let mut replies: HashMap<(u16, u32), [Vec<f32>; 2]> = HashMap::new();
             for (&(m, w), row) in live.iter().zip(&rows) {
                 let outcome =
@@ -68,11 +99,8 @@ impl LookaheadPolicy {
                     *h += w * f32::from(r);
                 }
             }
-            let open: Vec<usize> = (0..n).filter(|&o| legal[o] && o != c).collect();
-            let after: f32 = replies
-                .values()
-                .map(|[a, b]| worth_of_best(a, b, &open, rest) + worth_of_best(b, a, &open, rest))
-                .sum();
+            let nodes = (ROUTE_NODES_PER_DECISION / starts / replies.len().max(1)).max(1);
+            let after: f32 = replies.values().map(|halves| worth_of_rest(c, halves, nodes)).sum();
             values[c] += after;
         }
         values
@@ -92,10 +120,8 @@ impl SearchPolicy for LookaheadPolicy {
     }
 
     fn choose(&mut self, env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
-        match env.observation().cost {
-            CostModel::Uniform => best_legal(&self.values(env), env, rng),
-            CostModel::Manhattan => best_legal(&self.bank.expected_hits(env), env, rng),
-        }
+        // The values already hold the rest of the budget's worth: they are not routed again.
+        best_of(&self.values(env), &env.legal(), rng)
     }
 }
 

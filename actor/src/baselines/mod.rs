@@ -7,7 +7,7 @@
 //! | `terrain` | the scene's terrain map (not its objects) + train-split terrain rates | shows the world has searchable structure |
 //! | `oracle` | the scene's labels | upper bound: ANT = min(B, #targets) under uniform cost |
 //! | `posterior` | the land uses of revealed cells + outcomes, weighed against a bank of generated scenes | the exact belief, searched greedily: what a perfect CGM would let `greedy-cgm` do |
-//! | `lookahead` | the same belief | searched one query ahead: what valuing a reply's information adds to it |
+//! | `lookahead` | the same belief | searched one query ahead (under Manhattan cost: one query, then the best route): what valuing a reply's information adds to it |
 //!
 //! Score-based baselines query the legal cell with the highest score (ties broken at random;
 //! under Manhattan cost the cell starting the best route on the scores, [`crate::route`]); with
@@ -135,8 +135,12 @@ impl FromStr for Baseline {
 /// [`route_values`]), ties broken uniformly at random.
 pub(crate) fn best_legal(scores: &[f32], env: &SearchEnv, rng: &mut dyn RngCore) -> usize {
     let legal = env.legal();
-    let scores = route_values(scores, &legal, &Travel::of(&env.observation()));
-    let best = scores.iter().zip(&legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
+    best_of(&route_values(scores, &legal, &Travel::of(&env.observation())), &legal, rng)
+}
+
+/// The `legal` cell with the highest of `scores`, ties broken uniformly at random.
+fn best_of(scores: &[f32], legal: &[bool], rng: &mut dyn RngCore) -> usize {
+    let best = scores.iter().zip(legal).filter(|(_, l)| **l).map(|(s, _)| *s).fold(f32::NEG_INFINITY, f32::max);
     let ties: Vec<usize> = (0..scores.len()).filter(|&c| legal[c] && scores[c] >= best - 1e-6).collect();
     *ties.choose(rng).expect("best_legal needs a legal cell")
 }

@@ -132,28 +132,39 @@ fn the_posterior_believes_what_it_saw_and_searches_better_than_the_prior() {
     assert!(by_posterior as f64 > 1.3 * by_prior as f64, "posterior {by_posterior} vs prior {by_prior} hits");
 }
 
+/// A one-row scene named `name`: each cell wholly of the land use `shown` gives it, ships where
+/// `ships` says.
+fn row_scene(name: String, shown: &[usize], ships: Vec<bool>) -> GriddedScene {
+    use diffvas_common::world::terrain::TERRAIN_CLASSES;
+    let cols = shown.len();
+    let terrain = shown
+        .iter()
+        .map(|&t| {
+            let mut f = [0f32; TERRAIN_CLASSES];
+            f[t] = 1.0;
+            f
+        })
+        .collect();
+    GriddedScene {
+        name,
+        grid: diffvas_common::grid::GridSpec { rows: 1, cols },
+        cell_px: 1,
+        image: image::RgbImage::new(cols as u32, 1),
+        labels: [(Category::new("ship"), ships)].into(),
+        terrain: Some(terrain),
+    }
+}
+
 /// A 1 × 6 bank where cell 0 never holds the target but its patch tells which of cells 1–3
 /// does (one of three land uses), and cell 4 holds it in 40% of scenes whatever cell 0 shows.
 fn telling_bank() -> Vec<GriddedScene> {
-    let grid = diffvas_common::grid::GridSpec { rows: 1, cols: 6 };
     (0..15)
         .map(|i| {
             let kind = i % 3;
-            let mut terrain = vec![[0f32; diffvas_common::world::terrain::TERRAIN_CLASSES]; 6];
-            terrain.iter_mut().for_each(|f| f[0] = 1.0);
-            terrain[0] = [0.0; diffvas_common::world::terrain::TERRAIN_CLASSES];
-            terrain[0][1 + kind] = 1.0;
             let mut ships = vec![false; 6];
             ships[1 + kind] = true;
             ships[4] = i / 3 < 2;
-            GriddedScene {
-                name: format!("telling-{i}"),
-                grid,
-                cell_px: 1,
-                image: image::RgbImage::new(6, 1),
-                labels: [(Category::new("ship"), ships)].into(),
-                terrain: Some(terrain),
-            }
+            row_scene(format!("telling-{i}"), &[1 + kind, 0, 0, 0, 0, 0], ships)
         })
         .collect()
 }
@@ -183,4 +194,45 @@ fn looking_ahead_queries_the_cell_whose_reply_tells_where_the_targets_are() {
     // Looking ahead finds one target in every scene; the greedy belief takes cell 4 first.
     assert_eq!(by_lookahead, 15);
     assert!(by_posterior < 15, "greedy posterior found {by_posterior}");
+}
+
+/// A 1 × 7 bank where the middle cell never holds the target but its patch tells which side
+/// does: cells 0–2 in half the scenes, 4–6 in the others (alternating in pairs, so that each
+/// half of the look-ahead's bank holds both).
+fn telling_side_bank() -> Vec<GriddedScene> {
+    (0..8)
+        .map(|i| {
+            let left = (i / 2) % 2 == 0;
+            let ships = (0..7).map(|c| if left { c < 3 } else { c > 3 }).collect();
+            row_scene(format!("side-{i}"), &[0, 0, 0, if left { 1 } else { 2 }, 0, 0, 0], ships)
+        })
+        .collect()
+}
+
+#[test]
+fn under_travel_cost_looking_ahead_flies_to_the_cell_that_tells_which_way_to_go() {
+    let ship = vec![Category::new("ship")];
+    let bank = telling_side_bank();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (mut by_lookahead, mut by_posterior) = (0, 0);
+    for (i, scene) in bank.iter().enumerate() {
+        let scene = Arc::new(scene.clone());
+        let new_env = || SearchEnv::new(scene.clone(), &ship, 4, CostModel::Manhattan, EnvOptions::default(), i as u64);
+        let mut lookahead = LookaheadPolicy::new(PosteriorPolicy::fit(&bank, &ship));
+        // The middle cell, then the three cells of the side it tells (3 left after the first
+        // query): 3 hits. Cell 2 hits half the time, and its outcome tells the side too: then two
+        // more on the left, or two on the right after a flight of two: 0.5 + 2 = 2.5. Routed on
+        // the belief alone (every side cell 0.5) the two look the same, 1.5.
+        let values = lookahead.values(&new_env());
+        assert!((values[3] - 3.0).abs() < 1e-3 && (values[2] - 2.5).abs() < 1e-3, "{values:?}");
+        let mut ahead = new_env();
+        run(&mut lookahead, &mut ahead, &mut rng);
+        assert_eq!(ahead.history()[0], 3);
+        by_lookahead += ahead.found();
+        let mut routed = new_env();
+        run(&mut PosteriorPolicy::fit(&bank, &ship), &mut routed, &mut rng);
+        by_posterior += routed.found();
+    }
+    assert_eq!(by_lookahead as usize, 3 * bank.len());
+    assert!(by_posterior < by_lookahead, "routed posterior found {by_posterior}");
 }
