@@ -197,12 +197,11 @@ fn looking_ahead_queries_the_cell_whose_reply_tells_where_the_targets_are() {
 }
 
 /// A 1 × 7 bank where the middle cell never holds the target but its patch tells which side
-/// does: cells 0–2 in half the scenes, 4–6 in the others (alternating in pairs, so that each
-/// half of the look-ahead's bank holds both).
+/// does: cells 0–2 in half the scenes, 4–6 in the others.
 fn telling_side_bank() -> Vec<GriddedScene> {
     (0..8)
         .map(|i| {
-            let left = (i / 2) % 2 == 0;
+            let left = i % 2 == 0;
             let ships = (0..7).map(|c| if left { c < 3 } else { c > 3 }).collect();
             row_scene(format!("side-{i}"), &[0, 0, 0, if left { 1 } else { 2 }, 0, 0, 0], ships)
         })
