@@ -58,10 +58,8 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
         return scores.to_vec();
     }
     let n = scores.len();
-    let mut by_score: Vec<usize> = (0..n).filter(|&c| !travel.queried[c] && scores[c] > 0.0).collect();
-    by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
     let mut best = f32::NEG_INFINITY;
-    let mut search = Search::new(scores, travel.grid, by_score, travel.queried.clone(), best, NODES_PER_DECISION);
+    let mut search = Search::new(scores, travel.grid, &travel.queried, best, NODES_PER_DECISION);
     let mut values = vec![f32::NEG_INFINITY; n];
     // Likeliest starts first: their routes set the bar the others must clear.
     let mut starts: Vec<usize> = (0..n).filter(|&c| legal[c]).collect();
@@ -93,9 +91,7 @@ pub fn best_route(
     visited: &[bool],
     nodes: usize,
 ) -> Vec<usize> {
-    let mut by_score: Vec<usize> = (0..scores.len()).filter(|&c| !visited[c] && scores[c] > 0.0).collect();
-    by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-    let mut search = Search::new(scores, grid, by_score, visited.to_vec(), 0.0, nodes);
+    let mut search = Search::new(scores, grid, visited, 0.0, nodes);
     search.extend(from, budget, 0.0);
     search.best_route
 }
@@ -121,15 +117,11 @@ struct Search<'a> {
 }
 
 impl<'a> Search<'a> {
-    fn new(
-        scores: &'a [f32],
-        grid: GridSpec,
-        by_score: Vec<usize>,
-        visited: Vec<bool>,
-        best: f32,
-        most_nodes: usize,
-    ) -> Self {
-        let (route, best_route) = (Vec::new(), Vec::new());
+    /// A search on `scores` past the `visited` cells, its bar `best`, at most `most_nodes` deep.
+    fn new(scores: &'a [f32], grid: GridSpec, visited: &[bool], best: f32, most_nodes: usize) -> Self {
+        let mut by_score: Vec<usize> = (0..scores.len()).filter(|&c| !visited[c] && scores[c] > 0.0).collect();
+        by_score.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+        let (visited, route, best_route) = (visited.to_vec(), Vec::new(), Vec::new());
         Search { scores, grid, by_score, visited, best, nodes: 0, most_nodes, route, best_route }
     }
 

@@ -56,25 +56,6 @@ impl LookaheadPolicy {
         if rest == 0 {
             return values;
         }
-        // What the rest of the budget is worth after querying `c`, given the hits per cell of
-        // the scenes giving one reply, in two halves of the bank.
-        let worth_of_rest = |c: usize, [a, b]: &[Vec<f32>; 2], nodes: usize| match obs.cost {
-            CostModel::Uniform => {
-                let open: Vec<usize> = (0..n).filter(|&o| legal[o] && o != c).collect();
-                worth_of_best(a, b, &open, rest) + worth_of_best(b, a, &open, rest)
-            }
-            // The route is valued on the scenes it was planned on, as the routed `posterior`
-            // values its own: planned on one half and valued by the other it undervalues the
-            // replies that split the bank finest — measured, ship at B = 5 / 7 / 10 on 500
-            // episodes: 0.79 / 1.27 / 1.53 so, 0.84 / 1.31 / 1.83 valued on the reply's scenes.
-            CostModel::Manhattan => {
-                let both: Vec<f32> = a.iter().zip(b).map(|(x, y)| x + y).collect();
-                let mut visited = obs.queried.to_vec();
-                visited[c] = true;
-                let left = obs.remaining - obs.cost.cost(obs.grid, obs.last, c);
-                best_route(&both, obs.grid, c, left, &visited, nodes).iter().map(|&o| both[o]).sum()
-            }
-        };
         let live: Vec<(usize, f32)> =
             belief.weights.iter().copied().enumerate().filter(|&(_, w)| w > NEGLIGIBLE).collect();
         // Per live scene, its targets per cell over the searched categories.
@@ -99,9 +80,30 @@ impl LookaheadPolicy {
                     *h += w * f32::from(r);
                 }
             }
-            let nodes = (ROUTE_NODES_PER_DECISION / starts / replies.len().max(1)).max(1);
-            let after: f32 = replies.values().map(|halves| worth_of_rest(c, halves, nodes)).sum();
-            values[c] += after;
+            values[c] += match obs.cost {
+                CostModel::Uniform => {
+                    let open: Vec<usize> = (0..n).filter(|&o| legal[o] && o != c).collect();
+                    replies
+                        .values()
+                        .map(|[a, b]| worth_of_best(a, b, &open, rest) + worth_of_best(b, a, &open, rest))
+                        .sum::<f32>()
+                }
+                // The route is valued on the scenes it was planned on, as the routed `posterior`
+                // values its own: planned on one half and valued by the other it undervalues the
+                // replies that split the bank finest — measured, ship at B = 5 / 7 / 10 on 500
+                // episodes: 0.79 / 1.27 / 1.53 so, 0.84 / 1.31 / 1.83 valued on the reply's scenes.
+                CostModel::Manhattan => {
+                    let mut visited = obs.queried.to_vec();
+                    visited[c] = true;
+                    let left = obs.remaining - obs.cost.cost(obs.grid, obs.last, c);
+                    let nodes = (ROUTE_NODES_PER_DECISION / starts / replies.len().max(1)).max(1);
+                    let worth_of_route = |[a, b]: &[Vec<f32>; 2]| {
+                        let both: Vec<f32> = a.iter().zip(b).map(|(x, y)| x + y).collect();
+                        best_route(&both, obs.grid, c, left, &visited, nodes).iter().map(|&o| both[o]).sum::<f32>()
+                    };
+                    replies.values().map(worth_of_route).sum()
+                }
+            };
         }
         values
     }
