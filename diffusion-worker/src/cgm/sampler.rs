@@ -266,6 +266,14 @@ impl Cgm {
                 k += 1;
             }
         }
+        // With every cell observed, sampling ends where it starts: its last step holds the
+        // observed latents. The full view asks only such requests; skip the network for them.
+        if mask.iter().all(|&m| m == 1.0) {
+            return obs
+                .chunks(n * d)
+                .map(|o| ReconOutput { latents: o.to_vec(), uncertainty: vec![0.0; n], samples: o.repeat(s) })
+                .collect();
+        }
         let repeat = |v: &[f32], width: usize| -> Vec<f32> {
             v.chunks(n * width).flat_map(|one| std::iter::repeat_n(one, s).flatten().copied()).collect()
         };
@@ -369,12 +377,16 @@ mod tests {
     use super::*;
     use crate::cgm::{autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig};
 
-    #[test]
-    fn a_reconstruction_depends_on_its_seed_not_on_what_it_is_batched_with() {
-        let grid = GridSpec::new(3, 3);
+    /// A CGM of 8-px patches and 4-dimensional latents, untrained: sampling's mechanics, fast.
+    fn small_untrained(grid: GridSpec) -> Cgm {
         let ae = PatchAutoencoderConfig::new().with_patch_px(8).with_latent_dim(4).with_channels(8);
         let dn = DenoiserConfig::new(grid.cells(), 4).with_d_model(16).with_layers(1).with_heads(2);
-        let mut cgm = Cgm::untrained(grid, &ae, &dn, &diffvas_common::nn::device::cpu());
+        Cgm::untrained(grid, &ae, &dn, &diffvas_common::nn::device::cpu())
+    }
+
+    #[test]
+    fn a_reconstruction_depends_on_its_seed_not_on_what_it_is_batched_with() {
+        let mut cgm = small_untrained(GridSpec::new(3, 3));
         cgm.set_sampler(Sampler::Ddim { steps: 3 }).unwrap();
         let input = |seed: u64, cell: usize| ReconInput { observed: vec![(cell, vec![60; 8 * 8 * 3])], seed };
         let alone = cgm.reconstruct(&[input(7, 4)], 3).remove(0);
@@ -385,5 +397,29 @@ mod tests {
         assert_eq!(cgm.reconstruct(&[input(7, 4)], 3)[0].samples, alone.samples, "the same seed, the same samples");
         let other = cgm.reconstruct(&[input(8, 4)], 3).remove(0);
         assert!(other.samples.iter().zip(&alone.samples).any(|(a, b)| (a - b).abs() > 1e-3), "another seed differs");
+    }
+
+    #[test]
+    fn a_request_that_observes_every_cell_is_its_own_reconstruction() {
+        let mut cgm = small_untrained(GridSpec::new(2, 2));
+        let patch = |cell: usize| vec![(40 * cell + 20) as u8; 8 * 8 * 3];
+        let full = ReconInput { observed: (0..4).map(|c| (c, patch(c))).collect(), seed: 3 };
+        let patches: Vec<Vec<u8>> = (0..4).map(patch).collect();
+        let truth = to_vec(cgm.encode_patches(&patches.iter().map(Vec::as_slice).collect::<Vec<_>>()));
+        for sampler in [Sampler::Ddim { steps: 3 }, Sampler::Distilled, Sampler::DistilledMean] {
+            cgm.set_sampler(sampler).unwrap();
+            let out = cgm.reconstruct(std::slice::from_ref(&full), 3).remove(0);
+            assert_eq!(out.latents, truth, "{sampler:?}: the latents are the observed ones");
+            assert_eq!(out.uncertainty, vec![0.0; 4], "{sampler:?}: nothing is uncertain");
+            assert_eq!(out.samples, truth.repeat(3), "{sampler:?}: every sample is the scene");
+        }
+        // A batch with a request that leaves a cell unseen samples that one, and still returns
+        // the full request's latents (the last step holds them).
+        let partial = ReconInput { observed: vec![(0, patch(0))], seed: 4 };
+        let mixed = cgm.reconstruct(&[full, partial], 3);
+        for (a, b) in mixed[0].latents.iter().zip(&truth) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+        assert!(mixed[1].uncertainty[1..].iter().all(|&u| u > 0.0), "unseen cells are sampled");
     }
 }
