@@ -169,28 +169,45 @@ fn telling_bank() -> Vec<GriddedScene> {
         .collect()
 }
 
-#[test]
-fn looking_ahead_queries_the_cell_whose_reply_tells_where_the_targets_are() {
+/// One ship search per scene of `bank` by the look-ahead and one by the posterior, both fitted on
+/// the bank, `budget` under `cost`; `before` sees the look-ahead and each episode's start. The
+/// look-ahead's finished episodes, and the targets the posterior found in all.
+fn lookahead_beside_posterior(
+    bank: &[GriddedScene],
+    budget: u32,
+    cost: CostModel,
+    seed: u64,
+    mut before: impl FnMut(&mut LookaheadPolicy, &SearchEnv, &mut ChaCha8Rng),
+) -> (Vec<SearchEnv>, u32) {
     let ship = vec![Category::new("ship")];
-    let bank = telling_bank();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let (mut by_lookahead, mut by_posterior) = (0, 0);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut ahead_episodes, mut by_posterior) = (Vec::new(), 0);
     for (i, scene) in bank.iter().enumerate() {
         let scene = Arc::new(scene.clone());
-        let new_env = || SearchEnv::new(scene.clone(), &ship, 2, CostModel::Uniform, EnvOptions::default(), i as u64);
-        let mut lookahead = LookaheadPolicy::new(PosteriorPolicy::fit(&bank, &ship));
-        let (env, mut ahead) = (new_env(), new_env());
-        // Cell 0: worth 0 + 1 (the next query hits for sure, in either half of the bank); cell 4
-        // at most 0.4 + 1/3, cell 1 at most 0.8.
-        let values = lookahead.values(&env);
-        assert!((values[0] - 1.0).abs() < 1e-3 && values[1] < 0.81 && values[4] < 0.74, "{values:?}");
-        assert_eq!(lookahead.choose(&env, &mut rng), 0);
+        let new_env = || SearchEnv::new(scene.clone(), &ship, budget, cost, EnvOptions::default(), i as u64);
+        let mut lookahead = LookaheadPolicy::new(PosteriorPolicy::fit(bank, &ship));
+        let mut ahead = new_env();
+        before(&mut lookahead, &new_env(), &mut rng);
         run(&mut lookahead, &mut ahead, &mut rng);
-        by_lookahead += ahead.found();
-        let mut greedy = new_env();
-        run(&mut PosteriorPolicy::fit(&bank, &ship), &mut greedy, &mut rng);
-        by_posterior += greedy.found();
+        ahead_episodes.push(ahead);
+        let mut searched = new_env();
+        run(&mut PosteriorPolicy::fit(bank, &ship), &mut searched, &mut rng);
+        by_posterior += searched.found();
     }
+    (ahead_episodes, by_posterior)
+}
+
+#[test]
+fn looking_ahead_queries_the_cell_whose_reply_tells_where_the_targets_are() {
+    let (ahead, by_posterior) =
+        lookahead_beside_posterior(&telling_bank(), 2, CostModel::Uniform, 5, |la, env, rng| {
+            // Cell 0: worth 0 + 1 (the next query hits for sure, in either half of the bank); cell 4
+            // at most 0.4 + 1/3, cell 1 at most 0.8.
+            let values = la.values(env);
+            assert!((values[0] - 1.0).abs() < 1e-3 && values[1] < 0.81 && values[4] < 0.74, "{values:?}");
+            assert_eq!(la.choose(env, rng), 0);
+        });
+    let by_lookahead: u32 = ahead.iter().map(SearchEnv::found).sum();
     // Looking ahead finds one target in every scene; the greedy belief takes cell 4 first.
     assert_eq!(by_lookahead, 15);
     assert!(by_posterior < 15, "greedy posterior found {by_posterior}");
@@ -210,28 +227,17 @@ fn telling_side_bank() -> Vec<GriddedScene> {
 
 #[test]
 fn under_travel_cost_looking_ahead_flies_to_the_cell_that_tells_which_way_to_go() {
-    let ship = vec![Category::new("ship")];
     let bank = telling_side_bank();
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let (mut by_lookahead, mut by_posterior) = (0, 0);
-    for (i, scene) in bank.iter().enumerate() {
-        let scene = Arc::new(scene.clone());
-        let new_env = || SearchEnv::new(scene.clone(), &ship, 4, CostModel::Manhattan, EnvOptions::default(), i as u64);
-        let mut lookahead = LookaheadPolicy::new(PosteriorPolicy::fit(&bank, &ship));
+    let (ahead, by_posterior) = lookahead_beside_posterior(&bank, 4, CostModel::Manhattan, 7, |la, env, _| {
         // The middle cell, then the three cells of the side it tells (3 left after the first
         // query): 3 hits. Cell 2 hits half the time, and its outcome tells the side too: then two
         // more on the left, or two on the right after a flight of two: 0.5 + 2 = 2.5. Routed on
         // the belief alone (every side cell 0.5) the two look the same, 1.5.
-        let values = lookahead.values(&new_env());
+        let values = la.values(env);
         assert!((values[3] - 3.0).abs() < 1e-3 && (values[2] - 2.5).abs() < 1e-3, "{values:?}");
-        let mut ahead = new_env();
-        run(&mut lookahead, &mut ahead, &mut rng);
-        assert_eq!(ahead.history()[0], 3);
-        by_lookahead += ahead.found();
-        let mut routed = new_env();
-        run(&mut PosteriorPolicy::fit(&bank, &ship), &mut routed, &mut rng);
-        by_posterior += routed.found();
-    }
+    });
+    assert!(ahead.iter().all(|e| e.history()[0] == 3), "the middle cell first");
+    let by_lookahead: u32 = ahead.iter().map(SearchEnv::found).sum();
     assert_eq!(by_lookahead as usize, 3 * bank.len());
     assert!(by_posterior < by_lookahead, "routed posterior found {by_posterior}");
 }
