@@ -119,6 +119,9 @@ struct Slot {
     trace: Vec<TracedStep>,
     /// The embedding each target is searched for by in this episode.
     text: Vec<Vec<f32>>,
+    /// The full view's reconstruction, asked for once: it is sent every patch from the first
+    /// query on, so its answer (each cell's true latent) holds for the whole episode.
+    full_view: Option<Validated<Reconstruction>>,
 }
 
 /// The set of episodes in flight.
@@ -194,6 +197,7 @@ impl<'s> Lockstep<'s> {
                 head,
                 trace: Vec::new(),
                 text,
+                full_view: None,
             });
         }
         if self.slots.is_empty() {
@@ -201,19 +205,29 @@ impl<'s> Lockstep<'s> {
         }
         let decode = self.cfg.reward.needs_images() || self.cfg.trace;
         let latent_dim = policy.latent_dim() as u16;
+        let view = policy.config.view;
+        let full_view = view == View::Full && !self.cfg.imagine;
         let requests: Vec<ReconRequest> = self
             .slots
             .iter()
+            .filter(|s| s.full_view.is_none())
             .enumerate()
-            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim, policy.config.view))
+            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim, view))
             .collect();
         self.next_request += requests.len() as u64;
-        let recons = recon.reconstruct_all(requests).await?;
+        let mut recons = recon.reconstruct_all(requests).await?.into_iter();
 
         let mut finished = Vec::new();
         let mut deciding: Vec<(Slot, Validated<Reconstruction>)> = Vec::new();
         let mut inputs: Vec<PlannerInput> = Vec::new();
-        for (mut slot, r) in std::mem::take(&mut self.slots).into_iter().zip(recons) {
+        for mut slot in std::mem::take(&mut self.slots) {
+            let r = match slot.full_view.clone() {
+                Some(r) => r,
+                None => recons.next().expect("one reconstruction per request"),
+            };
+            if full_view {
+                slot.full_view = Some(r.clone());
+            }
             if let Some((cells, before)) = slot.pending_gr.take() {
                 let after = region_error(slot.env.scene(), r.rgb.as_deref(), &cells);
                 let gr = if cells.is_empty() { 0.0 } else { (before - after).signum() };
@@ -410,18 +424,35 @@ mod rounds {
     use crate::test_support::{FEATURES, StubRecon, tiny_policy};
 
     async fn run_all(reward: RewardWeights, budgets: &[u32], names: Option<&TargetNames>) -> Vec<Finished> {
-        run_with(reward, budgets, names, false).await
+        run_with(reward, budgets, names, false, View::Cgm).await.0
     }
 
+    /// The stub, counting the requests it answers.
+    #[derive(Default)]
+    struct Counting(std::sync::atomic::AtomicUsize);
+
+    impl Reconstruct for Counting {
+        async fn reconstruct_all(
+            &self,
+            requests: Vec<ReconRequest>,
+        ) -> Result<Vec<Validated<Reconstruction>>, ReconError> {
+            self.0.fetch_add(requests.len(), std::sync::atomic::Ordering::Relaxed);
+            StubRecon.reconstruct_all(requests).await
+        }
+    }
+
+    /// The finished episodes and the reconstruction requests they sent.
     async fn run_with(
         reward: RewardWeights,
         budgets: &[u32],
         names: Option<&TargetNames>,
         imagine: bool,
-    ) -> Vec<Finished> {
+        view: View,
+    ) -> (Vec<Finished>, usize) {
         let world = World::new(WorldConfig { scenes: 8, ..WorldConfig::default() });
         let scenes: Vec<_> = (0..8).map(|i| Arc::new(world.gridded(i))).collect();
-        let policy = tiny_policy(scenes[0].grid, 3, 7);
+        let mut policy = tiny_policy(scenes[0].grid, 3, 7);
+        policy.config.view = view;
         let cat = Category::new("ship");
         let text = HashMap::from([(cat.clone(), vec![0.1, 0.2, 0.3])]);
         let lock_cfg = LockstepConfig {
@@ -448,15 +479,16 @@ mod rounds {
             seed: i as u64,
         });
         let mut next = move || specs.next();
+        let recon = Counting::default();
         let mut done = Vec::new();
         while done.len() < budgets.len() {
             let round =
-                tokio::time::timeout(std::time::Duration::from_secs(60), lock.round(&policy, &StubRecon, &mut next));
+                tokio::time::timeout(std::time::Duration::from_secs(60), lock.round(&policy, &recon, &mut next));
             done.extend(round.await.expect("a round finishes").unwrap());
         }
         assert_eq!(lock.active(), 0);
         drop(lock);
-        done
+        (done, recon.0.into_inner())
     }
 
     #[tokio::test(flavor = "multi_thread")]
@@ -511,7 +543,8 @@ mod rounds {
 
     #[tokio::test(flavor = "multi_thread")]
     async fn imagined_planning_reads_each_sample_as_a_certain_scene() {
-        let done = run_with(RewardWeights::ACTIVE_SEARCH, &[3, 4], None, true).await;
+        let (done, requests) = run_with(RewardWeights::ACTIVE_SEARCH, &[3, 4], None, true, View::Full).await;
+        assert_eq!(requests, 3 + 4, "the samples differ at every query: one request each");
         let d = crate::test_support::LATENT;
         for f in &done {
             assert_eq!(f.steps.len() as u32, f.spec.budget);
@@ -525,6 +558,30 @@ mod rounds {
                 assert_eq!(row[2 * d], 0.0, "cell {c}: a sample is taken as certain");
             }
         }
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn the_full_view_asks_for_each_episodes_true_latents_once() {
+        let budgets = [3, 4, 5, 2];
+        let (done, requests) = run_with(RewardWeights::ACTIVE_SEARCH, &budgets, None, false, View::Full).await;
+        assert_eq!(requests, budgets.len(), "one request an episode, not one a query");
+        let d = crate::test_support::LATENT;
+        for f in &done {
+            let cells = f.spec.scene.grid.cells();
+            assert_eq!(f.steps.len() as u32, f.spec.budget);
+            // Every step plans on the stub's answer to a request observing every cell: a cell's
+            // latent is its reconstruction until it is revealed, its observed latent after.
+            let truth: Vec<f32> = (0..cells * d).map(|i| ((i + cells) % 7) as f32 / 7.0).collect();
+            for (i, s) in f.steps.iter().enumerate() {
+                for c in 0..cells {
+                    let at = c * FEATURES + if f.queries[..i].contains(&c) { d } else { 0 };
+                    let latent = &s.inputs[at..at + d];
+                    assert_eq!(latent, &truth[c * d..(c + 1) * d], "episode {} step {i} cell {c}", f.spec.id);
+                }
+            }
+        }
+        let (_, partial) = run_with(RewardWeights::ACTIVE_SEARCH, &budgets, None, false, View::Cgm).await;
+        assert_eq!(partial, budgets.iter().sum::<u32>() as usize, "a CGM view asks before every query");
     }
 
     #[tokio::test(flavor = "multi_thread")]
