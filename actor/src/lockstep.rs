@@ -221,13 +221,16 @@ impl<'s> Lockstep<'s> {
         let mut deciding: Vec<(Slot, Validated<Reconstruction>)> = Vec::new();
         let mut inputs: Vec<PlannerInput> = Vec::new();
         for mut slot in std::mem::take(&mut self.slots) {
-            let r = match slot.full_view.clone() {
-                Some(r) => r,
-                None => recons.next().expect("one reconstruction per request"),
+            let r = match &slot.full_view {
+                Some(r) => r.clone(),
+                None => {
+                    let r = recons.next().expect("one reconstruction per request");
+                    if full_view {
+                        slot.full_view = Some(r.clone());
+                    }
+                    r
+                }
             };
-            if full_view {
-                slot.full_view = Some(r.clone());
-            }
             if let Some((cells, before)) = slot.pending_gr.take() {
                 let after = region_error(slot.env.scene(), r.rgb.as_deref(), &cells);
                 let gr = if cells.is_empty() { 0.0 } else { (before - after).signum() };
