@@ -32,6 +32,8 @@ pub struct QualityRow {
     pub observed: usize,
     /// Scenes evaluated.
     pub scenes: usize,
+    /// Pixels a cell side: PSNR compares across resolutions, the whitened latents' MSE does not.
+    pub cell_px: u32,
     /// The CGM.
     pub cgm: MethodScore,
     /// Mean-latent reference.
@@ -162,6 +164,7 @@ pub fn evaluate_quality(
             QualityRow {
                 observed: k,
                 scenes: scenes.len(),
+                cell_px: scenes[0].cell_px,
                 cgm: cgm_s,
                 mean: mean_s,
                 nearest: near_s,
@@ -285,6 +288,7 @@ mod tests {
         let probe = TerrainProbe::fit(&cgm, &scenes);
         let rows = evaluate_quality(&cgm, &probe, &scenes, &[0, 8], 2, 1);
         assert_eq!(rows.len(), 2);
+        assert!(rows.iter().all(|r| r.cell_px == 16));
         // The mean reference predicts 0 (whitened) everywhere: its MSE is the mean square latent.
         let truth: Vec<f32> = scenes.iter().flat_map(|s| scene_latents(&cgm, s)).collect();
         let mean_sq = truth.iter().map(|v| f64::from(v * v)).sum::<f64>() / truth.len() as f64;
