@@ -206,7 +206,7 @@ impl<'s> Lockstep<'s> {
         let decode = self.cfg.reward.needs_images() || self.cfg.trace;
         let latent_dim = policy.latent_dim() as u16;
         let view = policy.config.view;
-        let full_view = view == View::Full && !self.cfg.imagine;
+        let full_view = self.sends_every_patch(view);
         let requests: Vec<ReconRequest> = self
             .slots
             .iter()
@@ -294,6 +294,12 @@ impl<'s> Lockstep<'s> {
         Ok(finished)
     }
 
+    /// Whether a request sends every cell's patch, revealed or not: the full view (not
+    /// `imagine`, which samples the CGM as the planner's scenes).
+    fn sends_every_patch(&self, view: View) -> bool {
+        view == View::Full && !self.cfg.imagine
+    }
+
     fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16, view: View) -> ReconRequest {
         let obs = slot.env.observation();
         let scene = slot.env.scene();
@@ -303,7 +309,7 @@ impl<'s> Lockstep<'s> {
             grid: scene.grid,
             cell_px: scene.cell_px as u16,
             observed: (0..obs.grid.cells())
-                .filter(|&c| obs.revealed[c] || (view == View::Full && !self.cfg.imagine))
+                .filter(|&c| obs.revealed[c] || self.sends_every_patch(view))
                 .map(|c| ObservedPatch { cell: c as u16, rgb: scene.patch(c) })
                 .collect(),
             samples: self.cfg.samples,
