@@ -205,14 +205,15 @@ impl<'s> Lockstep<'s> {
         }
         let decode = self.cfg.reward.needs_images() || self.cfg.trace;
         let latent_dim = policy.latent_dim() as u16;
-        let view = policy.config.view;
-        let full_view = self.sends_every_patch(view);
+        // The full view (not `imagine`, which samples the CGM as the planner's scenes) sends every
+        // cell's patch, so its answer holds for the whole episode: the slot keeps it.
+        let every_patch = policy.config.view == View::Full && !self.cfg.imagine;
         let requests: Vec<ReconRequest> = self
             .slots
             .iter()
             .filter(|s| s.full_view.is_none())
             .enumerate()
-            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim, view))
+            .map(|(i, s)| self.request(s, self.next_request + i as u64, decode, latent_dim, every_patch))
             .collect();
         self.next_request += requests.len() as u64;
         let mut recons = recon.reconstruct_all(requests).await?.into_iter();
@@ -225,7 +226,7 @@ impl<'s> Lockstep<'s> {
                 Some(r) => r.clone(),
                 None => {
                     let r = recons.next().expect("one reconstruction per request");
-                    if full_view {
+                    if every_patch {
                         slot.full_view = Some(r.clone());
                     }
                     r
@@ -294,22 +295,16 @@ impl<'s> Lockstep<'s> {
         Ok(finished)
     }
 
-    /// Whether a request sends every cell's patch, revealed or not: the full view (not
-    /// `imagine`, which samples the CGM as the planner's scenes).
-    fn sends_every_patch(&self, view: View) -> bool {
-        view == View::Full && !self.cfg.imagine
-    }
-
-    fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16, view: View) -> ReconRequest {
+    fn request(&self, slot: &Slot, request_id: u64, decode: bool, latent_dim: u16, every_patch: bool) -> ReconRequest {
         let obs = slot.env.observation();
         let scene = slot.env.scene();
-        // The full view sends every patch: the "reconstruction" is then each cell's true latent.
+        // With every patch sent, the "reconstruction" is each cell's true latent.
         ReconRequest {
             request_id,
             grid: scene.grid,
             cell_px: scene.cell_px as u16,
             observed: (0..obs.grid.cells())
-                .filter(|&c| obs.revealed[c] || self.sends_every_patch(view))
+                .filter(|&c| obs.revealed[c] || every_patch)
                 .map(|c| ObservedPatch { cell: c as u16, rgb: scene.patch(c) })
                 .collect(),
             samples: self.cfg.samples,
