@@ -43,15 +43,27 @@ pub fn synthetic_requests(grid: GridSpec, px: usize, count: usize) -> Vec<ReconI
         .collect()
 }
 
+/// `count` requests of the kind `cgm` answers: [`synthetic_requests`], or for an
+/// autoencoder-only CGM requests that observe every cell.
+fn answerable_requests(cgm: &Cgm, count: usize) -> Vec<ReconInput> {
+    let mut requests = synthetic_requests(cgm.grid, cgm.patch_px, count);
+    if cgm.denoiser.is_none() {
+        let px = cgm.patch_px;
+        for (i, r) in requests.iter_mut().enumerate() {
+            r.observed = (0..cgm.grid.cells()).map(|c| (c, vec![(i * 37 + c) as u8; px * px * 3])).collect();
+        }
+    }
+    requests
+}
+
 /// Times `cgm` at each of `sizes` (the best of `reps` runs each, the sizes taken in turn so
 /// that a moment of load elsewhere does not fall on one size alone), sampling as actors ask
 /// by default (`episodes.recon_samples`).
 pub fn measure(cgm: &Cgm, sizes: &[usize], reps: usize) -> Vec<BatchSpeed> {
     let samples = usize::from(EpisodeConfig::default().recon_samples);
     // The first forward allocates and warms caches: untimed, or it would pass for batch 1's cost.
-    std::hint::black_box(cgm.reconstruct(&synthetic_requests(cgm.grid, cgm.patch_px, 1), samples));
-    let inputs: Vec<Vec<ReconInput>> =
-        sizes.iter().map(|&batch| synthetic_requests(cgm.grid, cgm.patch_px, batch)).collect();
+    std::hint::black_box(cgm.reconstruct(&answerable_requests(cgm, 1), samples));
+    let inputs: Vec<Vec<ReconInput>> = sizes.iter().map(|&batch| answerable_requests(cgm, batch)).collect();
     let mut best = vec![Duration::MAX; sizes.len()];
     for _ in 0..reps.max(1) {
         for (b, input) in best.iter_mut().zip(&inputs) {

@@ -135,3 +135,58 @@ fn damaged_checkpoints_are_errors_naming_the_file() {
     // The other files are untouched.
     assert!(dir.path().join("autoencoder.bpk").metadata().unwrap().len() > 0);
 }
+
+/// A run with no denoiser steps is an autoencoder only: served, it answers the requests that
+/// observe every cell (what the full view sends) and refuses the rest by name; stripped of its
+/// untrained denoiser it still loads; resumed with denoiser steps it becomes a whole CGM.
+#[test]
+fn an_autoencoder_only_checkpoint_serves_fully_observed_requests_alone() {
+    use diffvas_common::{
+        msg::{ObservedPatch, ReconRequest, validate},
+        record::to_vec,
+    };
+    use diffvas_diffusion_worker::serve::{answer, shape};
+
+    let _seeded = SEEDED.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = CgmTrainingConfig { ae_steps: 10, dn_steps: 0, distill_steps: 0, ..tiny() };
+    train_cgm(&cfg, dir.path(), false, &device::cpu_autodiff()).unwrap();
+    assert!(read_meta(dir.path()).unwrap().autoencoder_only());
+    let (cgm, _) = load_cgm(dir.path(), &device::cpu()).unwrap();
+    assert!(cgm.denoiser.is_none() && cgm.student.is_none());
+    let patch = |cell: u16| ObservedPatch { cell, rgb: vec![(30 * cell) as u8; 8 * 8 * 3] };
+    let request = |cells: std::ops::Range<u16>| ReconRequest {
+        request_id: 1,
+        grid: cgm.grid,
+        cell_px: 8,
+        observed: cells.map(patch).collect(),
+        samples: 2,
+        decode: false,
+        return_samples: false,
+        latent_dim: 4,
+        seed: 0,
+    };
+    let e = validate::recon_request(request(0..3), &shape(&cgm)).unwrap_err().to_string();
+    assert!(e.contains("3 of 9 cells observed") && e.contains("autoencoder only"), "{e}");
+    let full = validate::recon_request(request(0..9), &shape(&cgm)).unwrap();
+    let rec = answer(&cgm, std::slice::from_ref(&full)).remove(0);
+    let patches: Vec<Vec<u8>> = full.observed.iter().map(|o| o.rgb.clone()).collect();
+    let truth = to_vec(cgm.encode_patches(&patches.iter().map(Vec::as_slice).collect::<Vec<_>>()));
+    assert_eq!(rec.latents, truth, "every cell's latent is its patch's code");
+    assert_eq!(rec.uncertainty, vec![0.0; 9]);
+
+    // Without the untrained denoiser's file (and its checksum) it loads the same.
+    std::fs::remove_file(dir.path().join("denoiser.bpk")).unwrap();
+    let json = std::fs::read_to_string(dir.path().join("cgm.json")).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(&json).unwrap();
+    meta["checksums"].as_object_mut().unwrap().remove("denoiser.bpk");
+    std::fs::write(dir.path().join("cgm.json"), serde_json::to_vec(&meta).unwrap()).unwrap();
+    assert!(load_cgm(dir.path(), &device::cpu()).unwrap().0.denoiser.is_none());
+
+    // Denoiser steps make it a whole CGM that answers what it is not shown.
+    train_cgm(&CgmTrainingConfig { dn_steps: 10, ..cfg }, dir.path(), true, &device::cpu_autodiff()).unwrap();
+    let (whole, meta) = load_cgm(dir.path(), &device::cpu()).unwrap();
+    assert_eq!(meta.denoiser_steps, 10);
+    assert!(whole.denoiser.is_some());
+    assert!(validate::recon_request(request(0..3), &shape(&whole)).is_ok());
+}

@@ -67,6 +67,19 @@ impl SamplerArgs {
         Ok((cgm, meta))
     }
 
+    /// Loads the CGM in `dir` as [`Self::load`] does, refusing one that reconstructs nothing
+    /// unseen (an autoencoder only).
+    pub fn load_reconstructing(&self, dir: &Path) -> Result<(Cgm, CgmMeta)> {
+        let (cgm, meta) = self.load(dir)?;
+        ensure!(
+            cgm.denoiser.is_some(),
+            "{}: an autoencoder only (no denoiser trained), it reconstructs nothing unseen (train its denoiser: \
+             `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
+            dir.display()
+        );
+        Ok((cgm, meta))
+    }
+
     /// The same flags, for a child process.
     pub fn to_args(&self) -> Vec<String> {
         let name = self.sampler.to_possible_value().expect("no skipped variants").get_name().to_string();
@@ -193,7 +206,7 @@ fn world_of(meta: &CgmMeta) -> Result<World> {
 }
 
 pub fn eval(args: EvalCgmArgs) -> Result<()> {
-    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
+    let (cgm, meta) = args.sampler.load_reconstructing(&args.checkpoint)?;
     let world = world_of(&meta)?;
     let train: Vec<_> = world.split(Split::Train).take(300).map(|i| world.gridded(i)).collect();
     let test: Vec<_> = world.split(Split::Test).take(args.scenes).map(|i| world.gridded(i)).collect();
@@ -235,7 +248,7 @@ pub struct ReconstructArgs {
 }
 
 pub fn reconstruct(args: ReconstructArgs) -> Result<()> {
-    let (cgm, meta) = args.sampler.load(&args.checkpoint)?;
+    let (cgm, meta) = args.sampler.load_reconstructing(&args.checkpoint)?;
     let world = world_of(&meta)?;
     ensure!(args.seed < world.config.scenes, "--seed {} beyond the world's {} scenes", args.seed, world.config.scenes);
     let n = cgm.grid.cells();

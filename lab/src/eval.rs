@@ -111,7 +111,7 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<()> {
     let shipped = ModelSet::shipped(args.source.grid);
     let models = args.models.clone().unwrap_or(shipped.planners);
-    let (mut baselines, checkpoints) = rungs(&args.policy, &models, &args.checkpoints)?;
+    let (mut baselines, mut checkpoints) = rungs(&args.policy, &models, &args.checkpoints)?;
     if args.source.real.data().is_some() && baselines.contains(&Baseline::Terrain) {
         // Real labels carry no terrain map: the terrain baseline exists only in the world.
         anyhow::ensure!(
@@ -153,7 +153,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
         reports.push(evaluate(policy.as_mut(), &scenes, &cfg, &bar)?);
     }
     if !checkpoints.is_empty() {
-        let mut learned = LearnedPolicies::load_rungs(&checkpoints, args.cgm.load(args.source.grid)?)?;
+        let cgm = args.cgm.load(args.source.grid)?;
+        if args.policy == "all" && cgm.denoiser.is_none() {
+            // An autoencoder-only CGM reconstructs nothing unseen: `all` is what it can serve.
+            for skipped in checkpoints.extract_if(.., |r| r.rung.reads_samples()) {
+                tracing::info!(rung = %skipped.rung, "skipped: the CGM is an autoencoder only (no denoiser trained)");
+            }
+        }
+        let mut learned = LearnedPolicies::load_rungs(&checkpoints, cgm)?;
         if let Some(n) = args.samples {
             learned.set_samples(n);
         }
@@ -293,6 +300,12 @@ impl LearnedPolicies {
         let dev = device::cpu();
         let mut policies: Vec<Learned> = Vec::new();
         for RungDir { dir, rung } in rungs {
+            anyhow::ensure!(
+                !(rung.reads_samples() && cgm.denoiser.is_none()),
+                "{}: {rung} plans with the CGM's reconstructions, but this CGM is an autoencoder only (no denoiser \
+                 trained): it serves fullview and no-cgm",
+                dir.display()
+            );
             let (model, meta) = load_policy(dir, &dev)?;
             anyhow::ensure!(
                 meta.rung == rung.network(),
@@ -494,6 +507,20 @@ mod tests {
             ratios.iter().any(|(_, over_no_cgm, over_random)| *over_no_cgm < 1.2 || *over_random < 1.2),
             "{ratios:?}"
         );
+    }
+
+    /// The 64-px CGM is an autoencoder only: it serves the full view and refuses, by the
+    /// planner's directory, a rung that plans with reconstructions.
+    #[test]
+    fn an_autoencoder_only_cgm_serves_fullview_and_refuses_the_planners_that_reconstruct() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/px64");
+        let cgm = || SamplerArgs::default().load(&root.join("cgm")).unwrap().0;
+        assert!(cgm().denoiser.is_none());
+        let fullview = root.join("planner/fullview");
+        assert!(LearnedPolicies::load(std::slice::from_ref(&fullview), cgm()).is_ok());
+        let imagined = RungDir { dir: fullview.clone(), rung: Rung::Imagined };
+        let err = LearnedPolicies::load_rungs(&[imagined], cgm()).err().unwrap().to_string();
+        assert!(err.contains("px64/planner/fullview") && err.contains("autoencoder only"), "{err}");
     }
 
     #[test]

@@ -278,6 +278,12 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
         system.cgm.display(),
         cgm.autoencoder.patch_px
     );
+    anyhow::ensure!(
+        !(cgm.autoencoder_only() && cfg.model.view == View::Cgm),
+        "the CGM at {} is an autoencoder only (no denoiser trained): it serves `--view full` and `--no-cgm`, not a \
+         planner that reads reconstructions (train its denoiser: `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
+        system.cgm.display()
+    );
     let cgm_on_real = ["dota", "xview"].iter().any(|k| cgm.training.get(k).is_some_and(|d| !d.is_null()));
     let real = cfg.episodes.real_data().is_some();
     if real != cgm_on_real {

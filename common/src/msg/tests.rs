@@ -155,7 +155,7 @@ fn every_decoder_and_validator_survives_mangled_input() {
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xdec0de);
     const N: usize = 3000;
-    let recon_shape = validate::ReconShape { grid: GridSpec::new(5, 5), cell_px: 16, latent_dim: 8 };
+    let recon_shape = validate::ReconShape { grid: GridSpec::new(5, 5), cell_px: 16, latent_dim: 8, every_cell: false };
     let req = request();
     for _ in 0..N {
         if let Ok(r) = decode::<ReconRequest>(&mangled(&encode(&req), &mut rng)) {

@@ -83,7 +83,8 @@ fn plausible(xs: &[f32]) -> bool {
     xs.iter().all(|v| v.is_finite() && v.abs() <= MAX_MAGNITUDE)
 }
 
-/// What a diffusion worker serves: its grid, patch size and latent width.
+/// What a diffusion worker serves: its grid, patch size and latent width, and whether it
+/// reconstructs unobserved cells at all.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ReconShape {
     /// The grid its CGM models.
@@ -92,6 +93,9 @@ pub struct ReconShape {
     pub cell_px: usize,
     /// Latent width.
     pub latent_dim: usize,
+    /// Only requests that observe every cell: a CGM with no trained denoiser (an autoencoder
+    /// only) encodes what it is shown and imagines nothing.
+    pub every_cell: bool,
 }
 
 /// Most diffusion samples one request may ask for.
@@ -134,6 +138,16 @@ fn check_recon_request(r: &ReconRequest, shape: &ReconShape) -> Result<(), Refus
         if o.rgb.len() != patch_bytes {
             return Err(refuse(what, format!("cell {c}: patch of {} bytes, expected {patch_bytes}", o.rgb.len())));
         }
+    }
+    if shape.every_cell && r.observed.len() < n {
+        return Err(refuse(
+            what,
+            format!(
+                "{} of {n} cells observed, but this worker's CGM is an autoencoder only (no denoiser trained): it \
+                 answers only requests that observe every cell",
+                r.observed.len()
+            ),
+        ));
     }
     Ok(())
 }

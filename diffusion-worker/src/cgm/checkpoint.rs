@@ -1,5 +1,6 @@
-//! CGM checkpoints: a directory holding `autoencoder.bpk`, `denoiser.bpk` and, once distilled,
-//! `student.bpk` (burnpack records), `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
+//! CGM checkpoints: a directory holding `autoencoder.bpk`, `denoiser.bpk` (which an
+//! autoencoder-only checkpoint may lack) and, once distilled, `student.bpk` (burnpack records),
+//! `optimizer.bin` (training state, for `--resume`) and `cgm.json` (configs, latent statistics,
 //! progress). Every file is written atomically and `cgm.json` last, so a crash mid-save leaves
 //! the previous checkpoint whole; loading checks every file and names the one that is wrong.
 
@@ -68,6 +69,12 @@ pub struct CgmMeta {
 }
 
 impl CgmMeta {
+    /// Whether no denoiser step was trained: the checkpoint encodes patches and reconstructs only
+    /// what it is shown (every cell observed, as the full view asks), nothing unseen.
+    pub fn autoencoder_only(&self) -> bool {
+        self.denoiser_steps == 0
+    }
+
     /// Every size the models are built from, checked, so a bad value is an error naming it
     /// instead of a panic inside a layer.
     pub fn check(&self) -> Result<(), String> {
@@ -139,7 +146,7 @@ pub fn save(
 pub struct Models {
     /// Patch codec.
     pub autoencoder: PatchAutoencoder,
-    /// Latent denoiser.
+    /// Latent denoiser (freshly initialised where the checkpoint holds none).
     pub denoiser: Denoiser,
     /// One-step student, once distillation has taken a step.
     pub student: Option<Denoiser>,
@@ -155,7 +162,12 @@ pub fn load_models(dir: &Path, meta: &CgmMeta, device: &Device) -> Result<Models
     let ae_bytes = read_summed(dir, "autoencoder.bpk", &meta.checksums)?;
     Ok(Models {
         autoencoder: load_module(meta.autoencoder.init(device), ae_bytes, &ae_path)?,
-        denoiser: load("denoiser.bpk")?,
+        // An autoencoder-only checkpoint may hold no denoiser: training one starts afresh.
+        denoiser: if meta.checksums.contains_key("denoiser.bpk") || !meta.autoencoder_only() {
+            load("denoiser.bpk")?
+        } else {
+            meta.denoiser.init(device)
+        },
         student: if meta.student_steps > 0 { Some(load("student.bpk")?) } else { None },
     })
 }
@@ -187,7 +199,7 @@ pub fn load_cgm(dir: &Path, device: &Device) -> Result<(Cgm, CgmMeta), Checkpoin
     let Models { autoencoder, denoiser, student } = load_models(dir, &meta, device)?;
     let cgm = Cgm {
         autoencoder,
-        denoiser,
+        denoiser: (!meta.autoencoder_only()).then_some(denoiser),
         student,
         norm,
         grid: meta.grid,

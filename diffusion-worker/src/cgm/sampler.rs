@@ -147,8 +147,9 @@ pub struct NoStudent;
 pub struct Cgm {
     /// Per-cell patch codec.
     pub autoencoder: PatchAutoencoder,
-    /// Latent-grid denoiser.
-    pub denoiser: Denoiser,
+    /// Latent-grid denoiser; none where no denoiser step was trained (an autoencoder only, which
+    /// reconstructs only requests that observe every cell: what the full view sends).
+    pub denoiser: Option<Denoiser>,
     /// The one-step student distilled from `denoiser`, where trained.
     pub student: Option<Denoiser>,
     /// Latent whitening.
@@ -178,7 +179,7 @@ impl Cgm {
         let d = autoencoder.latent_dim;
         Cgm {
             autoencoder: autoencoder.init(device),
-            denoiser: denoiser.init(device),
+            denoiser: Some(denoiser.init(device)),
             student: Some(denoiser.init(device)),
             norm: LatentNorm { mean: vec![0.0; d], std: vec![1.0; d] },
             grid,
@@ -246,6 +247,10 @@ impl Cgm {
 
     /// Reconstructs every request with `samples` samples each, as one batch of
     /// `requests × samples` rows, by [`Self::sampler`].
+    ///
+    /// # Panics
+    /// With no denoiser, if a request leaves a cell unobserved ([`crate::serve::shape`] refuses
+    /// those before they get here).
     pub fn reconstruct(&self, requests: &[ReconInput], samples: usize) -> Vec<ReconOutput> {
         let (n, d) = (self.grid.cells(), self.latent_dim);
         let (r, s) = (requests.len(), samples.max(1));
@@ -274,6 +279,7 @@ impl Cgm {
                 .map(|o| ReconOutput { latents: o.to_vec(), uncertainty: vec![0.0; n], samples: o.repeat(s) })
                 .collect();
         }
+        let denoiser = self.denoiser.as_ref().expect("an autoencoder-only CGM is asked only fully observed requests");
         let repeat = |v: &[f32], width: usize| -> Vec<f32> {
             v.chunks(n * width).flat_map(|one| std::iter::repeat_n(one, s).flatten().copied()).collect()
         };
@@ -288,11 +294,11 @@ impl Cgm {
         // One step from pure noise is the posterior mean: one row per request.
         let posterior_mean = (self.sampler == Sampler::DistilledMean).then(|| {
             let (o, m) = (on_device(obs.clone(), r, d), on_device(mask.clone(), r, 1));
-            to_vec(ddim(&self.denoiser, noise(1, noise::Stream::MeanStart), o, m, || unreachable!("one step"), 1))
+            to_vec(ddim(denoiser, noise(1, noise::Stream::MeanStart), o, m, || unreachable!("one step"), 1))
         });
         let (obs, mask) = (on_device(repeat(&obs, d), rows, d), on_device(repeat(&mask, 1), rows, 1));
         let net = match (self.sampler, &self.student) {
-            (Sampler::Ddim { .. }, _) => &self.denoiser,
+            (Sampler::Ddim { .. }, _) => denoiser,
             (Sampler::Distilled | Sampler::DistilledMean, Some(student)) => student,
             (_, None) => unreachable!("set_sampler admits the distilled samplers only with a student"),
         };
@@ -416,10 +422,13 @@ mod tests {
         // A batch with a request that leaves a cell unseen samples that one, and still returns
         // the full request's latents (the last step holds them).
         let partial = ReconInput { observed: vec![(0, patch(0))], seed: 4 };
-        let mixed = cgm.reconstruct(&[full, partial], 3);
+        let mixed = cgm.reconstruct(&[full.clone(), partial], 3);
         for (a, b) in mixed[0].latents.iter().zip(&truth) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
         assert!(mixed[1].uncertainty[1..].iter().all(|&u| u > 0.0), "unseen cells are sampled");
+        // With no denoiser at all, the full request still returns its latents.
+        let encoder = Cgm { denoiser: None, student: None, ..cgm };
+        assert_eq!(encoder.reconstruct(std::slice::from_ref(&full), 2)[0].latents, truth);
     }
 }

@@ -107,7 +107,7 @@ fn request() -> ReconRequest {
 
 #[test]
 fn requests_are_checked_against_the_workers_model() {
-    let shape = ReconShape { grid: GridSpec::new(2, 2), cell_px: 2, latent_dim: 3 };
+    let shape = ReconShape { grid: GridSpec::new(2, 2), cell_px: 2, latent_dim: 3, every_cell: false };
     assert_eq!(check_recon_request(&request(), &shape), Ok(()));
     let other = ReconShape { latent_dim: 8, ..shape };
     assert!(check_recon_request(&request(), &other).unwrap_err().why.contains("latent width 3 asked for"));
@@ -122,6 +122,13 @@ fn requests_are_checked_against_the_workers_model() {
     let mut r = request();
     r.samples = 0;
     assert!(check_recon_request(&r, &shape).is_err());
+    // An autoencoder-only worker answers a request that observes every cell, and no other.
+    let encoder = ReconShape { every_cell: true, ..shape };
+    let e = check_recon_request(&request(), &encoder).unwrap_err().why;
+    assert!(e.contains("1 of 4 cells observed") && e.contains("autoencoder only"), "{e}");
+    let mut r = request();
+    r.observed = (0..4).map(|cell| ObservedPatch { cell, rgb: vec![0; 12] }).collect();
+    assert_eq!(check_recon_request(&r, &encoder), Ok(()));
 }
 
 #[test]
