@@ -115,7 +115,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RoleStats, WorkerError> {
     let started = Instant::now();
-    let sampler = cgm.sampler().to_string();
+    let sampler = cgm.sampling();
     let counters = Arc::new(Counters::default());
     let (queued, dropped) = (counters.clone(), counters.clone());
     let (queryable, rx) = serve_recon(

@@ -154,6 +154,7 @@ fn an_autoencoder_only_checkpoint_serves_fully_observed_requests_alone() {
     assert!(read_meta(dir.path()).unwrap().autoencoder_only());
     let (cgm, _) = load_cgm(dir.path(), &device::cpu()).unwrap();
     assert!(cgm.denoiser.is_none() && cgm.student.is_none());
+    assert_eq!(cgm.sampling(), "none (autoencoder only)", "what its stats and logs say it samples");
     let patch = |cell: u16| ObservedPatch { cell, rgb: vec![(30 * cell) as u8; 8 * 8 * 3] };
     let request = |cells: std::ops::Range<u16>| ReconRequest {
         request_id: 1,

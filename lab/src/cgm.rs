@@ -63,7 +63,7 @@ impl SamplerArgs {
             SamplerChoice::DistilledMean => Sampler::DistilledMean,
         };
         cgm.set_sampler(sampler).with_context(|| format!("{}", dir.display()))?;
-        tracing::info!(checkpoint = %meta.id, %sampler, device = %self.device.device, "CGM loaded");
+        tracing::info!(checkpoint = %meta.id, sampler = %cgm.sampling(), device = %self.device.device, "CGM loaded");
         Ok((cgm, meta))
     }
 

@@ -195,6 +195,12 @@ impl Cgm {
         self.sampler
     }
 
+    /// How it reconstructs, for logs and stats: its sampler, or `none` for an autoencoder only
+    /// (it samples nothing).
+    pub fn sampling(&self) -> String {
+        if self.denoiser.is_some() { self.sampler.to_string() } else { "none (autoencoder only)".into() }
+    }
+
     /// Samples by `sampler` from now on; the distilled one needs a student.
     pub fn set_sampler(&mut self, sampler: Sampler) -> Result<(), NoStudent> {
         if matches!(sampler, Sampler::Distilled | Sampler::DistilledMean) && self.student.is_none() {
