@@ -50,7 +50,7 @@ mod on_wgpu {
         record::{load_module_bytes, module_bytes, to_vec},
     };
     use diffvas_diffusion_worker::{
-        batch_size::synthetic_requests,
+        batch_size::{TIMED_OBSERVED, synthetic_requests},
         cgm::{Sampler, load_cgm},
     };
     use diffvas_learner::ppo::{Batch, Ppo};
@@ -75,7 +75,7 @@ mod on_wgpu {
     fn the_cgm_reconstructs_on_wgpu_what_it_reconstructs_on_the_cpu() {
         let (mut on_cpu, meta) = load_cgm(&shipped_cgm(), &DeviceChoice::Cpu.open().unwrap()).unwrap();
         let (mut on_gpu, _) = load_cgm(&shipped_cgm(), &wgpu()).unwrap();
-        let requests = synthetic_requests(meta.grid, meta.autoencoder.patch_px, 6);
+        let requests = synthetic_requests(meta.grid, meta.autoencoder.patch_px, 6, TIMED_OBSERVED);
         // The student's one step, and ten DDIM steps, where the gaps of each step add up.
         for (sampler, tolerance) in [(Sampler::Distilled, 1e-3), (Sampler::Ddim { steps: 10 }, 1e-3)] {
             on_cpu.set_sampler(sampler).unwrap();

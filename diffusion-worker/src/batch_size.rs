@@ -32,28 +32,20 @@ pub struct BatchSpeed {
     pub per_s: f64,
 }
 
-/// `count` synthetic requests, each with three observed cells of flat colour (what the
-/// timing needs: real shapes, any content).
-pub fn synthetic_requests(grid: GridSpec, px: usize, count: usize) -> Vec<ReconInput> {
+/// Cells a timed request observes: a few, as early in an episode (the denoiser's work does not
+/// depend on how many).
+pub const TIMED_OBSERVED: usize = 3;
+
+/// `count` synthetic requests, each observing `observed` cells (all of them at most) of flat
+/// colour (what the timing needs: real shapes, any content).
+pub fn synthetic_requests(grid: GridSpec, px: usize, count: usize, observed: usize) -> Vec<ReconInput> {
+    let n = grid.cells();
     (0..count)
         .map(|i| ReconInput {
-            observed: (0..3).map(|k| ((i + 7 * k) % grid.cells(), vec![(i * 37 + k) as u8; px * px * 3])).collect(),
+            observed: (0..observed.min(n)).map(|k| ((i + k) % n, vec![(i * 37 + k) as u8; px * px * 3])).collect(),
             seed: i as u64,
         })
         .collect()
-}
-
-/// `count` requests of the kind `cgm` answers: [`synthetic_requests`], or for an
-/// autoencoder-only CGM requests that observe every cell.
-fn answerable_requests(cgm: &Cgm, count: usize) -> Vec<ReconInput> {
-    let mut requests = synthetic_requests(cgm.grid, cgm.patch_px, count);
-    if cgm.denoiser.is_none() {
-        let px = cgm.patch_px;
-        for (i, r) in requests.iter_mut().enumerate() {
-            r.observed = (0..cgm.grid.cells()).map(|c| (c, vec![(i * 37 + c) as u8; px * px * 3])).collect();
-        }
-    }
-    requests
 }
 
 /// Times `cgm` at each of `sizes` (the best of `reps` runs each, the sizes taken in turn so
@@ -61,9 +53,12 @@ fn answerable_requests(cgm: &Cgm, count: usize) -> Vec<ReconInput> {
 /// by default (`episodes.recon_samples`).
 pub fn measure(cgm: &Cgm, sizes: &[usize], reps: usize) -> Vec<BatchSpeed> {
     let samples = usize::from(EpisodeConfig::default().recon_samples);
+    // An autoencoder-only CGM answers only requests that observe every cell.
+    let observed = if cgm.autoencoder_only() { cgm.grid.cells() } else { TIMED_OBSERVED };
+    let requests = |count: usize| synthetic_requests(cgm.grid, cgm.patch_px, count, observed);
     // The first forward allocates and warms caches: untimed, or it would pass for batch 1's cost.
-    std::hint::black_box(cgm.reconstruct(&answerable_requests(cgm, 1), samples));
-    let inputs: Vec<Vec<ReconInput>> = sizes.iter().map(|&batch| answerable_requests(cgm, batch)).collect();
+    std::hint::black_box(cgm.reconstruct(&requests(1), samples));
+    let inputs: Vec<Vec<ReconInput>> = sizes.iter().map(|&batch| requests(batch)).collect();
     let mut best = vec![Duration::MAX; sizes.len()];
     for _ in 0..reps.max(1) {
         for (b, input) in best.iter_mut().zip(&inputs) {

@@ -13,7 +13,7 @@ use crate::cgm::{Cgm, ReconInput};
 
 /// What `cgm` serves.
 pub fn shape(cgm: &Cgm) -> ReconShape {
-    ReconShape { grid: cgm.grid, cell_px: cgm.patch_px, latent_dim: cgm.latent_dim, every_cell: cgm.denoiser.is_none() }
+    ReconShape { grid: cgm.grid, cell_px: cgm.patch_px, latent_dim: cgm.latent_dim, every_cell: cgm.autoencoder_only() }
 }
 
 /// Answers every request, in order: requests checked against the model, run together, one

@@ -22,7 +22,7 @@ use diffvas_common::{
     transport::{Endpoints, ReconClient, listening_locators, open},
 };
 use diffvas_diffusion_worker::{
-    batch_size::synthetic_requests,
+    batch_size::{TIMED_OBSERVED, synthetic_requests},
     cgm::{Cgm, Sampler, autoencoder::PatchAutoencoderConfig, denoiser::DenoiserConfig},
     service::{WorkerConfig, run},
 };
@@ -96,7 +96,7 @@ fn resolution_costs(grid: GridSpec, dn: &DenoiserConfig, dev: &Device) -> Result
         let mut cgm = Cgm::untrained(grid, &ae, dn, dev);
         cgm.set_sampler(Sampler::Distilled)?;
         let time = |batch: usize, reps: usize| {
-            let reqs = synthetic_requests(grid, px, batch);
+            let reqs = synthetic_requests(grid, px, batch, TIMED_OBSERVED);
             median(reps, || {
                 std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
             })
@@ -236,7 +236,7 @@ pub fn run_bench(json: Option<&Path>, device: DeviceChoice, largest_batch: Optio
             per_batch: Vec::new(),
         };
         for batch in batch_sizes(device, largest_batch) {
-            let reqs = synthetic_requests(grid, ae.patch_px, batch);
+            let reqs = synthetic_requests(grid, ae.patch_px, batch, TIMED_OBSERVED);
             let t = median(if batch == 1 { 21 } else { 7 }, || {
                 std::hint::black_box(cgm.reconstruct(&reqs, SAMPLES));
             });

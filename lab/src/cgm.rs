@@ -72,7 +72,7 @@ impl SamplerArgs {
     pub fn load_reconstructing(&self, dir: &Path) -> Result<(Cgm, CgmMeta)> {
         let (cgm, meta) = self.load(dir)?;
         ensure!(
-            cgm.denoiser.is_some(),
+            !cgm.autoencoder_only(),
             "{}: an autoencoder only (no denoiser trained), it reconstructs nothing unseen (train its denoiser: \
              `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
             dir.display()

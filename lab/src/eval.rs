@@ -154,9 +154,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
     }
     if !checkpoints.is_empty() {
         let cgm = args.cgm.load(args.source.grid)?;
-        if args.policy == "all" && cgm.denoiser.is_none() {
+        if args.policy == "all" {
             // An autoencoder-only CGM reconstructs nothing unseen: `all` is what it can serve.
-            for skipped in checkpoints.extract_if(.., |r| r.rung.reads_samples()) {
+            for skipped in checkpoints.extract_if(.., |r| !serves(&cgm, r.rung)) {
                 tracing::info!(rung = %skipped.rung, "skipped: the CGM is an autoencoder only (no denoiser trained)");
             }
         }
@@ -235,6 +235,12 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
     Ok((baselines, out))
 }
 
+/// Whether `cgm` serves what `rung` plans with: an autoencoder only serves no rung that reads
+/// reconstructions.
+fn serves(cgm: &Cgm, rung: Rung) -> bool {
+    !(rung.reads_samples() && cgm.autoencoder_only())
+}
+
 /// One loaded planner.
 struct Learned {
     name: String,
@@ -301,7 +307,7 @@ impl LearnedPolicies {
         let mut policies: Vec<Learned> = Vec::new();
         for RungDir { dir, rung } in rungs {
             anyhow::ensure!(
-                !(rung.reads_samples() && cgm.denoiser.is_none()),
+                serves(&cgm, *rung),
                 "{}: {rung} plans with the CGM's reconstructions, but this CGM is an autoencoder only (no denoiser \
                  trained): it serves fullview and no-cgm",
                 dir.display()
@@ -515,7 +521,7 @@ mod tests {
     fn an_autoencoder_only_cgm_serves_fullview_and_refuses_the_planners_that_reconstruct() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/px64");
         let cgm = || SamplerArgs::default().load(&root.join("cgm")).unwrap().0;
-        assert!(cgm().denoiser.is_none());
+        assert!(cgm().autoencoder_only());
         let fullview = root.join("planner/fullview");
         assert!(LearnedPolicies::load(std::slice::from_ref(&fullview), cgm()).is_ok());
         let imagined = RungDir { dir: fullview.clone(), rung: Rung::Imagined };

@@ -195,10 +195,15 @@ impl Cgm {
         self.sampler
     }
 
+    /// Whether it has no denoiser: it encodes what it is shown and reconstructs nothing unseen.
+    pub fn autoencoder_only(&self) -> bool {
+        self.denoiser.is_none()
+    }
+
     /// How it reconstructs, for logs and stats: its sampler, or `none` for an autoencoder only
     /// (it samples nothing).
     pub fn sampling(&self) -> String {
-        if self.denoiser.is_some() { self.sampler.to_string() } else { "none (autoencoder only)".into() }
+        if self.autoencoder_only() { "none (autoencoder only)".into() } else { self.sampler.to_string() }
     }
 
     /// Samples by `sampler` from now on; the distilled one needs a student.
