@@ -41,9 +41,15 @@ use diffvas_common::{
 };
 use diffvas_diffusion_worker::{cgm::Cgm, local::LocalCgm};
 use diffvas_learner::checkpoint::{load_policy, read_meta};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 
-use crate::{cgm::PlanningCgmArgs, json::write_json, models::ModelSet, source::SourceArgs};
+use crate::{
+    cgm::PlanningCgmArgs,
+    json::write_json,
+    models::{ModelSet, planner_dir},
+    progress::episodes_bar,
+    source::SourceArgs,
+};
 
 /// Flags of `diffvas eval`.
 #[derive(Args, Debug)]
@@ -111,7 +117,7 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<()> {
     let shipped = ModelSet::shipped(args.source.grid);
     let models = args.models.clone().unwrap_or(shipped.planners);
-    let (mut baselines, mut checkpoints) = rungs(&args.policy, &models, &args.checkpoints)?;
+    let (mut baselines, mut checkpoints) = rungs(&args.policy, &models, &args.checkpoints, args.cost)?;
     if args.source.real.data().is_some() && baselines.contains(&Baseline::Terrain) {
         // Real labels carry no terrain map: the terrain baseline exists only in the world.
         anyhow::ensure!(
@@ -141,9 +147,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let (scenes, fit) = args.source.scenes_and_fit(baselines.iter().any(|b| b.needs_fit()))?;
     let runs = baselines.len() + checkpoints.len();
-    let bar = ProgressBar::new((runs * args.budgets.len() * args.episodes) as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
+    let bar = episodes_bar(
+        (runs * args.budgets.len() * args.episodes) as u64,
+        "{msg:>8} [{bar:40}] {pos}/{len} episodes ({eta})",
     );
     let mut reports: Vec<EvalReport> = Vec::new();
     let world = args.source.real.data().is_none().then(|| args.source.world());
@@ -193,10 +199,15 @@ impl RungDir {
 }
 
 /// The baselines and the learned rungs `--policy` asks for: a learned rung comes from a
-/// `--checkpoint` of its network, else from `<models>/<network>`; every `--checkpoint` is
-/// evaluated.
-fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Baseline>, Vec<RungDir>)> {
-    let shipped = |r: &Rung| models.join(r.network().name()).join("learner.json").exists();
+/// `--checkpoint` of its network, else from the shipped one for `cost` ([`planner_dir`]);
+/// every `--checkpoint` is evaluated.
+fn rungs(
+    policy: &str,
+    models: &Path,
+    checkpoints: &[PathBuf],
+    cost: CostModel,
+) -> Result<(Vec<Baseline>, Vec<RungDir>)> {
+    let shipped = |r: &Rung| planner_dir(models, *r, cost).join("learner.json").exists();
     let (baselines, wanted): (Vec<Baseline>, Vec<Rung>) = match policy {
         "all" => (Baseline::ALL.to_vec(), Rung::LEARNED.into_iter().filter(shipped).collect()),
         "none" => (Vec::new(), Vec::new()),
@@ -223,7 +234,7 @@ fn rungs(policy: &str, models: &Path, checkpoints: &[PathBuf]) -> Result<(Vec<Ba
         let dir = match out.iter().take(checkpoints.len()).find(|g| g.rung == network) {
             Some(_) if rung == network => continue,
             Some(given) => given.dir.clone(),
-            None => models.join(network.name()),
+            None => planner_dir(models, network, cost),
         };
         anyhow::ensure!(
             dir.join("learner.json").exists(),
@@ -428,7 +439,7 @@ mod tests {
     fn the_shipped_planners_load_and_fullview_beats_random() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let models = root.join("models/planner");
-        let (_, dirs) = rungs("all", &models, &[]).unwrap();
+        let (_, dirs) = rungs("all", &models, &[], CostModel::Uniform).unwrap();
         assert_eq!(dirs.len(), Rung::LEARNED.len(), "every learned rung is shipped");
         let scenes = World::new(WorldConfig::default()).gridded_split(Split::Test);
         let cfg = EvalConfig {
@@ -533,22 +544,25 @@ mod tests {
     fn rungs_come_from_the_shipped_models_unless_a_checkpoint_is_given() {
         let models = tempfile::tempdir().unwrap();
         // Nothing shipped: `all` is the baselines; asking for a learned rung names where it looked.
-        let (baselines, dirs) = rungs("all", models.path(), &[]).unwrap();
+        let (baselines, dirs) = rungs("all", models.path(), &[], CostModel::Uniform).unwrap();
         assert_eq!((baselines, dirs), (Baseline::ALL.to_vec(), vec![]));
-        let err = rungs("random,diffvas", models.path(), &[]).unwrap_err().to_string();
+        let err = rungs("random,diffvas", models.path(), &[], CostModel::Uniform).unwrap_err().to_string();
         assert!(err.contains("no diffvas planner in") && err.contains("--checkpoint"), "{err}");
-        let err = rungs("random,greedy", models.path(), &[]).unwrap_err().to_string();
+        let err = rungs("random,greedy", models.path(), &[], CostModel::Uniform).unwrap_err().to_string();
         assert!(err.contains("greedy") && err.contains("greedy-cgm, fullview"), "{err}");
         // A shipped rung is found by `all` and by name.
         let dir = models.path().join("no-cgm");
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("learner.json"), "{}").unwrap();
         let shipped = RungDir { dir, rung: Rung::NoCgm };
-        assert_eq!(rungs("all", models.path(), &[]).unwrap().1, vec![shipped.clone()]);
-        assert_eq!(rungs("prior,no-cgm", models.path(), &[]).unwrap(), (vec![Baseline::Prior], vec![shipped.clone()]));
+        assert_eq!(rungs("all", models.path(), &[], CostModel::Uniform).unwrap().1, vec![shipped.clone()]);
+        assert_eq!(
+            rungs("prior,no-cgm", models.path(), &[], CostModel::Uniform).unwrap(),
+            (vec![Baseline::Prior], vec![shipped.clone()])
+        );
         // A name given twice runs once, wherever it stands in the list.
         assert_eq!(
-            rungs("prior,no-cgm,random,prior,no-cgm", models.path(), &[]).unwrap(),
+            rungs("prior,no-cgm,random,prior,no-cgm", models.path(), &[], CostModel::Uniform).unwrap(),
             (vec![Baseline::Prior, Baseline::Random], vec![shipped.clone()])
         );
         // `imagined` runs the full-view network: a shipped fullview gives both rungs.
@@ -557,9 +571,20 @@ mod tests {
         std::fs::write(full.join("learner.json"), "{}").unwrap();
         let on_samples = RungDir { dir: full.clone(), rung: Rung::Imagined };
         assert_eq!(
-            rungs("all", models.path(), &[]).unwrap().1,
+            rungs("all", models.path(), &[], CostModel::Uniform).unwrap().1,
             vec![shipped, RungDir { dir: full, rung: Rung::Fullview }, on_samples.clone()]
         );
-        assert_eq!(rungs("imagined", models.path(), &[]).unwrap().1, vec![on_samples]);
+        assert_eq!(rungs("imagined", models.path(), &[], CostModel::Uniform).unwrap().1, vec![on_samples]);
+        // Under Manhattan cost a planner trained under it is taken where one is shipped, the
+        // uniform one elsewhere.
+        let travel = models.path().join("no-cgm-manhattan");
+        std::fs::create_dir_all(&travel).unwrap();
+        std::fs::write(travel.join("learner.json"), "{}").unwrap();
+        let (_, dirs) = rungs("no-cgm,fullview", models.path(), &[], CostModel::Manhattan).unwrap();
+        assert_eq!(dirs.iter().map(|d| d.dir.clone()).collect::<Vec<_>>(), [travel, models.path().join("fullview")]);
+        assert_eq!(
+            rungs("no-cgm", models.path(), &[], CostModel::Uniform).unwrap().1[0].dir,
+            models.path().join("no-cgm")
+        );
     }
 }

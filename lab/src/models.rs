@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use diffvas_common::GridSpec;
+use diffvas_common::{GridSpec, env::CostModel, rung::Rung};
 
 /// One grid's models: a CGM and the planners that plan with it.
 #[derive(Clone, Debug)]
@@ -26,4 +26,13 @@ impl ModelSet {
         let root = Path::new("models");
         if grid == GridSpec::new(5, 5) { ModelSet::under(root) } else { ModelSet::under(&root.join(grid.to_string())) }
     }
+}
+
+/// The shipped checkpoint in `planners` that `rung` runs under `cost`: one trained under
+/// Manhattan cost (`<planners>/<network>-manhattan`) where that is the cost and one is there,
+/// else `<planners>/<network>` (under Manhattan cost its distribution is routed).
+pub fn planner_dir(planners: &Path, rung: Rung, cost: CostModel) -> PathBuf {
+    let name = rung.network().name();
+    let travel = planners.join(format!("{name}-{cost}"));
+    if cost == CostModel::Manhattan && travel.join("learner.json").exists() { travel } else { planners.join(name) }
 }

@@ -3,12 +3,40 @@
 //! terminal it is a bar's message; anywhere else (a file, `nohup`, a service manager) the same
 //! facts come as a log line at a steady interval, so a piped run is never silent.
 
-use std::time::{Duration, Instant};
+use std::{
+    io::IsTerminal,
+    time::{Duration, Instant},
+};
 
 use diffvas_common::msg::RoleStats;
+use indicatif::{ProgressBar, ProgressStyle};
 
 /// Seconds between progress lines off a terminal, unless `train --progress-every` says otherwise.
 pub const LINE_EVERY_S: f64 = 20.0;
+
+/// A bar over `len` episodes drawn with `template` on a terminal; anywhere else a log line of
+/// its message and position every [`LINE_EVERY_S`] until it is finished or dropped, so that an
+/// evaluation whose output goes to a file is not silent for its minutes.
+pub fn episodes_bar(len: u64, template: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(ProgressStyle::with_template(template).expect("valid template"));
+    if !std::io::stderr().is_terminal() {
+        let bar = bar.downgrade();
+        std::thread::spawn(move || {
+            loop {
+                std::thread::sleep(Duration::from_secs_f64(LINE_EVERY_S));
+                match bar.upgrade() {
+                    Some(bar) if !bar.is_finished() => {
+                        let (done, of) = (bar.position(), bar.length().unwrap_or(0));
+                        tracing::info!("progress: {} {done}/{of} episodes", bar.message().trim());
+                    }
+                    _ => break,
+                }
+            }
+        });
+    }
+    bar
+}
 
 /// Episodes/s over the last this long (the rate of a training shifts as actors tune up).
 const RATE_WINDOW: Duration = Duration::from_secs(60);

@@ -41,7 +41,7 @@ use crate::{
     fleet::{Fleet, FleetSpec, System, start},
     json::write_json,
     models::ModelSet,
-    progress::Progress,
+    progress::{Progress, episodes_bar},
     source::RealDataArgs,
 };
 
@@ -549,10 +549,9 @@ fn final_eval(
             options: EnvOptions::default(),
             seed: 0,
         };
-        let bar = ProgressBar::new((3 * args.budgets.len() * episodes) as u64);
-        bar.set_style(
-            ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})")
-                .expect("valid template"),
+        let bar = episodes_bar(
+            (3 * args.budgets.len() * episodes) as u64,
+            "{msg:>8} [{bar:40}] {pos}/{len} test episodes ({eta})",
         );
         let random = match evaluate(&mut RandomPolicy, &scenes, &eval, &bar) {
             Ok(r) => r,

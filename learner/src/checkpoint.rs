@@ -144,15 +144,22 @@ pub fn load_policy(dir: &Path, device: &Device) -> Result<(Tcpm, LearnerMeta), C
 }
 
 /// The weights a fresh run starts from (`[model] init_from`): those of the checkpoint in `dir`,
-/// refused unless its network has the shape this run builds.
+/// refused unless its network has the shape this run builds. A network trained under uniform
+/// cost starts a run under travel cost with its travel inputs at zero weight
+/// ([`Tcpm::with_travel_inputs`]).
 pub fn load_initial_weights(dir: &Path, expected: &TcpmConfig, device: &Device) -> Result<Tcpm, CheckpointError> {
     let (model, meta) = load_policy(dir, device)?;
-    if &meta.model != expected {
+    let model = if meta.model.same_network(expected) {
+        model
+    } else if meta.model.widens_to(expected) {
+        tracing::info!(dir = %dir.display(), "a uniform-cost network: its travel inputs start at zero weight");
+        model.with_travel_inputs()
+    } else {
         return Err(CheckpointError::corrupt(
             &meta_path(dir),
             format!("its network {:?} is not this run's {:?}: init_from needs the same shape", meta.model, expected),
         ));
-    }
+    };
     tracing::info!(dir = %dir.display(), episodes = meta.episodes, "starting from a trained policy's weights");
     Ok(model)
 }
@@ -220,7 +227,7 @@ pub fn remove_leftovers(dir: &Path) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use diffvas_common::nn::device;
+    use diffvas_common::nn::{device, tcpm::TRAVEL_FEATURES};
 
     fn meta(version: u64, model: TcpmConfig) -> LearnerMeta {
         LearnerMeta { version, episodes: 10 * version, ..LearnerMeta::fresh(model, TrainConfig::default()) }
@@ -264,6 +271,12 @@ mod tests {
         let wider = cfg.clone().with_d_model(32);
         let err = load_initial_weights(dir.path(), &wider, &dev).unwrap_err().to_string();
         assert!(err.contains("learner.json") && err.contains("same shape"), "{err}");
+        // A network recorded before the travel inputs existed (`travel: None`) is one that does
+        // not read them; under travel cost it starts with them added.
+        let spelled = cfg.clone().with_travel(Some(false));
+        assert_eq!(module_bytes(&load_initial_weights(dir.path(), &spelled, &dev).unwrap()), module_bytes(&trained));
+        let travel = TcpmConfig { features: 3 + TRAVEL_FEATURES, ..cfg.clone() }.with_travel(Some(true));
+        assert!(load_initial_weights(dir.path(), &travel, &dev).is_ok());
     }
 
     #[test]

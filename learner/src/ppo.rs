@@ -313,7 +313,10 @@ mod tests {
     use burn::tensor::activation::softmax;
     use diffvas_common::{
         msg::{TrajectoryStep, validate},
-        nn::{device, tcpm::TcpmConfig},
+        nn::{
+            device,
+            tcpm::{TRAVEL_FEATURES, TcpmConfig},
+        },
     };
 
     use super::*;
@@ -395,6 +398,34 @@ mod tests {
         assert!(gap(&next, &from_restored) < 1e-5, "restored Adam diverged: {}", gap(&next, &from_restored));
         assert!(gap(&next, &from_fresh) > 1e-4, "Adam's moments made no difference: {}", gap(&next, &from_fresh));
         assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
+    }
+
+    #[test]
+    fn a_network_given_travel_inputs_trains_them_on_an_autodiff_device() {
+        let dev = device::cpu_autodiff();
+        dev.seed(5);
+        let plain = TcpmConfig::new(9, 4 - TRAVEL_FEATURES).with_text_dim(8).with_d_model(16).init(&dev);
+        let ppo_cfg = PpoConfig { lr: 1e-3, epochs: 4, minibatch: 1, ..PpoConfig::default() };
+        let mut ppo = Ppo::new(plain.with_travel_inputs(), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
+        let probs = |ppo: &Ppo, travel: f32| {
+            let d = device::cpu();
+            let row = [0.1, 0.1, travel, travel];
+            let x = Tensor::<3>::from_data(TensorData::new(row.repeat(9), [1, 9, 4]), &d);
+            let t = Tensor::<2>::full([1, 8], 0.5, &d);
+            let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
+            to_vec(softmax(ppo.model.valid().forward(x, t, illegal).logits, 1))
+        };
+        let before = probs(&ppo, 0.1);
+        assert_eq!(before, probs(&ppo, 0.9), "untrained travel inputs change nothing");
+        let mut batch = Batch::default();
+        batch.push(&one_step(3, 1.0, before[3].ln()), 0.99, 0.95);
+        batch.push(&one_step(5, 0.0, before[5].ln()), 0.99, 0.95);
+        // Two minibatches: the second backward pass reads the widened weight again.
+        assert_eq!(ppo.update(&batch).steps, 2);
+        let after = probs(&ppo, 0.1);
+        assert!(after[3] > before[3], "rewarded cell: {} -> {}", before[3], after[3]);
+        let moved = after.iter().zip(probs(&ppo, 0.9)).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        assert!(moved > 1e-6, "the travel inputs' weights did not train ({moved})");
     }
 
     #[test]

@@ -14,6 +14,7 @@
 //! several keys to weigh (with one key its softmax would be constant 1).
 
 use burn::{
+    module::Param,
     nn::{
         Embedding, EmbeddingConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
         attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig},
@@ -143,6 +144,24 @@ impl TcpmConfig {
         self.travel == Some(true)
     }
 
+    /// Whether a network recorded as `self` has the shape of `other`: a record from before the
+    /// travel inputs existed (`travel: None`) is one that does not read them.
+    pub fn same_network(&self, other: &TcpmConfig) -> bool {
+        self.spelled_out() == other.spelled_out()
+    }
+
+    /// Whether `travel` is this network with the travel inputs added, the one
+    /// [`Tcpm::with_travel_inputs`] makes of it.
+    pub fn widens_to(&self, travel: &TcpmConfig) -> bool {
+        !self.reads_travel()
+            && travel.reads_travel()
+            && TcpmConfig { features: self.features + TRAVEL_FEATURES, travel: Some(true), ..self.clone() } == *travel
+    }
+
+    fn spelled_out(&self) -> TcpmConfig {
+        TcpmConfig { travel: Some(self.reads_travel()), ..self.clone() }
+    }
+
     /// The latent width the inputs carry, if `features` is an input width at all.
     pub fn latent_dim(&self) -> Option<usize> {
         let rest = self.features.checked_sub(feature_width(0, self.reads_travel()))?;
@@ -251,6 +270,19 @@ impl Tcpm {
         TcpmOutput { logits: logits.mask_fill(illegal, MASKED_LOGIT), value, presence, trunk: h }
     }
 
+    /// This network reading the travel inputs too ([`TcpmConfig::widens_to`]), with zero weight
+    /// on them: it decides exactly as before until training moves those weights, so a planner
+    /// trained under uniform cost can be fine-tuned under travel cost.
+    pub fn with_travel_inputs(self) -> Tcpm {
+        let weight = self.input.weight.val();
+        let [_, d] = weight.dims();
+        let zeros = Tensor::<2>::zeros([TRAVEL_FEATURES, d], &weight.device());
+        // Detached, so that the widened weight is a leaf of its own on an autodiff device
+        // rather than a node of the old one's graph.
+        let widened = Tensor::cat(vec![weight.detach(), zeros], 0).detach();
+        Tcpm { input: Linear { weight: Param::from_tensor(widened), bias: self.input.bias }, ..self }
+    }
+
     /// The presence head as (weights over the `d` trunk channels, bias).
     pub fn presence_head(&self) -> (Vec<f32>, f32) {
         let weight = crate::record::to_vec(self.presence.weight.val());
@@ -303,5 +335,27 @@ mod tests {
         let travel = TcpmConfig::new(25, feature_width(8, true)).with_travel(Some(true));
         assert_eq!(travel.latent_dim(), Some(8));
         assert_eq!(TcpmConfig::new(25, 26).latent_dim(), None, "26 − 9 is odd");
+        assert!(cfg.same_network(&TcpmConfig { travel: Some(false), ..cfg.clone() }), "none is not reading it");
+        assert!(!cfg.same_network(&travel) && cfg.widens_to(&travel) && !travel.widens_to(&cfg));
+        assert!(!cfg.widens_to(&travel.clone().with_d_model(32)), "only the travel columns may differ");
+    }
+
+    #[test]
+    fn a_network_given_travel_inputs_decides_as_before_whatever_they_say() {
+        let dev = device::cpu();
+        dev.seed(4);
+        let (n, f) = (9, 5);
+        let plain = TcpmConfig::new(n, f).with_text_dim(8).with_d_model(16).init(&dev);
+        let x = Tensor::<3>::random([2, n, f], Distribution::Normal(0.0, 1.0), &dev);
+        let travel = Tensor::<3>::random([2, n, TRAVEL_FEATURES], Distribution::Normal(0.0, 1.0), &dev);
+        let text = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &dev);
+        let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 2 * n], [2, n]), &dev);
+        let before = plain.forward(x.clone(), text.clone(), illegal.clone());
+        let widened = plain.with_travel_inputs();
+        let after = widened.forward(Tensor::cat(vec![x, travel], 2), text, illegal);
+        let gap = |a: Tensor<2>, b: Tensor<2>| {
+            to_vec(a).iter().zip(to_vec(b)).map(|(p, q)| (p - q).abs()).fold(0.0, f32::max)
+        };
+        assert!(gap(before.logits, after.logits) < 1e-5 && gap(before.presence, after.presence) < 1e-5);
     }
 }

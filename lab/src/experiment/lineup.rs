@@ -11,12 +11,13 @@ use diffvas_actor::{
     baselines::Baseline,
     eval::{EvalConfig, EvalError, EvalReport, evaluate},
 };
-use diffvas_common::{Category, rung::Rung, scene::GriddedScene};
-use indicatif::{ProgressBar, ProgressStyle};
+use diffvas_common::{Category, env::CostModel, rung::Rung, scene::GriddedScene};
 
 use super::{Context, Findings, ModelSet, Section};
 use crate::{
     eval::{LearnedPolicies, RungDir},
+    models::planner_dir,
+    progress::episodes_bar,
     source::SourceArgs,
 };
 
@@ -45,9 +46,10 @@ pub enum Search {
 }
 
 impl Planner {
-    /// The shipped planner of `rung` in `models` (`<planners>/<its network>`), when there is one.
-    pub fn shipped(models: &ModelSet, rung: Rung) -> Option<Planner> {
-        let dir = models.planners.join(rung.network().name());
+    /// The shipped planner of `rung` in `models` for searching under `cost`
+    /// ([`planner_dir`]), when there is one.
+    pub fn shipped(models: &ModelSet, rung: Rung, cost: CostModel) -> Option<Planner> {
+        let dir = planner_dir(&models.planners, rung, cost);
         let search = if rung == Rung::Imagined { Search::Imagined } else { Search::AsTrained };
         dir.join("learner.json").exists().then(|| Planner { search, ..Planner::at(dir, rung.name(), &models.cgm) })
     }
@@ -93,11 +95,11 @@ pub fn skip_absent(
 pub const RUNGS: [Rung; 4] = [Rung::NoCgm, Rung::Diffvas, Rung::GreedyCgm, Rung::Fullview];
 
 impl Lineup {
-    /// Every baseline and every rung of the ladder shipped in `models`.
-    pub fn ladder(models: &ModelSet) -> Lineup {
+    /// Every baseline and every rung of the ladder shipped in `models` for searching under `cost`.
+    pub fn ladder(models: &ModelSet, cost: CostModel) -> Lineup {
         Lineup {
             baselines: Baseline::ALL.to_vec(),
-            planners: RUNGS.into_iter().filter_map(|r| Planner::shipped(models, r)).collect(),
+            planners: RUNGS.into_iter().filter_map(|r| Planner::shipped(models, r, cost)).collect(),
         }
     }
 
@@ -144,9 +146,9 @@ impl Lineup {
         let baselines: Vec<Baseline> =
             self.baselines.iter().copied().filter(|b| *b != Baseline::Terrain || has_terrain).collect();
         let runs = baselines.len() + self.planners.len();
-        let bar = ProgressBar::new((runs * cfg.budgets.len() * cfg.episodes) as u64);
-        bar.set_style(
-            ProgressStyle::with_template("{msg:>14} [{bar:40}] {pos}/{len} episodes ({eta})").expect("valid template"),
+        let bar = episodes_bar(
+            (runs * cfg.budgets.len() * cfg.episodes) as u64,
+            "{msg:>14} [{bar:40}] {pos}/{len} episodes ({eta})",
         );
         // The posterior banks scenes of the world the episodes come from, on their grid.
         let world = match (ctx.source.real.data(), scenes.first()) {

@@ -6,6 +6,7 @@ use super::{
     lineup::{Lineup, skip_absent},
 };
 use anyhow::Result;
+use diffvas_common::env::CostModel;
 
 /// The category pairs searched for together.
 pub const PAIRS: [[&str; 2]; 4] =
@@ -15,7 +16,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let (pairs, budgets): (&[[&str; 2]], Vec<u32>) =
         if ctx.quick { (&PAIRS[..2], vec![5]) } else { (&PAIRS, vec![5, 7, 10]) };
     let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
-    let lineup = Lineup::ladder(&ctx.models);
+    let lineup = Lineup::ladder(&ctx.models, CostModel::Uniform);
     let mut findings = Findings { sections: Vec::new(), notes: Vec::new() };
     for pair in pairs {
         let cfg = ctx.eval_config(pair, &budgets);

@@ -8,7 +8,7 @@ use diffvas_actor::{
     eval::{EvalConfig, EvalReport},
 };
 use diffvas_common::{
-    env::{DetectorNoise, EnvOptions},
+    env::{CostModel, DetectorNoise, EnvOptions},
     rung::Rung,
 };
 
@@ -35,7 +35,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
     let mut lineup = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
     lineup.planners.push(trained(ctx, "diffvas", &clean, "diffvas")?);
     lineup.planners.push(trained(ctx, "diffvas-noisy", &noisy, "diffvas-noise-trained")?);
-    if let Some(greedy) = Planner::shipped(&ctx.models, Rung::GreedyCgm) {
+    if let Some(greedy) = Planner::shipped(&ctx.models, Rung::GreedyCgm, CostModel::Uniform) {
         lineup.planners.push(greedy.adapted());
         lineup.planners.push(greedy);
     }

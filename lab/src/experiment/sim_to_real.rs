@@ -12,7 +12,7 @@ use std::collections::{BTreeMap, btree_map};
 
 use anyhow::{Context as _, Result};
 use diffvas_actor::baselines::Baseline;
-use diffvas_common::{Category, scene::GriddedScene};
+use diffvas_common::{Category, env::CostModel, scene::GriddedScene};
 use diffvas_diffusion_worker::cgm::read_meta;
 
 use super::{
@@ -64,7 +64,7 @@ pub fn run(ctx: &Context, extra: &[Representation]) -> Result<Findings> {
     for r in &representations {
         let planners: Vec<Planner> = RUNGS
             .into_iter()
-            .filter_map(|rung| Planner::shipped(&r.models, rung))
+            .filter_map(|rung| Planner::shipped(&r.models, rung, CostModel::Uniform))
             .map(|p| if several { Planner { name: format!("{}-{}", r.name, p.name), ..p } } else { p })
             .collect();
         anyhow::ensure!(

@@ -36,22 +36,27 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         let source = super::SourceArgs { grid, ..ctx.source.clone() };
         let (scenes, fit) = source.scenes_and_fit(true)?;
         let models = ctx.models_for(grid);
-        let mut lineup = Lineup::ladder(models);
-        let cells = lineup.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
-        if cells.is_some_and(|n| n != grid.cells()) || lineup.planners.is_empty() {
+        let uniform = Lineup::ladder(models, CostModel::Uniform);
+        let cells = uniform.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
+        let planned = cells == Some(grid.cells());
+        if !planned {
             findings.notes.push(format!(
                 "{grid}: baselines only — no planners for {} cells in {} (train a {grid} CGM and planners to add them)",
                 grid.cells(),
                 models.planners.display(),
             ));
-            lineup = lineup.baselines_only();
-        } else if !ctx.quick && source.real.data().is_none() && grid == GridSpec::new(5, 5) {
-            // The exact belief and the planner on imagined scenes at 5 × 5 (on 8 × 8 the bank
-            // would triple the experiment's time; with --quick, its minutes).
-            lineup.baselines.push(Baseline::Posterior);
-            lineup.planners.extend(Planner::shipped(models, Rung::Imagined));
         }
         for cost in [CostModel::Uniform, CostModel::Manhattan] {
+            // Under Manhattan cost a rung runs the planner trained under it where one is shipped.
+            let mut lineup = Lineup::ladder(models, cost);
+            if !planned {
+                lineup = lineup.baselines_only();
+            } else if !ctx.quick && source.real.data().is_none() && grid == GridSpec::new(5, 5) {
+                // The exact belief and the planner on imagined scenes at 5 × 5 (on 8 × 8 the bank
+                // would triple the experiment's time; with --quick, its minutes).
+                lineup.baselines.push(Baseline::Posterior);
+                lineup.planners.extend(Planner::shipped(models, Rung::Imagined, cost));
+            }
             for &name in categories {
                 let cfg = EvalConfig { cost, ..ctx.eval_config(&[name], &budgets) };
                 let title = format!("{name}, {grid}, {cost} cost");

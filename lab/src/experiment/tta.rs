@@ -5,7 +5,7 @@
 
 use anyhow::Result;
 use diffvas_actor::baselines::Baseline;
-use diffvas_common::rung::Rung;
+use diffvas_common::{env::CostModel, rung::Rung};
 
 use super::{
     Context, Findings,
@@ -17,13 +17,13 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         if ctx.quick { (&["ship"], vec![5, 10]) } else { (&["ship", "plane", "large-vehicle"], vec![5, 7, 10]) };
     let mut lineup = Lineup { baselines: vec![Baseline::Random, Baseline::Prior], planners: Vec::new() };
     for rung in [Rung::NoCgm, Rung::GreedyCgm] {
-        let planner = Planner::shipped(&ctx.models, rung).ok_or_else(|| {
+        let planner = Planner::shipped(&ctx.models, rung, CostModel::Uniform).ok_or_else(|| {
             anyhow::anyhow!("tta adapts the shipped {rung} planner: none in {}", ctx.models.planners.display())
         })?;
         lineup.planners.push(planner.adapted());
         lineup.planners.push(planner);
     }
-    lineup.planners.extend(Planner::shipped(&ctx.models, Rung::Diffvas));
+    lineup.planners.extend(Planner::shipped(&ctx.models, Rung::Diffvas, CostModel::Uniform));
     let (scenes, fit) = ctx.source.scenes_and_fit(true)?;
     let ratios = [("tta-greedy-cgm", "greedy-cgm"), ("tta-no-cgm", "no-cgm"), ("tta-greedy-cgm", "diffvas")];
     let mut findings = lineup.per_category(ctx, (&scenes, &fit), categories, &budgets, &ratios)?;
