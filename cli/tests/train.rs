@@ -289,3 +289,33 @@ fn the_monitor_lists_every_process_of_a_running_train_and_sigterm_stops_them_all
     let running = |pid: &u32| std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "));
     assert!(pids.iter().all(|p| !running(p)), "processes of the run still running: {pids:?}");
 }
+
+#[test]
+fn sigterm_stops_the_final_evaluation_and_leaves_the_trained_policy() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    // A final table far longer than the test: it has to be stopped.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_diffvas"))
+        .args(["train", "--actors", "1", "--workers", "1", "--eval-episodes", "1000000", "--cgm", &cgm()])
+        .arg("--config")
+        .arg(tiny_config(dir.path(), 48))
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap()).lines().map(Result::unwrap);
+    stdout.find(|l| l.starts_with("tested: ")).expect("train says which version its final table tests");
+    std::thread::spawn(move || stdout.for_each(drop));
+    assert!(Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap().success());
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(started.elapsed() < DEADLINE, "the final evaluation did not stop on SIGTERM");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(child.wait().unwrap().code(), Some(143));
+    assert!(!out.join("results.md").exists(), "no half-written table");
+    assert!(read_meta(&out.join("policy")).unwrap().episodes >= 48, "the trained policy is kept");
+}

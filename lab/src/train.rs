@@ -220,6 +220,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let episodes = args.eval_episodes.unwrap_or(500);
     if episodes > 0 {
         let (tested, which) = tested_version(&policy_dir, &meta)?;
+        stop_on_signal(&policy_dir)?;
         println!("{which}");
         let tables = final_eval(&args, &cfg, &cgm, &final_categories, &tested, episodes)?;
         // What `docs/` quotes of a run: the command, how long it took, which version, the tables.
@@ -237,6 +238,31 @@ pub fn run(args: TrainArgs) -> Result<()> {
         diffvas_common::record::write_atomic(&path, md.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    Ok(())
+}
+
+/// Ends the process on SIGTERM or Ctrl-C from now on. Training's monitor took those signals over
+/// (tokio keeps them for the life of the process), so without this the final table ran on through
+/// a `kill` or a service stop. The policy is saved by now and the table's files are written only
+/// when it is complete, so stopping loses nothing saved.
+fn stop_on_signal(policy_dir: &Path) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    // Registered before this returns: a signal sent once the final table has begun is caught.
+    let mut terminate = {
+        let _in_runtime = rt.enter();
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?
+    };
+    let dir = policy_dir.display().to_string();
+    std::thread::spawn(move || {
+        rt.block_on(async {
+            tokio::select! {
+                _ = terminate.recv() => {}
+                _ = tokio::signal::ctrl_c() => {}
+            }
+        });
+        tracing::warn!("stopped during the final evaluation; the trained policy is saved in {dir}");
+        std::process::exit(143);
+    });
     Ok(())
 }
 
