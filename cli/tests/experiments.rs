@@ -100,7 +100,8 @@ fn single_on_8x8_searches_with_the_8x8_planners_and_their_cgm() {
 }
 
 /// The policies of `single`'s 8 × 8 rows: the baselines, then the rungs `models/8x8/planner` ships.
-const EIGHT_BY_EIGHT_LADDER: [&str; 7] = ["random", "prior", "terrain", "oracle", "no-cgm", "diffvas", "greedy-cgm"];
+const EIGHT_BY_EIGHT_LADDER: [&str; 8] =
+    ["random", "prior", "terrain", "oracle", "no-cgm", "diffvas", "greedy-cgm", "fullview"];
 
 #[test]
 fn noise_leaves_an_outcome_blind_policy_unchanged_and_caches_its_planners() {

@@ -277,8 +277,9 @@ impl Tcpm {
         let weight = self.input.weight.val();
         let [_, d] = weight.dims();
         let zeros = Tensor::<2>::zeros([TRAVEL_FEATURES, d], &weight.device());
-        // Detached, so that the widened weight is a leaf of its own on an autodiff device
-        // rather than a node of the old one's graph.
+        // Detached once the columns are joined, so that the widened weight is a leaf of its own
+        // on an autodiff device: the join itself is a graph node, and the second backward pass of
+        // an update would find its tape consumed (the PPO test's two minibatches).
         let widened = Tensor::cat(vec![weight.detach(), zeros], 0).detach();
         Tcpm { input: Linear { weight: Param::from_tensor(widened), bias: self.input.bias }, ..self }
     }
