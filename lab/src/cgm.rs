@@ -71,12 +71,7 @@ impl SamplerArgs {
     /// unseen (an autoencoder only).
     pub fn load_reconstructing(&self, dir: &Path) -> Result<(Cgm, CgmMeta)> {
         let (cgm, meta) = self.load(dir)?;
-        ensure!(
-            !cgm.autoencoder_only(),
-            "{}: an autoencoder only (no denoiser trained), it reconstructs nothing unseen (train its denoiser: \
-             `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
-            dir.display()
-        );
+        ensure!(!cgm.autoencoder_only(), "{}", serves_no_reconstruction(dir, "a reconstruction of unseen cells"));
         Ok((cgm, meta))
     }
 
@@ -203,6 +198,16 @@ fn world_of(meta: &CgmMeta) -> Result<World> {
         cell_px: cfg.cell_px as u32,
         appearance: cfg.appearance,
     }))
+}
+
+/// Why the autoencoder-only CGM in `dir` (no denoiser trained) cannot give `needs`: what it
+/// serves instead, and the command that trains its denoiser.
+pub fn serves_no_reconstruction(dir: &Path, needs: &str) -> String {
+    format!(
+        "the CGM at {0} is an autoencoder only (no denoiser trained): it serves the full view and no-cgm, not {needs} \
+         (train its denoiser: `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
+        dir.display()
+    )
 }
 
 pub fn eval(args: EvalCgmArgs) -> Result<()> {

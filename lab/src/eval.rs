@@ -538,6 +538,9 @@ mod tests {
         let imagined = RungDir { dir: fullview.clone(), rung: Rung::Imagined };
         let err = LearnedPolicies::load_rungs(&[imagined], cgm()).err().unwrap().to_string();
         assert!(err.contains("px64/planner/fullview") && err.contains("autoencoder only"), "{err}");
+        // eval-cgm and reconstruct refuse it too, naming it and the command that trains its denoiser.
+        let err = SamplerArgs::default().load_reconstructing(&root.join("cgm")).err().unwrap().to_string();
+        assert!(err.contains("px64/cgm is an autoencoder only") && err.contains("train-cgm --resume"), "{err}");
     }
 
     #[test]

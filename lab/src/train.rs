@@ -36,7 +36,7 @@ use diffvas_viz::plot::{Panel, Point, Series, plot};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{
-    cgm::SamplerArgs,
+    cgm::{SamplerArgs, serves_no_reconstruction},
     eval::LearnedPolicies,
     fleet::{Fleet, FleetSpec, System, start},
     json::write_json,
@@ -306,9 +306,8 @@ pub fn train_policy(cfg: &TrainConfig, out: &Path, system: &TrainSystem, resume:
     );
     anyhow::ensure!(
         !(cgm.autoencoder_only() && cfg.model.view == View::Cgm),
-        "the CGM at {} is an autoencoder only (no denoiser trained): it serves `--view full` and `--no-cgm`, not a \
-         planner that reads reconstructions (train its denoiser: `diffvas train-cgm --resume --out {0} --dn-steps 8000`)",
-        system.cgm.display()
+        "{}",
+        serves_no_reconstruction(system.cgm, "a planner that reads reconstructions")
     );
     let cgm_on_real = ["dota", "xview"].iter().any(|k| cgm.training.get(k).is_some_and(|d| !d.is_null()));
     let real = cfg.episodes.real_data().is_some();

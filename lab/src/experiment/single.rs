@@ -36,9 +36,10 @@ pub fn run(ctx: &Context) -> Result<Findings> {
         let source = super::SourceArgs { grid, ..ctx.source.clone() };
         let (scenes, fit) = source.scenes_and_fit(true)?;
         let models = ctx.models_for(grid);
-        let uniform = Lineup::ladder(models, CostModel::Uniform);
-        let cells = uniform.planners.first().map(|p| read_meta(&p.dir)).transpose()?.map(|m| m.model.cells);
-        let planned = cells == Some(grid.cells());
+        // Under Manhattan cost a rung runs the planner trained under it where one is shipped.
+        let lineups = [CostModel::Uniform, CostModel::Manhattan].map(|cost| (cost, Lineup::ladder(models, cost)));
+        let first = lineups[0].1.planners.first();
+        let planned = first.map(|p| read_meta(&p.dir)).transpose()?.is_some_and(|m| m.model.cells == grid.cells());
         if !planned {
             findings.notes.push(format!(
                 "{grid}: baselines only — no planners for {} cells in {} (train a {grid} CGM and planners to add them)",
@@ -46,9 +47,7 @@ pub fn run(ctx: &Context) -> Result<Findings> {
                 models.planners.display(),
             ));
         }
-        for cost in [CostModel::Uniform, CostModel::Manhattan] {
-            // Under Manhattan cost a rung runs the planner trained under it where one is shipped.
-            let mut lineup = Lineup::ladder(models, cost);
+        for (cost, mut lineup) in lineups {
             if !planned {
                 lineup = lineup.baselines_only();
             } else if !ctx.quick && source.real.data().is_none() && grid == GridSpec::new(5, 5) {
