@@ -243,6 +243,7 @@ pub async fn evaluate_learned(
             trace: false,
             imagine: run.imagine,
             route: run.route,
+            route_sharpness: 0.0,
         };
         let mut lockstep = Lockstep::new(text, lock_cfg);
         let mut queue = episodes.iter().enumerate();

@@ -105,6 +105,9 @@ pub struct LockstepConfig {
     pub imagine: bool,
     /// Whether [`Mode::Greedy`] routes the policy's distribution under travel cost.
     pub route: Route,
+    /// Under travel cost, how sharply [`Mode::Sample`] prefers the starts of richer routes
+    /// ([`PlannerInput::route_sharpness`]; 0: it draws from the distribution itself).
+    pub route_sharpness: f32,
 }
 
 struct Slot {
@@ -280,6 +283,7 @@ impl<'s> Lockstep<'s> {
                 value: d.value,
                 reward,
                 done: false,
+                routed: d.routed,
             });
             if w.needs_images() {
                 let obs = slot.env.observation();
@@ -348,6 +352,7 @@ impl<'s> Lockstep<'s> {
             worlds: worlds.len(),
             travel: Travel::of(&obs),
             route: self.cfg.route,
+            route_sharpness: self.cfg.route_sharpness,
         }
     }
 
@@ -470,6 +475,7 @@ mod rounds {
             trace: false,
             imagine,
             route: Route::Always,
+            route_sharpness: 0.0,
         };
         let mut lock = Lockstep::new(&text, lock_cfg);
         if let Some(names) = names {

@@ -80,6 +80,29 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
     values
 }
 
+/// Per cell, the best route on `scores` beginning there (the cell, then the cells flown to;
+/// empty where not legal): what a rollout under travel cost draws its start by
+/// ([`diffvas_common::nn::routed`]). Each start is searched to an equal share of
+/// [`NODES_PER_DECISION`], none pruned by another's route: every start's probability needs
+/// its own.
+pub fn start_routes(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<Vec<usize>> {
+    let starts = legal.iter().filter(|&&l| l).count();
+    let share = (NODES_PER_DECISION / starts.max(1)).max(1);
+    (0..scores.len())
+        .map(|c| {
+            if !legal[c] {
+                return Vec::new();
+            }
+            let left = travel.remaining.saturating_sub(travel.cost.cost(travel.grid, travel.last, c));
+            let mut visited = travel.queried.clone();
+            visited[c] = true;
+            let mut route = vec![c];
+            route.extend(best_route(scores, travel.grid, c, left, &visited, share));
+            route
+        })
+        .collect()
+}
+
 /// The best route on `scores` for a searcher at `from` with `budget` to spend, `visited` cells
 /// never worth a second query: its cells in order (not `from`), or past `nodes` search nodes
 /// the best found by then.
@@ -220,6 +243,21 @@ mod tests {
             let exact = brute_force(&scores, &t, from, budget, &mut seen);
             assert!((worth - exact).abs() < 1e-5, "from {from} with {budget}: {route:?} worth {worth}, best {exact}");
         }
+    }
+
+    #[test]
+    fn every_legal_start_gets_its_own_best_route() {
+        // The row of `a_near_cluster_beats_a_far_single_cell`: the far cell, pruned there, gets
+        // its route here too.
+        let scores = [0.0, 0.4, 0.4, 0.4, 0.5];
+        let mut t = travel(GridSpec::new(1, 5), CostModel::Manhattan, Some(0), 4);
+        t.queried[0] = true;
+        let legal = [false, true, true, true, true];
+        let routes = start_routes(&scores, &legal, &t);
+        assert_eq!(routes, vec![vec![], vec![1, 2, 3, 4], vec![2, 3, 4], vec![3, 4], vec![4]]);
+        let values = route_values(&scores, &legal, &t);
+        let worth = |r: &Vec<usize>| r.iter().map(|&c| scores[c]).sum::<f32>();
+        assert!((worth(&routes[1]) - values[1]).abs() < 1e-6, "the best start's route is the one routed");
     }
 
     #[test]

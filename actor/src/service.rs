@@ -196,8 +196,10 @@ pub async fn run(
         seed: cfg.seed ^ 0x5eed,
         trace: false,
         imagine: false,
-        // Training samples from the policy; the route only shapes greedy choices.
+        // Training samples from the policy (under travel cost by the routes its starts begin);
+        // `route` only shapes greedy choices.
         route: Route::Always,
+        route_sharpness: e.route_sharpness,
     };
     let mut lockstep = Lockstep::new(&text, lock_cfg);
     if let Some(names) = &names {

@@ -108,6 +108,7 @@ mod on_wgpu {
                         value: rng.random_range(0.0..1.0),
                         reward: if rng.random_bool(0.3) { 1.0 } else { 0.0 },
                         done: k == 4,
+                        routed: None,
                     })
                     .collect();
                 Trajectory {

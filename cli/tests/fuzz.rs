@@ -68,6 +68,7 @@ fn step(done: bool) -> TrajectoryStep {
         value: 0.0,
         reward: 1.0,
         done,
+        routed: None,
     }
 }
 

@@ -40,6 +40,7 @@ fn hostile_trajectories() -> Vec<Trajectory> {
         value: 0.0,
         reward: 1.0,
         done: true,
+        routed: None,
     };
     let good = Trajectory {
         actor: "rogue".into(),

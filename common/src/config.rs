@@ -11,7 +11,10 @@ use crate::{
     data::{DataError, Gridding, RealData, decode, log_progress},
     env::{CostModel, DetectorNoise, EnvOptions},
     grid::GridSpec,
-    nn::tcpm::{TcpmConfig, View, feature_width},
+    nn::{
+        routed::MAX_SHARPNESS,
+        tcpm::{TcpmConfig, View, feature_width},
+    },
     rung::Rung,
     scene::GriddedScene,
     world::{Appearance, Split, World, WorldConfig},
@@ -83,6 +86,12 @@ pub struct EpisodeConfig {
     pub xview: Option<PathBuf>,
     /// Cut the real images into square tiles of this many pixels first (0: whole images).
     pub tile: u32,
+    /// Under travel cost, rollouts draw each start cell by the policy's mass on the route it
+    /// begins raised to this (`nn::routed`: the searcher evaluation runs, routed, made
+    /// stochastic); 0 draws from the policy's distribution itself. Ignored under uniform cost.
+    /// Left out of the TOML at its default, as `grid` is.
+    #[serde(skip_serializing_if = "is_default_route_sharpness")]
+    pub route_sharpness: f32,
     /// Search each training episode's category by a name drawn from its own and its
     /// synonyms (`actor::synonyms`), not always by its own: text augmentation for zero-shot
     /// search.
@@ -110,9 +119,17 @@ impl Default for EpisodeConfig {
             dota: None,
             xview: None,
             tile: 0,
+            route_sharpness: DEFAULT_ROUTE_SHARPNESS,
             synonyms: false,
         }
     }
+}
+
+/// See [`EpisodeConfig::route_sharpness`].
+const DEFAULT_ROUTE_SHARPNESS: f32 = 0.0;
+
+fn is_default_route_sharpness(s: &f32) -> bool {
+    *s == DEFAULT_ROUTE_SHARPNESS
 }
 
 fn is_default_grid(grid: &GridSpec) -> bool {
@@ -418,6 +435,9 @@ impl TrainConfig {
                 return bad(format!("episodes.{name} = {rate} must lie in 0..=1"));
             }
         }
+        if !(0.0..=MAX_SHARPNESS).contains(&e.route_sharpness) {
+            return bad(format!("episodes.route_sharpness = {} must lie in 0..={MAX_SHARPNESS}", e.route_sharpness));
+        }
         if !(1..=64).contains(&e.recon_samples) {
             return bad(format!("episodes.recon_samples = {} must lie in 1..=64", e.recon_samples));
         }
@@ -619,6 +639,7 @@ mod tests {
             ("[episodes]\nconcurrent = 0\n", "need 1 <= concurrent <= concurrent_max"),
             ("[episodes]\nconcurrent = 16\nconcurrent_max = 8\n", "got concurrent = 16 and concurrent_max = 8"),
             ("[episodes]\nconcurrent_max = 5000\n", "concurrent_max <= 1024"),
+            ("[episodes]\nroute_sharpness = -1.0\n", "episodes.route_sharpness = -1 must lie in 0..=64"),
             ("[schedule]\neval_budget = 0\n", "eval_budget >= 1 (is 0)"),
             ("[schedule]\ntotal_episodes = 0\n", "total_episodes must be >= 1"),
             ("[episodes]\ngrid = { rows = 0, cols = 8 }\n", "episodes.grid: a 0x8 grid"),

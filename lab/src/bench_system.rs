@@ -319,6 +319,7 @@ async fn simulated_actor(
                 value: 0.0,
                 reward: 0.0,
                 done: step + 1 == BUDGET,
+                routed: None,
             });
         }
         tally.episodes.fetch_add(1, Ordering::Relaxed);

@@ -410,6 +410,7 @@ impl LearnedPolicies {
             trace: true,
             imagine: search.imagine,
             route: search.route,
+            route_sharpness: 0.0,
         };
         let mut lockstep = Lockstep::new(&text, cfg);
         let mut spec =

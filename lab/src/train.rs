@@ -95,6 +95,11 @@ pub struct TrainArgs {
     /// under it is told each cell's cost and the budget it leaves.
     #[arg(long)]
     cost: Option<CostModel>,
+    /// Under travel cost, rollouts draw each start by the policy's mass on the route it begins
+    /// raised to this (`[episodes] route_sharpness`): the routed searcher evaluation runs, made
+    /// stochastic; 0 draws from the policy's distribution itself.
+    #[arg(long)]
+    route_sharpness: Option<f32>,
     /// Training episodes (`[schedule] total_episodes`; default 20,000, 60,000 with --full).
     #[arg(long)]
     total_episodes: Option<u64>,
@@ -154,6 +159,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         if let Some(cost) = args.cost {
             cfg.episodes.cost = cost;
+        }
+        if let Some(sharpness) = args.route_sharpness {
+            cfg.episodes.route_sharpness = sharpness;
         }
         if let Some(n) = args.total_episodes {
             cfg.schedule.total_episodes = n;

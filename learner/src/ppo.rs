@@ -8,6 +8,10 @@
 //! target category (one normalisation across categories lets the rarely-hit ones drown in the
 //! scale of the often-hit ones), and an auxiliary loss trains the presence head to tell which
 //! cells hold the target (free supervision: training episodes know their scene).
+//!
+//! Under travel cost a step may have been drawn by the routes its starts begin
+//! ([`diffvas_common::nn::routed`]): its probabilities are then recomputed on the recorded
+//! routes, so the ratio, the gradient and the entropy bonus are those of the draw that ran.
 
 use burn::{
     optim::{AdamConfig, GradientsParams, ModuleOptimizer, grad_clipping::GradientClippingConfig},
@@ -19,8 +23,8 @@ use burn::{
 };
 use diffvas_common::{
     config::PpoConfig,
-    msg::{Trajectory, validate::TrajectoryShape},
-    nn::tcpm::Tcpm,
+    msg::{RoutedDraw, Trajectory, validate::TrajectoryShape},
+    nn::{routed, tcpm::Tcpm},
     record::{first_non_finite, to_vec},
 };
 use rand::{SeedableRng, seq::SliceRandom};
@@ -43,6 +47,8 @@ pub struct Batch {
     returns: Vec<f32>,
     /// `[step][cell]`, 1 where the cell holds the target.
     presence: Vec<f32>,
+    /// Per step, the routes it was drawn by, if it was.
+    routed: Vec<Option<RoutedDraw>>,
     /// Per step, the index of its target category in `categories`.
     category: Vec<usize>,
     categories: Vec<String>,
@@ -79,10 +85,28 @@ impl Batch {
             self.illegal.extend(s.legal.iter().map(|l| !l));
             self.action.extend((0..n).map(|c| if c == s.action as usize { 1.0 } else { 0.0 }));
             self.old_log_prob.push(s.log_prob);
+            self.routed.push(s.routed.clone());
             self.advantage.push(a);
             self.returns.push(a + s.value);
             self.len += 1;
         }
+    }
+}
+
+impl Batch {
+    /// Per step of `idx`, the log-probabilities of the draw that chose its cell, from the
+    /// network's `log_p`: a routed step's on its recorded routes, any other's `log_p` itself
+    /// (each cell its own route, sharpness 1).
+    fn routed_log_probs(&self, idx: &[usize], log_p: Tensor<2>, illegal: Tensor<2, Bool>, dev: &Device) -> Tensor<2> {
+        let [m, n] = log_p.dims();
+        let cover: Vec<f32> = idx.iter().flat_map(|&i| routed::cover(self.routed[i].as_ref(), n)).collect();
+        let sharpness: Vec<f32> = idx
+            .iter()
+            .flat_map(|&i| std::iter::repeat_n(self.routed[i].as_ref().map_or(1.0, |d| d.sharpness), n))
+            .collect();
+        let cover = Tensor::<3>::from_data(TensorData::new(cover, [m, n, n]), dev);
+        let sharpness = Tensor::<2>::from_data(TensorData::new(sharpness, [m, n]), dev);
+        routed::log_probs_batch(log_p, cover, sharpness, illegal)
     }
 }
 
@@ -264,13 +288,16 @@ impl Ppo {
                 let ret = Tensor::<1>::from_data(TensorData::new(rows(&batch.returns, 1), [m]), dev);
                 let holds = Tensor::<2>::from_data(TensorData::new(rows(&batch.presence, n), [m, n]), dev);
 
-                let out = self.model.forward(x, text, illegal);
+                let out = self.model.forward(x, text, illegal.clone());
                 let (logits, value) = (out.logits, out.value);
                 let presence = (holds.clone() * log_sigmoid(out.presence.clone())
                     + (holds.ones_like() - holds) * log_sigmoid(out.presence.neg()))
                 .mean()
                 .neg();
-                let logp_all = log_softmax(logits, 1);
+                let logp_all = match idx.iter().any(|&i| batch.routed[i].is_some()) {
+                    true => batch.routed_log_probs(idx, log_softmax(logits, 1), illegal, dev),
+                    false => log_softmax(logits, 1),
+                };
                 let logp = (logp_all.clone() * action).sum_dim(1).reshape([m]);
                 let log_ratio = logp - old;
                 let ratio = log_ratio.clone().exp();
@@ -338,6 +365,7 @@ mod tests {
                 value: 0.0,
                 reward,
                 done: true,
+                routed: None,
             }],
         }
     }
@@ -398,6 +426,50 @@ mod tests {
         assert!(gap(&next, &from_restored) < 1e-5, "restored Adam diverged: {}", gap(&next, &from_restored));
         assert!(gap(&next, &from_fresh) > 1e-4, "Adam's moments made no difference: {}", gap(&next, &from_fresh));
         assert!(Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, Some(vec![1, 2, 3]), &dev).is_err());
+    }
+
+    #[test]
+    fn a_routed_step_is_learned_by_the_probability_the_actor_drew_it_with() {
+        let dev = device::cpu_autodiff();
+        dev.seed(3);
+        let model = TcpmConfig::new(9, 4).with_text_dim(8).with_d_model(16).init(&dev);
+        // One epoch, one minibatch: the update's KL is that of the policy the steps came from.
+        let ppo_cfg = PpoConfig { lr: 1e-3, epochs: 1, minibatch: 8, ..PpoConfig::default() };
+        let kl = |steps: Vec<Trajectory>| {
+            let mut ppo = Ppo::new(model.clone(), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
+            let mut batch = Batch::default();
+            steps.iter().for_each(|t| batch.push(t, 0.99, 0.95));
+            ppo.update(&batch).approx_kl
+        };
+        let p = {
+            let d = device::cpu();
+            let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
+            let t = Tensor::<2>::full([1, 8], 0.5, &d);
+            let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
+            to_vec(softmax(model.valid().forward(x, t, illegal).logits, 1))
+        };
+        // Cell 0 begins a route of five cells, cell 4 one of three, the rest one of their own.
+        let routes = (0..9).map(|c| match c {
+            0 => vec![0, 1, 2, 3, 4],
+            4 => vec![4, 5, 6],
+            c => vec![c],
+        });
+        let draw = RoutedDraw { sharpness: 6.0, routes: routes.collect() };
+        let drawn = routed::log_probs(&p, &draw);
+        let routed_step = |action: u16, log_prob: f32| {
+            let mut t = one_step(action, 1.0, log_prob);
+            t.budget = 5;
+            t.steps[0].routed = Some(draw.clone());
+            t
+        };
+        let shape = validate::TrajectoryShape { cells: 9, features: 4, text_dim: 8 };
+        let expected = validate::TrajectoryExpected { shape, published: 0..=0, sender: "actor-0" };
+        assert!(validate::trajectory(routed_step(4, drawn[4]), &expected).is_ok());
+        let agrees = kl(vec![routed_step(0, drawn[0]), routed_step(4, drawn[4]), one_step(2, 0.0, p[2].ln())]);
+        assert!(agrees.abs() < 1e-6, "the learner recomputed other probabilities than the actor's: KL {agrees}");
+        // Recorded as if drawn from the distribution itself, the same steps are off-policy.
+        let misread = kl(vec![routed_step(0, p[0].ln()), routed_step(4, p[4].ln())]);
+        assert!(misread > 0.01, "KL {misread}");
     }
 
     #[test]

@@ -334,6 +334,7 @@ mod tests {
             value: 0.0,
             reward: f32::from(action == 1),
             done,
+            routed: None,
         };
         Trajectory {
             actor: actor.into(),

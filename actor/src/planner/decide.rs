@@ -16,6 +16,9 @@
 //! the same way: a flight through four likely cells beats one to the likeliest. That holds for a
 //! policy trained under the cost too (measured: its own likeliest cell finds about half as much),
 //! so taking the likeliest cell is a choice to measure ([`Route::Never`]), not the default.
+//! Training rollouts ([`Mode::Sample`]) under the cost draw the same way, with
+//! [`PlannerInput::route_sharpness`] set: each start by the mass on the route it begins
+//! ([`diffvas_common::nn::routed`]), the routes kept for the learner.
 
 use burn::{
     prelude::*,
@@ -24,12 +27,17 @@ use burn::{
 use rand::{Rng, RngCore};
 
 use diffvas_common::{
-    nn::tcpm::{Tcpm, TcpmOutput},
+    env::CostModel,
+    msg::RoutedDraw,
+    nn::{
+        routed,
+        tcpm::{Tcpm, TcpmOutput},
+    },
     record::to_vec,
 };
 
 use super::adapt::AdaptiveHead;
-use crate::route::{Travel, route_values};
+use crate::route::{Travel, route_values, start_routes};
 
 /// One episode's state, as the policy sees it.
 #[derive(Clone, Debug)]
@@ -48,6 +56,9 @@ pub struct PlannerInput {
     /// Whether [`Mode::Greedy`] routes the policy's distribution under travel cost or takes
     /// its likeliest cell.
     pub route: Route,
+    /// Under travel cost, [`Mode::Sample`] draws each start by its route's mass raised to this
+    /// (`[episodes] route_sharpness`); 0: from the distribution itself.
+    pub route_sharpness: f32,
 }
 
 /// How to pick from the distribution.
@@ -88,7 +99,7 @@ impl std::str::FromStr for Route {
 }
 
 /// A chosen query.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
     /// The cell.
     pub action: usize,
@@ -96,6 +107,8 @@ pub struct Decision {
     pub log_prob: f32,
     /// Critic value (mean over the categories).
     pub value: f32,
+    /// The routes a routed draw chose among ([`PlannerInput::route_sharpness`]).
+    pub routed: Option<RoutedDraw>,
 }
 
 /// Decides every episode of `inputs` with one forward pass of `model`.
@@ -126,12 +139,20 @@ pub fn decide(
             let k = input.rows.len();
             let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
+            let probabilities = || combined.iter().map(|v| v.exp()).collect::<Vec<f32>>();
+            // A routed draw's log-probability and routes, where the rollout draws by routes.
+            let mut drawn = None;
             let action = match mode {
                 Mode::Greedy if input.route == Route::Always => {
-                    let probabilities: Vec<f32> = combined.iter().map(|v| v.exp()).collect();
-                    argmax(&route_values(&probabilities, &input.legal, &input.travel))
+                    argmax(&route_values(&probabilities(), &input.legal, &input.travel))
                 }
                 Mode::Greedy => argmax(&combined),
+                Mode::Sample if input.route_sharpness > 0.0 && input.travel.cost != CostModel::Uniform => {
+                    let (draw, logp) = routed_draw(&probabilities(), input);
+                    let action = sample(&logp, rng);
+                    drawn = Some((logp[action], draw));
+                    action
+                }
                 Mode::Sample => sample(&combined, rng),
                 Mode::Presence => {
                     let hits = rank(&presence[row * n..(row + k) * n], input, true);
@@ -140,9 +161,23 @@ pub fn decide(
                 Mode::Adaptive => unreachable!("refused above"),
             };
             row += k;
-            Decision { action, log_prob: combined[action], value }
+            let (log_prob, routed) = match drawn {
+                Some((log_prob, draw)) => (log_prob, Some(draw)),
+                None => (combined[action], None),
+            };
+            Decision { action, log_prob, value, routed }
         })
         .collect()
+}
+
+/// Each start's route on the distribution `p` and the probability a rollout draws it with
+/// ([`routed::log_probs`]).
+fn routed_draw(p: &[f32], input: &PlannerInput) -> (RoutedDraw, Vec<f32>) {
+    let routes = start_routes(p, &input.legal, &input.travel);
+    let routes = routes.into_iter().map(|r| r.into_iter().map(|c| c as u16).collect()).collect();
+    let draw = RoutedDraw { sharpness: input.route_sharpness, routes };
+    let logp = routed::log_probs(p, &draw);
+    (draw, logp)
 }
 
 /// Decides every episode of `inputs` by its own presence head (`heads[i]` for `inputs[i]`):
@@ -180,7 +215,7 @@ pub fn decide_adaptive(
             let action = argmax(&route_values(&hits, &input.legal, &input.travel));
             head.chose((0..k).map(|r| embedding(r, action).to_vec()).collect());
             row += k;
-            Decision { action, log_prob: 0.0, value: 0.0 }
+            Decision { action, log_prob: 0.0, value: 0.0, routed: None }
         })
         .collect()
 }
@@ -350,6 +385,7 @@ mod tests {
                 queried: vec![false; 4],
             },
             route: Route::Always,
+            route_sharpness: 0.0,
         };
         let p: Vec<f32> = rank(&scores, &input, false).iter().map(|v| v.exp()).collect();
         let (w1, w2) = ([0.7, 0.2, 0.05].map(|v| v / 0.95), [0.05, 0.5, 0.4].map(|v| v / 0.95));
@@ -362,6 +398,32 @@ mod tests {
         let e = rank(&presence, &input, true);
         assert!((e[0] - 0.45).abs() < 1e-6 && (e[1] - 0.6).abs() < 1e-6 && (e[2] - 0.45).abs() < 1e-6, "{e:?}");
         assert_eq!((argmax(&e), e[3]), (1, f32::NEG_INFINITY));
+    }
+
+    #[test]
+    fn a_routed_draw_favours_the_start_of_the_richest_route_over_the_likeliest_cell() {
+        // A row of five cells, the searcher at cell 0 with 4 to spend: the 0.4 at the far end
+        // begins a route of itself alone; cell 1 begins the flight through all four.
+        let grid = diffvas_common::GridSpec::new(1, 5);
+        let mut queried = vec![false; 5];
+        queried[0] = true;
+        let input = PlannerInput {
+            rows: Vec::new(),
+            text: Vec::new(),
+            legal: vec![false, true, true, true, true],
+            worlds: 1,
+            travel: Travel { grid, cost: CostModel::Manhattan, last: Some(0), remaining: 4, queried },
+            route: Route::Always,
+            route_sharpness: 4.0,
+        };
+        let (draw, logp) = routed_draw(&[0.0, 0.2, 0.2, 0.2, 0.4], &input);
+        assert_eq!(draw.routes, vec![vec![], vec![1, 2, 3, 4], vec![2, 3, 4], vec![3, 4], vec![4]]);
+        let weights = [0.0f32, 1.0, 0.8, 0.6, 0.4].map(|v| v.powi(4));
+        let total: f32 = weights.iter().sum();
+        for c in 1..5 {
+            assert!((logp[c].exp() - weights[c] / total).abs() < 1e-5, "cell {c}: {logp:?}");
+        }
+        assert_eq!(logp[0], f32::NEG_INFINITY);
     }
 
     #[test]

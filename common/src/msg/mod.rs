@@ -123,6 +123,20 @@ pub struct TrajectoryStep {
     pub reward: f32,
     /// Whether the episode ended after this step.
     pub done: bool,
+    /// Under travel cost, how the cell was drawn by the routes the starts begin
+    /// ([`crate::nn::routed`]); `None`: from the network's distribution itself.
+    pub routed: Option<RoutedDraw>,
+}
+
+/// A draw of the first cell by the route each start begins: what the learner needs to
+/// recompute its probability ([`crate::nn::routed`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoutedDraw {
+    /// The exponent on each start's route mass.
+    pub sharpness: f32,
+    /// Per cell, the route planned from it (the cell first, then the cells flown to); empty
+    /// where the cell was not legal.
+    pub routes: Vec<Vec<u16>>,
 }
 
 /// Actor → learner: one finished episode.
@@ -148,7 +162,7 @@ pub struct Trajectory {
 
 impl Message for Trajectory {
     const KIND: u8 = 3;
-    const VERSION: u16 = 3;
+    const VERSION: u16 = 4;
     const MAX_BYTES: usize = 32 << 20;
     const NAME: &'static str = "Trajectory";
 }

@@ -46,6 +46,7 @@ fn trajectory() -> Trajectory {
             value: 0.3,
             reward: 1.0,
             done: true,
+            routed: None,
         }],
     }
 }

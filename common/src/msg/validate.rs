@@ -25,8 +25,8 @@
 
 use std::ops::RangeInclusive;
 
-use super::{Evaluation, PolicyWeights, ReconRequest, Reconstruction, Trajectory};
-use crate::grid::GridSpec;
+use super::{Evaluation, PolicyWeights, ReconRequest, Reconstruction, RoutedDraw, Trajectory};
+use crate::{grid::GridSpec, nn::routed::MAX_SHARPNESS};
 
 /// Furthest a policy version may jump past the newest one a receiver knows (or past 0 when it
 /// knows none): a learner makes one version per update, so a bigger jump is not a learner's.
@@ -292,8 +292,34 @@ fn check_trajectory(t: &Trajectory, expected: &TrajectoryExpected) -> Result<(),
         if !(plausible(&[s.value]) && s.reward.is_finite() && s.reward.abs() <= MAX_REWARD && plausible(&s.inputs)) {
             return Err(at(format!("non-finite or absurd numbers (reward {}, value {})", s.reward, s.value)));
         }
+        if let Some(draw) = &s.routed {
+            check_routes(draw, &s.legal, t.budget).map_err(at)?;
+        }
         if s.done != (i == last) {
             return Err(at("only the last step may end the episode, and it must".into()));
+        }
+    }
+    Ok(())
+}
+
+/// A routed draw fits its step: a sharpness in (0, [`MAX_SHARPNESS`]], one route per cell,
+/// a route exactly where the cell was legal, each beginning at its cell, no cell twice and no
+/// longer than the budget.
+fn check_routes(draw: &RoutedDraw, legal: &[bool], budget: u32) -> Result<(), String> {
+    if !(draw.sharpness > 0.0 && draw.sharpness <= MAX_SHARPNESS) {
+        return Err(format!("route sharpness {} is outside (0, {MAX_SHARPNESS}]", draw.sharpness));
+    }
+    if draw.routes.len() != legal.len() {
+        return Err(format!("{} routes for {} cells", draw.routes.len(), legal.len()));
+    }
+    for (c, route) in draw.routes.iter().enumerate() {
+        let mut seen = vec![false; legal.len()];
+        let fits = route.is_empty() != legal[c]
+            && route.first().is_none_or(|&s| s as usize == c)
+            && route.len() <= budget as usize
+            && route.iter().all(|&j| (j as usize) < legal.len() && !std::mem::replace(&mut seen[j as usize], true));
+        if !fits {
+            return Err(format!("the route from cell {c} ({route:?}) is not one of a legal start within the budget"));
         }
     }
     Ok(())

@@ -3,12 +3,15 @@
 //! # Layout
 //! - `tcpm`: the target-conditioned planning module (policy and value network) and the width
 //!   of its per-cell input.
+//! - `routed`: under travel cost, the training policy's draw of a first cell by the route it
+//!   begins, as the actor draws it and the learner recomputes it.
 //! - `block`: the transformer block it stacks (the worker's denoiser stacks it too).
 //! - `device`: which burn device to run on.
 //! - [`size_within`]: the range check every network's configured sizes go through.
 
 pub mod block;
 pub mod device;
+pub mod routed;
 pub mod tcpm;
 
 /// `Ok` when the size `name = v` lies in `range`, else a message naming both: configured sizes

@@ -1,10 +1,19 @@
 use super::*;
-use crate::msg::{ObservedPatch, TrajectoryStep};
+use crate::msg::{ObservedPatch, RoutedDraw, TrajectoryStep};
 
 const SHAPE: TrajectoryShape = TrajectoryShape { cells: 4, features: 2, text_dim: 3 };
 
 fn step(action: u16, done: bool) -> TrajectoryStep {
-    TrajectoryStep { inputs: vec![0.5; 8], legal: vec![true; 4], action, log_prob: -1.2, value: 0.1, reward: 1.0, done }
+    TrajectoryStep {
+        inputs: vec![0.5; 8],
+        legal: vec![true; 4],
+        action,
+        log_prob: -1.2,
+        value: 0.1,
+        reward: 1.0,
+        done,
+        routed: None,
+    }
 }
 
 fn sample() -> Trajectory {
@@ -89,6 +98,36 @@ fn a_fitting_trajectory_passes_and_each_misfit_is_named() {
     let mut t = sample();
     t.found = 3;
     assert!(refused(&t).contains("3 hits in 2 steps"));
+}
+
+#[test]
+fn a_routed_draw_passes_only_with_one_route_per_legal_start_within_the_budget() {
+    let routes = vec![vec![0, 1, 2], vec![1], vec![2, 3], vec![3, 0]];
+    let routed = |sharpness: f32, routes: Vec<Vec<u16>>| {
+        let mut t = sample();
+        t.steps[0].routed = Some(RoutedDraw { sharpness, routes });
+        t
+    };
+    assert_eq!(trajectory_check(&routed(4.0, routes.clone())), Ok(()));
+    for sharpness in [0.0, -1.0, f32::NAN, 65.0] {
+        assert!(refused(&routed(sharpness, routes.clone())).contains("sharpness"), "{sharpness}");
+    }
+    assert!(refused(&routed(4.0, routes[..3].to_vec())).contains("step 0: 3 routes for 4 cells"));
+    let misfits = [
+        (1, vec![2]),          // begins elsewhere
+        (1, vec![1, 1]),       // a cell twice
+        (1, vec![1, 9]),       // no such cell
+        (1, vec![]),           // a legal start without a route
+        (0, vec![0, 1, 2, 3]), // longer than the budget of 3
+    ];
+    for (c, route) in misfits {
+        let mut r = routes.clone();
+        r[c] = route.clone();
+        assert!(refused(&routed(4.0, r)).contains(&format!("route from cell {c}")), "{route:?}");
+    }
+    let mut t = routed(4.0, routes);
+    t.steps[0].legal[3] = false;
+    assert!(refused(&t).contains("route from cell 3"), "an illegal start with a route");
 }
 
 fn request() -> ReconRequest {
