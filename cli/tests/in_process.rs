@@ -6,6 +6,8 @@
 //!   evaluations reach the checkpoint; hostile trajectories published into the run are refused
 //!   and counted, and the checkpoint stays finite;
 //! - a run on another grid than 5 × 5 (`[episodes] grid`) trains a network for its cells;
+//! - a run under travel cost with routed rollouts (`[episodes] route_sharpness`) trains on
+//!   routed steps, every one of them fitting the learner;
 //! - an actor served by a worker whose CGM has another latent width, and offered weights of
 //!   another network or with NaNs, keeps running on what it has and reports the refusals;
 //! - a follower busy while many versions are published still gets the last one.
@@ -19,6 +21,7 @@ use diffvas_common::{
     GridSpec,
     auth::RunSecret,
     config::TrainConfig,
+    env::CostModel,
     keys::{Keys, Role},
     msg::{PolicyWeights, Stamp, Trajectory, TrajectoryStep, encode},
     nn::device,
@@ -161,6 +164,28 @@ async fn a_run_on_a_six_by_four_grid_trains_a_network_for_its_cells() {
     let a = actor.stop().await;
     assert_eq!(a.get("recon/refused"), 0.0, "the worker's 6 × 4 reconstructions fit the actor: {a:?}");
     assert!(worker.stop().await.get("recon/served") > 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_run_with_routed_rollouts_trains_on_the_routes_its_actor_drew_by() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = Keys::new("routed").unwrap();
+    let mut train = tiny_train(40);
+    train.episodes.cost = CostModel::Manhattan;
+    train.episodes.route_sharpness = 8.0;
+    train.schedule.eval_every = 0;
+    train.validate().unwrap();
+    let (learner, hub) = start_learner(&keys, &train, dir.path()).await;
+    let worker = start_worker(&keys, &hub, GridSpec::new(5, 5), 8).await;
+    let actor = start_actor(&keys, &train, &hub, "actor-0", 0).await;
+
+    let stats = timeout(T, learner.done).await.expect("training finishes").unwrap();
+    assert_eq!(stats.get("intake/refused"), 0.0, "every routed trajectory fits the learner: {stats:?}");
+    assert_eq!(stats.get("charts/routed_fraction"), 1.0, "every step was drawn by routes: {stats:?}");
+    let meta = diffvas_learner::checkpoint::read_meta(dir.path()).unwrap();
+    assert!(meta.episodes >= 40 && meta.version >= 1, "{} episodes, version {}", meta.episodes, meta.version);
+    actor.stop().await;
+    worker.stop().await;
 }
 
 /// Weights a rogue publishes: a network for another grid, and the right network with NaNs.

@@ -168,6 +168,9 @@ pub struct UpdateStats {
     pub explained_variance: f64,
     /// Steps in the batch.
     pub steps: usize,
+    /// Of them, the fraction drawn by the routes their starts begin (routed rollouts).
+    #[serde(default)]
+    pub routed_fraction: f64,
 }
 
 /// Adam with global-norm gradient clipping, resumed from `bytes` when given.
@@ -265,8 +268,13 @@ impl Ppo {
         let (n, f, td) = (self.cells, self.features, self.text_dim);
         let mut order: Vec<usize> = (0..batch.len).collect();
         let advantage = batch.normalised_advantages();
-        let mut stats =
-            UpdateStats { steps: batch.len, explained_variance: batch.explained_variance(), ..UpdateStats::default() };
+        let routed = batch.routed.iter().filter(|r| r.is_some()).count();
+        let mut stats = UpdateStats {
+            steps: batch.len,
+            explained_variance: batch.explained_variance(),
+            routed_fraction: routed as f64 / batch.len.max(1) as f64,
+            ..UpdateStats::default()
+        };
         let mut minibatches = 0usize;
         for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);

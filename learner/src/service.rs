@@ -160,7 +160,8 @@ fn snapshot(shared: &Shared, members: &Members, id: &str, started: Instant, cate
         .metric("losses/entropy", u.entropy)
         .metric("losses/approx_kl", u.approx_kl)
         .metric("losses/clip_fraction", u.clip_fraction)
-        .metric("losses/explained_variance", u.explained_variance);
+        .metric("losses/explained_variance", u.explained_variance)
+        .metric("charts/routed_fraction", u.routed_fraction);
     s.version = st.version;
     for (actor, n) in &st.per_actor {
         s.metrics.insert(format!("intake/episodes/{actor}"), *n as f64);
