@@ -88,16 +88,22 @@ pub fn route_values(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<f32>
 pub fn start_routes(scores: &[f32], legal: &[bool], travel: &Travel) -> Vec<Vec<usize>> {
     let starts = legal.iter().filter(|&&l| l).count();
     let share = (NODES_PER_DECISION / starts.max(1)).max(1);
+    // One search for every start, as in `route_values`: the cells are ranked once.
+    let mut search = Search::new(scores, travel.grid, &travel.queried, 0.0, 0);
     (0..scores.len())
         .map(|c| {
             if !legal[c] {
                 return Vec::new();
             }
             let left = travel.remaining.saturating_sub(travel.cost.cost(travel.grid, travel.last, c));
-            let mut visited = travel.queried.clone();
-            visited[c] = true;
+            search.best = 0.0;
+            search.best_route.clear();
+            search.most_nodes = search.nodes + share;
+            search.visited[c] = true;
+            search.extend(c, left, 0.0);
+            search.visited[c] = travel.queried[c];
             let mut route = vec![c];
-            route.extend(best_route(scores, travel.grid, c, left, &visited, share));
+            route.extend(&search.best_route);
             route
         })
         .collect()

@@ -378,6 +378,16 @@ mod tests {
         }
     }
 
+    /// The policy of `model` (9 cells of 4 features, text width 8) on the inputs of
+    /// [`one_step`]: every cell 0.1.
+    fn at_rest(model: &Tcpm) -> Vec<f32> {
+        let d = device::cpu();
+        let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
+        let t = Tensor::<2>::full([1, 8], 0.5, &d);
+        let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
+        to_vec(softmax(model.valid().forward(x, t, illegal).logits, 1))
+    }
+
     #[test]
     fn explained_variance_is_one_for_a_perfect_critic_and_zero_for_the_mean() {
         let with_values = |values: [f32; 2]| {
@@ -402,14 +412,7 @@ mod tests {
         let cfg = TcpmConfig::new(9, 4).with_text_dim(8).with_d_model(16);
         let ppo_cfg = PpoConfig { lr: 1e-3, epochs: 8, minibatch: 2, ..PpoConfig::default() };
         let mut ppo = Ppo::new(cfg.init(&dev), (9, 4, 8), &ppo_cfg, None, &dev).unwrap();
-        let probs = |ppo: &Ppo| {
-            let m = ppo.model.valid();
-            let d = device::cpu();
-            let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
-            let t = Tensor::<2>::full([1, 8], 0.5, &d);
-            let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
-            to_vec(softmax(m.forward(x, t, illegal).logits, 1))
-        };
+        let probs = |ppo: &Ppo| at_rest(&ppo.model);
         let before = probs(&ppo);
         let mut batch = Batch::default();
         batch.push(&one_step(3, 1.0, before[3].ln()), 0.99, 0.95);
@@ -449,13 +452,7 @@ mod tests {
             steps.iter().for_each(|t| batch.push(t, 0.99, 0.95));
             ppo.update(&batch).approx_kl
         };
-        let p = {
-            let d = device::cpu();
-            let x = Tensor::<3>::full([1, 9, 4], 0.1, &d);
-            let t = Tensor::<2>::full([1, 8], 0.5, &d);
-            let illegal = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; 9], [1, 9]), &d);
-            to_vec(softmax(model.valid().forward(x, t, illegal).logits, 1))
-        };
+        let p = at_rest(&model);
         // Cell 0 begins a route of five cells, cell 4 one of three, the rest one of their own.
         let routes = (0..9).map(|c| match c {
             0 => vec![0, 1, 2, 3, 4],

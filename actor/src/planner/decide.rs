@@ -140,19 +140,17 @@ pub fn decide(
             let combined = rank(&logp[row * n..(row + k) * n], input, false);
             let value = values[row..row + k].iter().sum::<f32>() / k as f32;
             let probabilities = || combined.iter().map(|v| v.exp()).collect::<Vec<f32>>();
-            // A routed draw's log-probability and routes, where the rollout draws by routes.
-            let mut drawn = None;
+            if mode == Mode::Sample && input.route_sharpness > 0.0 && input.travel.cost != CostModel::Uniform {
+                let (draw, logp) = routed_draw(&probabilities(), input);
+                let action = sample(&logp, rng);
+                row += k;
+                return Decision { action, log_prob: logp[action], value, routed: Some(draw) };
+            }
             let action = match mode {
                 Mode::Greedy if input.route == Route::Always => {
                     argmax(&route_values(&probabilities(), &input.legal, &input.travel))
                 }
                 Mode::Greedy => argmax(&combined),
-                Mode::Sample if input.route_sharpness > 0.0 && input.travel.cost != CostModel::Uniform => {
-                    let (draw, logp) = routed_draw(&probabilities(), input);
-                    let action = sample(&logp, rng);
-                    drawn = Some((logp[action], draw));
-                    action
-                }
                 Mode::Sample => sample(&combined, rng),
                 Mode::Presence => {
                     let hits = rank(&presence[row * n..(row + k) * n], input, true);
@@ -161,11 +159,7 @@ pub fn decide(
                 Mode::Adaptive => unreachable!("refused above"),
             };
             row += k;
-            let (log_prob, routed) = match drawn {
-                Some((log_prob, draw)) => (log_prob, Some(draw)),
-                None => (combined[action], None),
-            };
-            Decision { action, log_prob, value, routed }
+            Decision { action, log_prob: combined[action], value, routed: None }
         })
         .collect()
 }
